@@ -1,0 +1,122 @@
+"""Env steps per second of every task at n_envs in {1, 8, 32}, with and without pixels, beside raw MuJoCo.
+
+For each task and n_envs, three variants are timed round-robin in the same run:
+
+* ``env``: ``FetchObstacleEnv.step`` (TorchRL tensordicts in and out, obstacle motion, mocap control, 20
+  substeps on ``mujoco.batch.Batch``, observations, boxes, collisions, contacts);
+* ``pixels``: the same with ``from_pixels=True`` (64 x 64 top view of every env every step);
+* ``raw``: a bare Python loop of ``mujoco.mj_step(model, data, nstep=n_substeps)`` over ``n_envs`` ``MjData`` of
+  the same model started from the env's reset states, nothing else (one thread: what a hand-written env loop
+  costs). Its arm holds still, so it makes fewer contacts than the env's randomly moving arm: a cheap baseline;
+* ``raw_batch``: ``mujoco.batch.Batch.step(nstep=n_substeps)`` alone on the same states (the env's engine with
+  nothing around it), so ``env_vs_raw_batch`` is the env's own overhead.
+
+``env_vs_raw_mujoco`` is the worst task's env/raw ratio of steps per second at n_envs = 32 without pixels.
+``pixel_ms_per_frame`` is (pixels - env) time per rendered frame.
+
+    MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/env_throughput.py [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("LP_NUM_THREADS", "0")
+sys.path.insert(0, str(Path(__file__).parent))
+
+import mujoco  # noqa: E402
+import mujoco.batch  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from _common import emit, interleaved, machine  # noqa: E402
+
+from bbhgg.envs import make_env, task_names  # noqa: E402
+
+
+def bench(task: str, n: int, steps: int, rounds: int) -> dict:
+    env = make_env(task, n, seed=0)
+    penv = make_env(task, n, seed=0, from_pixels=True)
+    model = env.model
+    state0 = env.reset()  # the raw loop starts from the env's reset states (arm at its start pose, puck, goal)
+    datas = [env._batch.get_data(i) for i in range(n)]
+    del state0
+    gen = torch.Generator().manual_seed(0)
+    actions = [torch.rand(n, 4, generator=gen) * 2 - 1 for _ in range(64)]
+    state = {"env": env.reset(), "pixels": penv.reset(), "i": 0}
+
+    def make_step(e, key):
+        def run():
+            td = state[key]
+            for _ in range(steps):
+                i = state["i"] = (state["i"] + 1) % 64
+                td = e.step(td.set("action", actions[i]))["next"]
+                if bool(td["done"][0]):
+                    td = e.reset()
+            state[key] = td
+        return run
+
+    nsub = env.task.n_substeps
+
+    def raw():
+        for _ in range(steps):
+            for d in datas:
+                mujoco.mj_step(model, d, nsub)
+
+    batch = mujoco.batch.Batch(model, nsim=n, nthread=min(n, os.cpu_count() or 1), persistent=True)
+    for name in ("qpos", "qvel", "mocap_pos", "mocap_quat"):
+        batch.bind(name)[:] = np.stack([getattr(d, name) for d in datas])
+    batch.forward()
+
+    def raw_batch():
+        for _ in range(steps):
+            batch.step(nstep=nsub)
+
+    t = interleaved({"env": make_step(env, "env"), "pixels": make_step(penv, "pixels"), "raw": raw,
+                     "raw_batch": raw_batch}, repeat=1, rounds=rounds)
+    env.close()
+    penv.close()
+    sps = {k: n * steps / v for k, v in t.items()}
+    return {
+        "env_sps": sps["env"], "pixels_sps": sps["pixels"], "raw_sps": sps["raw"],
+        "raw_batch_sps": sps["raw_batch"],
+        "env_vs_raw": sps["env"] / sps["raw"],
+        "env_vs_raw_batch": sps["env"] / sps["raw_batch"],
+        "pixel_ms_per_frame": 1000 * (t["pixels"] - t["env"]) / (n * steps),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--quick", action="store_true", help="fewer steps and rounds (smoke run)")
+    p.add_argument("--tasks", nargs="*", default=task_names())
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    rounds = 3 if args.quick else 5
+    results = {}
+    print(f"{'task':22s} {'n':>3s} {'env st/s':>9s} {'pix st/s':>9s} {'raw st/s':>9s} {'batch st/s':>10s} "
+          f"{'env/raw':>8s} {'env/batch':>9s} {'ms/frame':>8s}")
+    for task in args.tasks:
+        for n in (1, 8, 32):
+            steps = max(4, (40 if args.quick else 120) // n)
+            r = bench(task, n, steps, rounds)
+            results[f"{task}/n{n}"] = {k: round(v, 4) for k, v in r.items()}
+            print(f"{task:22s} {n:3d} {r['env_sps']:9.1f} {r['pixels_sps']:9.1f} {r['raw_sps']:9.1f} "
+                  f"{r['raw_batch_sps']:10.1f} {r['env_vs_raw']:8.3f} {r['env_vs_raw_batch']:9.3f} "
+                  f"{r['pixel_ms_per_frame']:8.3f}", flush=True)
+    at32 = {t: results[f"{t}/n32"] for t in args.tasks}
+    worst = min(at32, key=lambda t: at32[t]["env_vs_raw"])
+    emit({
+        "benchmark": "env_throughput",
+        "env_vs_raw_mujoco": at32[worst]["env_vs_raw"],
+        "env_vs_raw_mujoco_task": worst,
+        "pixel_ms_per_frame_max_n32": max(v["pixel_ms_per_frame"] for v in at32.values()),
+        "results": results,
+        "machine": machine(),
+    })
+
+
+if __name__ == "__main__":
+    main()
