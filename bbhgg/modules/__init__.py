@@ -1,0 +1,5 @@
+"""Networks and input normalisation for goal-conditioned DDPG (SPEC §5)."""
+from bbhgg.modules.networks import GoalActor, GoalCritic, make_actor_critic
+from bbhgg.modules.normalizer import InputNormalizer, RunningNorm
+
+__all__ = ["RunningNorm", "InputNormalizer", "GoalActor", "GoalCritic", "make_actor_critic"]

@@ -1,0 +1,132 @@
+"""Typed configs of a training run: one dataclass per hydra group (task, method, experiment).
+
+The hydra YAML tree under ``recipes/conf`` mirrors these classes (``task/``, ``method/``, ``experiment/``);
+:func:`parse_config` turns the composed hydra config into them and rejects what cannot run, with a clear
+message, before anything is built.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from bbhgg.envs.tasks import TASKS
+
+__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "METHODS", "DISTANCES"]
+
+METHODS = ("her", "hgg", "ghgg")
+DISTANCES = ("euclidean", "graph")
+
+
+@dataclass
+class TaskConfig:
+    """Which task and how long (SPEC §5 epochs)."""
+
+    name: str = "FetchPush"
+    epochs: int = 10
+
+
+@dataclass
+class MethodConfig:
+    """What the method switches on (SPEC §4)."""
+
+    name: str = "her"
+    hgg: bool = False                 # HGG matching for exploration goals
+    distance: str = "euclidean"       # HGG distance: euclidean | graph
+    graph_grid: int = 100             # graph distance: grid vertices per axis
+    hgg_c: float = 3.0
+    hgg_lipschitz: float = 5.0
+    hgg_value_weight: float | None = None   # None: the authors' (1 - gamma) * max_dis / L
+    hgg_pool: int = 1000
+    hgg_noise: float = 0.05
+    hgg_stop: float = 0.3
+    eta: float = -1.0                 # collision penalty (issue 4); -1 = none
+
+
+@dataclass
+class ExperimentConfig:
+    """The schedule, the learner and the run folder."""
+
+    task: TaskConfig = field(default_factory=TaskConfig)
+    method: MethodConfig = field(default_factory=MethodConfig)
+    seed: int = 0
+    cycles: int = 20                  # per epoch
+    episodes: int = 50                # per cycle (= parallel envs)
+    updates_per_episode: int = 20
+    batch_size: int = 256
+    gamma: float = 0.98
+    lr_actor: float = 1e-3
+    lr_critic: float = 1e-3
+    tau: float = 0.05
+    action_l2: float = 1.0
+    hidden: int = 256
+    depth: int = 3
+    buffer_episodes: int = 10_000
+    energy: bool = True
+    her_ratio: float = 0.8
+    warmup_steps: int = 10_000
+    explore_eps: float = 0.3
+    explore_sigma: float = 0.2
+    eval_episodes: int = 100
+    threads: int = 2
+    run_dir: str = "runs/default"
+    resume: bool = True
+    save_replay: bool = True
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def fingerprint(self) -> dict:
+        """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
+        d = self.to_dict()
+        for k in ("run_dir", "resume", "threads", "eval_episodes", "save_replay"):
+            d.pop(k)
+        d["task"].pop("epochs")
+        return d
+
+
+def _build(cls, values: dict[str, Any]):
+    known = {f.name for f in fields(cls)}
+    unknown = set(values) - known
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys: {sorted(unknown)}; known: {sorted(known)}")
+    return cls(**values)
+
+
+def parse_config(cfg: Any) -> ExperimentConfig:
+    """A composed hydra/OmegaConf config (or a plain dict) -> a validated :class:`ExperimentConfig`.
+
+    Raises:
+        ValueError: unknown method, task or distance; ``eta > -1``; non-positive sizes.
+
+    Examples:
+        >>> parse_config({"task": {"name": "FetchPush", "epochs": 1}, "method": {"name": "hgg", "hgg": True}}).method.hgg
+        True
+    """
+    try:
+        from omegaconf import OmegaConf
+
+        if OmegaConf.is_config(cfg):
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # pragma: no cover
+        pass
+    cfg = {k: v for k, v in dict(cfg).items() if k != "hydra"}
+    task = _build(TaskConfig, cfg.pop("task", {}) or {})
+    method = _build(MethodConfig, cfg.pop("method", {}) or {})
+    exp = _build(ExperimentConfig, {**cfg, "task": task, "method": method})
+    if task.name not in TASKS:
+        raise ValueError(f"unknown task {task.name!r}; known tasks: {', '.join(TASKS)}")
+    if method.name not in METHODS:
+        raise ValueError(f"unknown method {method.name!r}; known methods: {', '.join(METHODS)}")
+    if method.distance not in DISTANCES:
+        raise ValueError(f"unknown distance {method.distance!r}; known: {', '.join(DISTANCES)}")
+    if method.eta > -1:
+        raise ValueError(f"eta must be <= -1 (a penalty at least as bad as a step away from the goal), got {method.eta}")
+    for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",
+                 "eval_episodes", "threads"):
+        if getattr(exp, name) <= 0:
+            raise ValueError(f"{name} must be positive, got {getattr(exp, name)}")
+    if task.epochs <= 0:
+        raise ValueError(f"task.epochs must be positive, got {task.epochs}")
+    if not 0.0 <= exp.her_ratio <= 1.0:
+        raise ValueError("her_ratio must be in [0, 1]")
+    return exp

@@ -1,0 +1,32 @@
+# Train and evaluate a method on a task:  python recipes/train.py task=FetchPush method=hgg seed=1
+defaults:
+  - task: FetchPush
+  - method: her
+  - experiment: paper
+  - _self_
+
+seed: 0
+batch_size: 256
+gamma: 0.98
+lr_actor: 0.001
+lr_critic: 0.001
+tau: 0.05
+action_l2: 1.0
+hidden: 256
+depth: 3
+buffer_episodes: 10000
+energy: true
+her_ratio: 0.8
+explore_eps: 0.3
+explore_sigma: 0.2
+threads: 2
+resume: true
+save_replay: true
+run_dir: runs/${task.name}/${method.name}/seed${seed}
+
+hydra:
+  run:
+    dir: ${run_dir}/.hydra
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,232 @@
+"""Train and evaluate HER / HGG / G-HGG on a task, HGG-paper style (SPEC §4-5). Reads top to bottom.
+
+    python recipes/train.py task=FetchPush method=her                 # the paper's schedule
+    python recipes/train.py task=FetchPush method=hgg experiment=small # a few minutes
+    python recipes/train.py ... seed=3 task.epochs=5 run_dir=runs/x   # any field of recipes/conf/*.yaml
+
+Per cycle: reset the envs (HGG matches one exploration goal per env), roll out one episode in each with
+exploration, store the episodes, update the normaliser and the trajectory pool, then ``updates_per_episode``
+DDPG updates per episode with a soft target update after each group, then test ``eval_episodes`` deterministic
+episodes. Logs go through TorchRL's CSV logger to ``<run_dir>/``; ``<run_dir>/latest`` and ``best`` point at
+atomic checkpoints; rerunning the same command resumes after a kill.
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("LP_NUM_THREADS", "0")
+
+import hydra  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+from tensordict.nn import TensorDictSequential  # noqa: E402
+from torchrl.envs import TransformedEnv  # noqa: E402
+from torchrl.envs.utils import RandomPolicy  # noqa: E402
+from torchrl.modules import AdditiveGaussianModule, EGreedyModule  # noqa: E402
+from torchrl.objectives import SoftUpdate  # noqa: E402
+from torchrl.record.loggers import CSVLogger  # noqa: E402
+
+from bbhgg.envs import make_env  # noqa: E402
+from bbhgg.graph import EuclideanDistance, GridDistance  # noqa: E402
+from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
+from bbhgg.modules import InputNormalizer, make_actor_critic  # noqa: E402
+from bbhgg.objectives import HERDDPGLoss  # noqa: E402
+from bbhgg.replay import HindsightReplayBuffer, goal_reward  # noqa: E402
+from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
+from bbhgg.transforms import HGGGoalTransform  # noqa: E402
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def rng_state(envs) -> dict:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state()[1].tolist(), "python": random.getstate()[1],
+            "envs": [json.dumps(e._rng.bit_generator.state) for e in envs]}
+
+
+def set_rng_state(state: dict, envs) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(("MT19937", np.asarray(state["numpy"], dtype=np.uint32), 624, 0, 0.0))
+    random.setstate((3, tuple(state["python"]), None))
+    for e, s in zip(envs, state["envs"]):
+        e._rng.bit_generator.state = json.loads(s)
+
+
+@hydra.main(config_path="conf", config_name="train", version_base="1.3")
+def main(dcfg: DictConfig) -> float:
+    cfg = parse_config(dcfg)
+    run_dir = Path(hydra.utils.to_absolute_path(cfg.run_dir))
+    torch.set_num_threads(cfg.threads)
+    seed_everything(cfg.seed)
+    method, epochs = cfg.method, cfg.task.epochs
+
+    # --- envs: training envs (one per episode of a cycle) with HGG's goals at reset; separate test envs ------
+    base_env = make_env(cfg.task.name, cfg.episodes, seed=cfg.seed)
+    eval_env = make_env(cfg.task.name, cfg.eval_episodes, seed=cfg.seed + 10_000)
+    task, horizon = base_env.task, base_env.horizon
+
+    # --- networks, normaliser, loss, target updates, optimisers --------------------------------------------
+    in_keys = ["observation", "desired_goal"]
+    normalizer = InputNormalizer(in_keys, [base_env.observation_spec[k].shape[-1] for k in in_keys])
+    policy, actor, critic = make_actor_critic(normalizer, base_env.action_spec.shape[-1], hidden=cfg.hidden,
+                                              depth=cfg.depth)
+    q_min = min(method.eta, -1.0) / (1.0 - cfg.gamma)
+    loss = HERDDPGLoss(actor, critic, normalizer, gamma=cfg.gamma, action_l2=cfg.action_l2, q_min=q_min)
+    target_update = SoftUpdate(loss, tau=cfg.tau)
+    opt_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=cfg.lr_actor)
+    opt_critic = torch.optim.Adam(loss.value_network_params.values(True, True), lr=cfg.lr_critic)
+    explore = TensorDictSequential(
+        policy,
+        AdditiveGaussianModule(base_env.action_spec, sigma_init=cfg.explore_sigma, sigma_end=cfg.explore_sigma),
+        EGreedyModule(base_env.action_spec, eps_init=cfg.explore_eps, eps_end=cfg.explore_eps),
+    )
+    random_policy = RandomPolicy(base_env.action_spec)
+
+    # --- HGG: trajectory pool, distance, matching sampler, and the reset transform -------------------------
+    pool = TrajectoryPool(method.hgg_pool)
+    if method.distance == "graph":
+        # G-HGG: the graph is built once from the obstacles where they are at reset, assumed static
+        boxes = base_env.reset()["obstacle_boxes"][0]
+        distance = GridDistance(task.table_centre[:2], task.table_half[:2], boxes, grid_size=method.graph_grid)
+    else:
+        distance = EuclideanDistance()
+    sampler = HGGSampler(pool, lambda td: loss.value(normalizer.normalize(td)).squeeze(-1), distance=distance,
+                         c=method.hgg_c, noise=method.hgg_noise, stop_threshold=method.hgg_stop,
+                         distance_threshold=task.distance_threshold,
+                         generator=torch.Generator().manual_seed(cfg.seed))
+    if method.hgg_value_weight is None:  # the authors' scaling: max_dis over 1000 target pairs of the task
+        pairs = [base_env.reset() for _ in range(max(1, 1000 // cfg.episodes))]
+        max_dis = max(float(torch.as_tensor(distance(p["achieved_goal"].double(), p["desired_goal"].double())).max())
+                      for p in pairs)
+        sampler.value_weight = HGGSampler.default_value_weight(max_dis, gamma=cfg.gamma,
+                                                               lipschitz=method.hgg_lipschitz)
+    else:
+        sampler.value_weight = method.hgg_value_weight
+    hgg_goals = HGGGoalTransform(sampler, enabled=method.hgg)
+    env = TransformedEnv(base_env, hgg_goals)
+
+    # --- replay: whole episodes, HER "future" on ag_{t+1..T}, energy-based prioritisation -------------------
+    rb = HindsightReplayBuffer(goal_reward(task.distance_threshold), horizon=horizon,
+                               capacity_episodes=cfg.buffer_episodes, energy=cfg.energy, her_ratio=cfg.her_ratio,
+                               batch_size=cfg.batch_size)
+
+    # --- resume --------------------------------------------------------------------------------------------
+    counters = {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0}
+    if cfg.resume and (run_dir / "latest").exists():
+        try:
+            state, folder = load_checkpoint(run_dir)
+        except CheckpointError as e:
+            raise SystemExit(f"cannot resume {run_dir}: {e}") from None
+        if state["config"] != cfg.fingerprint():
+            raise SystemExit(f"{run_dir} holds a checkpoint of another config; use another run_dir or resume=false.\n"
+                             f"checkpoint: {state['config']}\nthis run:   {cfg.fingerprint()}")
+        loss.load_state_dict(state["loss"])
+        opt_actor.load_state_dict(state["opt_actor"])
+        opt_critic.load_state_dict(state["opt_critic"])
+        sampler.load_state_dict(state["sampler"])
+        sampler.value_weight = state["value_weight"]
+        counters.update(state["counters"])
+        set_rng_state(state["rng"], [base_env, eval_env])
+        if (folder / "replay").exists():
+            rb.loads(folder / "replay")
+        print(f"resumed from {folder} at cycle {counters['cycle']} ({counters['env_steps']} env steps, "
+              f"replay {rb.n_episodes} episodes)", flush=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+    logger = CSVLogger(exp_name="log", log_dir=str(run_dir))
+
+    # --- training ------------------------------------------------------------------------------------------
+    total_cycles = epochs * cfg.cycles
+    t_start = time.perf_counter() - counters["wall_clock"]
+    while counters["cycle"] < total_cycles:
+        t0 = time.perf_counter()
+        cycle = counters["cycle"]
+        warm = counters["env_steps"] < cfg.warmup_steps
+        with torch.no_grad():
+            batch = env.rollout(horizon, random_policy if warm else explore, auto_reset=True,
+                                break_when_any_done=False)                   # [episodes, T]
+        t_collect = time.perf_counter() - t0
+        rb.extend_episodes(batch)
+        counters["env_steps"] += batch.numel()
+        counters["episodes"] += cfg.episodes
+        for _ in range(cfg.episodes):                                         # one HER batch per stored episode
+            sample = rb.sample()
+            normalizer.update(sample)
+            normalizer.update(sample, ("next",))
+        achieved = torch.cat([batch["achieved_goal"][:, :1], batch["next", "achieved_goal"]], dim=1)
+        pool.extend(achieved, batch[:, 0].select("observation"))
+        if method.hgg and hgg_goals.last_goals is not None:
+            sampler.update_stop(hgg_goals.last_goals, hgg_goals.last_targets)
+
+        t1 = time.perf_counter()
+        stats = []
+        if counters["env_steps"] >= cfg.warmup_steps:
+            for _ in range(cfg.episodes):
+                for _ in range(cfg.updates_per_episode):
+                    out = loss(rb.sample())
+                    opt_actor.zero_grad(set_to_none=True)
+                    opt_critic.zero_grad(set_to_none=True)
+                    (out["loss_actor"] + out["loss_value"]).backward()
+                    opt_actor.step()
+                    opt_critic.step()
+                    counters["updates"] += 1
+                stats.append(out.detach())
+                target_update.step()
+        t_update = time.perf_counter() - t1
+
+        t2 = time.perf_counter()
+        test = evaluate(eval_env, policy)
+        t_eval = time.perf_counter() - t2
+        counters["cycle"] += 1
+        counters["wall_clock"] = time.perf_counter() - t_start
+        train_success = batch["next", "is_success"][:, -1].float().mean().item()
+        metrics = {
+            "test/success": test["success"], "test/success_N0": test["success_N0"],
+            "test/contact_steps": test["contact_steps"], "test/final_distance": test["final_distance"],
+            "train/success": train_success, "train/hgg_active": float(method.hgg and sampler.active),
+            "train/pool": float(len(pool)), "time/collect": t_collect, "time/update": t_update,
+            "time/eval": t_eval, "time/wall_clock": counters["wall_clock"],
+            "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
+        }
+        if stats:
+            s = torch.stack(stats).mean()
+            metrics.update({f"loss/{k}": float(s[k]) for k in ("loss_actor", "loss_value", "q_pi", "target_value")})
+        for k, v in metrics.items():
+            logger.log_scalar(k, v, step=counters["cycle"])
+        improved = test["success"] > counters["best_success"]
+        if improved:
+            counters["best_success"] = test["success"]
+        state = {
+            "config": cfg.fingerprint(), "loss": loss.state_dict(), "opt_actor": opt_actor.state_dict(),
+            "opt_critic": opt_critic.state_dict(), "sampler": sampler.state_dict(),
+            "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_env]),
+            "test": test,
+        }
+        extra = {"replay": rb.dumps} if cfg.save_replay else None
+        save_checkpoint(run_dir, counters["cycle"], state, extra_dirs=extra)
+        if improved:
+            save_checkpoint(run_dir, counters["cycle"], {k: v for k, v in state.items() if k != "rng"}, tag="best",
+                            keep=1)
+        print(f"[{cfg.task.name} {method.name} s{cfg.seed}] epoch {cycle // cfg.cycles} cycle "
+              f"{cycle % cfg.cycles + 1}/{cfg.cycles} | steps {counters['env_steps']} updates {counters['updates']} | "
+              f"train {train_success:.2f} test {test['success']:.2f} (N0 {test['success_N0']:.2f}) best "
+              f"{counters['best_success']:.2f} | hgg {'on' if method.hgg and sampler.active else 'off'} pool "
+              f"{len(pool)} | collect {t_collect:.1f}s update {t_update:.1f}s eval {t_eval:.1f}s | "
+              f"{counters['wall_clock'] / 60:.1f} min", flush=True)
+    result = {"task": cfg.task.name, "method": method.name, "seed": cfg.seed, **counters}
+    (run_dir / "result.json").write_text(json.dumps(result, indent=2))
+    print(json.dumps(result), flush=True)
+    return counters["best_success"]
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,147 @@
+"""HER replay: relabelling within episodes from ag_{t+1..T}, rewards from the callable, wrap-around, energy."""
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import HERReplayBuffer, LazyTensorStorage, ReplayBuffer
+
+from bbhgg.replay import EnergySampler, HindsightReplayBuffer, goal_reward, trajectory_energy
+
+T = 10
+
+
+def episodes(n: int, first_id: int = 0, moving: torch.Tensor | None = None) -> TensorDict:
+    """[n, T] episodes whose achieved goal encodes (episode id, step): ag_t = (id, t, 0) (unless not moving)."""
+    ids = torch.arange(first_id, first_id + n, dtype=torch.float32)[:, None].expand(n, T)
+    t = torch.arange(T, dtype=torch.float32)[None].expand(n, T)
+    ag = torch.stack([ids, t, torch.zeros_like(t)], -1)
+    ag_next = torch.stack([ids, t + 1, torch.zeros_like(t)], -1)
+    if moving is not None:
+        ag[~moving] = ag[~moving][:, :1]
+        ag_next[~moving] = ag[~moving][:, :1]
+    done = torch.arange(T).eq(T - 1).expand(n, T)[..., None]
+    goal = torch.full((n, T, 3), 100.0)
+    return TensorDict({
+        "observation": torch.randn(n, T, 4), "desired_goal": goal, "achieved_goal": ag,
+        "action": torch.randn(n, T, 4), "episode": ids.clone(), "step": t.clone(),
+        "next": {"observation": torch.randn(n, T, 4), "desired_goal": goal.clone(), "achieved_goal": ag_next,
+                 "reward": -torch.ones(n, T, 1), "done": done.clone(), "truncated": done.clone(),
+                 "terminated": torch.zeros(n, T, 1, dtype=torch.bool),
+                 "collision": (t[..., None] == 3)},
+    }, [n, T])
+
+
+def test_upstream_her_crashes_after_wrap():
+    """Reproduces TorchRL 0.14.1's HERReplayBuffer crash once the storage wraps (the reason for the subclass)."""
+    rb = HERReplayBuffer(goal_reward(), storage=LazyTensorStorage(3 * T), batch_size=8,
+                         achieved_goal_key=("next", "achieved_goal"))
+    for i in range(4):
+        rb.extend(episodes(1, i).reshape(-1))
+        if i < 3:
+            rb.sample()
+    with pytest.raises(RuntimeError, match="ambiguous"):
+        rb.sample()
+
+
+def test_upstream_her_relabels_across_interleaved_episodes():
+    """Reproduces the second upstream trap: extending a [n_envs, T] batch as time-major rows mixes episodes."""
+    rb = HERReplayBuffer(goal_reward(), storage=LazyTensorStorage(4 * T), batch_size=200, her_ratio=1.0,
+                         achieved_goal_key=("next", "achieved_goal"))
+    rb.extend(episodes(2).transpose(0, 1).reshape(-1))   # time-major: rows alternate between the two episodes
+    s = rb.sample()
+    assert (s["desired_goal"][:, 0] != s["episode"]).any()
+
+
+@pytest.mark.parametrize("energy", [False, True])
+def test_relabel_within_episode_from_future(energy):
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=6, energy=energy, batch_size=500)
+    for i in range(5):  # 10 episodes into room for 6: the storage wraps twice
+        rb.extend_episodes(episodes(2, 2 * i))
+        s = rb.sample()
+        n_her = int(0.8 * 500)
+        her, rest = s[:n_her], s[n_her:]
+        # relabelled goals: the achieved goal of the same episode at a step in t+1..T
+        assert (her["desired_goal"][:, 0] == her["episode"]).all()
+        offset = her["desired_goal"][:, 1] - her["step"]
+        assert (offset >= 1).all() and (offset <= T - her["step"]).all()
+        assert (her["next", "desired_goal"] == her["desired_goal"]).all()
+        assert (rest["desired_goal"] == 100.0).all()
+        # stored episodes are the latest 6 only
+        assert set(s["episode"].unique().tolist()) <= set(range(max(0, 2 * i + 2 - 6), 2 * i + 2))
+    assert rb.n_episodes == 6
+    # "future" reaches the last achieved goal ag_T
+    assert (offset == T - her["step"]).any()
+
+
+def test_rewards_come_from_the_callable_and_keep_collisions():
+    eta = -5.0
+
+    def reward_fn(td):
+        r = goal_reward(0.05)(td)
+        return torch.where(td["next", "collision"], torch.full_like(r, eta), r)
+
+    rb = HindsightReplayBuffer(reward_fn, horizon=T, capacity_episodes=4, energy=False, batch_size=400)
+    rb.extend_episodes(episodes(3))
+    s = rb.sample()
+    her = s[:320]
+    torch.testing.assert_close(her["next", "reward"], reward_fn(her))
+    assert (her["next", "reward"][her["next", "collision"]] == eta).all()
+    hit = (her["desired_goal"][:, 1] == her["step"] + 1) & ~her["next", "collision"][:, 0]
+    assert hit.any() and (her["next", "reward"][hit] == 0).all()
+    assert (s[320:]["next", "reward"] == -1).all()  # not relabelled: the stored reward
+
+
+def test_whole_episodes_required():
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=False)
+    bad = episodes(2)
+    bad["next", "done"][0, 4] = True
+    with pytest.raises(ValueError, match="whole episode"):
+        rb.extend_episodes(bad)
+    with pytest.raises(ValueError, match=r"\[n_episodes"):
+        rb.extend_episodes(episodes(2)[:, :5])
+
+
+def test_trajectory_energy_by_hand():
+    ag = torch.zeros(3, 4, 3, dtype=torch.float64)
+    ag[1, 2:, 0] = 0.02                     # one 2 cm step at t = 2: v = 0.5 m/s, E = 0.125, then stops
+    ag[2, 1:, 2] = 0.1                      # lifted 10 cm at t = 1: potential 0.981, clipped to 0.5
+    e = trajectory_energy(ag, delta_t=0.04)
+    torch.testing.assert_close(e, torch.tensor([0.0, 0.125, 0.5], dtype=torch.float64))
+
+
+def test_energy_sampler_prefers_energetic_episodes():
+    torch.manual_seed(0)
+    moving = torch.tensor([False, True, False, True])
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=8, energy=True, batch_size=4000,
+                               her_ratio=0.0)
+    rb.extend_episodes(episodes(4, moving=moving))
+    s = rb.sample()
+    counts = torch.bincount(s["episode"].long(), minlength=4).double()
+    assert counts[0] == 0 and counts[2] == 0
+    assert counts[1] / counts[3] == pytest.approx(1.0, rel=0.15)  # equal energies, equal shares
+    # within an episode the step is uniform
+    steps = torch.bincount(s["step"].long(), minlength=T).double()
+    assert steps.min() > 0.7 * steps.mean()
+
+
+def test_energy_sampler_proportional():
+    torch.manual_seed(1)
+    s = EnergySampler(horizon=2, capacity_episodes=3, eps=0.0)
+    s.update_priority(torch.arange(6), torch.tensor([1.0, 1.0, 2.0, 2.0, 7.0, 7.0]))
+    storage = ReplayBuffer(storage=LazyTensorStorage(6))
+    storage.extend(torch.zeros(6))
+    idx, _ = s.sample(storage._storage, 20000)
+    share = torch.bincount(idx // 2, minlength=3).double() / 20000
+    torch.testing.assert_close(share, torch.tensor([0.1, 0.2, 0.7], dtype=torch.float64), atol=0.02, rtol=0)
+
+
+def test_replay_dumps_and_loads(tmp_path):
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=True)
+    rb.extend_episodes(episodes(3, moving=torch.tensor([True, False, True])))
+    rb.dumps(tmp_path)
+    rb2 = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=True)
+    rb2.loads(tmp_path)
+    assert rb2.n_episodes == 3
+    torch.testing.assert_close(rb2._sampler.episode_energy, rb._sampler.episode_energy)
+    assert (rb2.sample(64)["episode"] != 1).all()

@@ -1,0 +1,65 @@
+"""Configs reject what cannot run; checkpoints are atomic and fall back past a broken one."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from bbhgg.train import CheckpointError, load_checkpoint, parse_config, save_checkpoint
+from bbhgg.train.checkpoint import list_checkpoints
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"method": {"name": "sac"}}, "unknown method 'sac'; known methods: her, hgg, ghgg"),
+    ({"task": {"name": "FetchFly"}}, "unknown task 'FetchFly'; known tasks: FetchMovingObstacle"),
+    ({"method": {"name": "hgg", "eta": -0.5}}, "eta must be <= -1"),
+    ({"method": {"name": "hgg", "distance": "manhattan"}}, "unknown distance"),
+    ({"cycles": 0}, "cycles must be positive"),
+    ({"lr": 0.1}, "unknown ExperimentConfig keys"),
+])
+def test_bad_configs(bad, match):
+    with pytest.raises(ValueError, match=match):
+        parse_config(bad)
+
+
+def test_fingerprint_ignores_schedule_length_and_paths():
+    a = parse_config({"task": {"name": "FetchPush", "epochs": 1}, "run_dir": "a"})
+    b = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "run_dir": "b"})
+    c = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "seed": 3})
+    assert a.fingerprint() == b.fingerprint() != c.fingerprint()
+
+
+def test_checkpoint_round_trip_and_pointer(tmp_path):
+    for step in range(1, 4):
+        save_checkpoint(tmp_path, step, {"step": step, "w": torch.full((3,), float(step))})
+    state, folder = load_checkpoint(tmp_path)
+    assert state["step"] == 3 and folder.name == "latest-000003"
+    assert [p.name for p in list_checkpoints(tmp_path)] == ["latest-000002", "latest-000003"]  # keep=2
+
+
+def test_truncated_checkpoint_falls_back_to_the_previous(tmp_path):
+    save_checkpoint(tmp_path, 1, {"step": 1})
+    folder = save_checkpoint(tmp_path, 2, {"step": 2, "big": torch.zeros(1000)})
+    data = (folder / "state.pt").read_bytes()
+    (folder / "state.pt").write_bytes(data[: len(data) // 2])      # a write cut short
+    state, used = load_checkpoint(tmp_path)
+    assert state["step"] == 1 and used.name == "latest-000001"
+    (used / "state.pt").write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="no readable 'latest' checkpoint"):
+        load_checkpoint(tmp_path)
+
+
+def test_missing_checkpoint(tmp_path):
+    with pytest.raises(CheckpointError, match="no 'latest' checkpoint"):
+        load_checkpoint(tmp_path)
+
+
+def test_killed_write_keeps_previous(tmp_path, monkeypatch):
+    save_checkpoint(tmp_path, 1, {"step": 1})
+
+    def boom(path):
+        raise KeyboardInterrupt("killed while writing the replay buffer")
+
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint(tmp_path, 2, {"step": 2}, extra_dirs={"replay": boom})
+    state, used = load_checkpoint(tmp_path)
+    assert state["step"] == 1 and (tmp_path / "latest").read_text().strip() == "latest-000001"

@@ -1,0 +1,49 @@
+"""The training recipe end to end on a tiny budget: it trains, logs, checkpoints, resumes, and refuses a foreign checkpoint."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ["task=FetchPush", "experiment=small", "cycles=2", "episodes=4", "updates_per_episode=2", "warmup_steps=100",
+        "eval_episodes=4", "batch_size=32", "buffer_episodes=20", "hidden=32", "threads=1"]
+
+
+def train(run_dir, *overrides, check=True):
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "train.py"), *TINY, f"run_dir={run_dir}", *overrides],
+                       capture_output=True, text=True, env=env, timeout=300)
+    if check and p.returncode != 0:
+        raise AssertionError(p.stdout[-3000:] + p.stderr[-3000:])
+    return p
+
+
+@pytest.mark.parametrize("method", ["hgg", "ghgg"])
+def test_train_resume_and_refuse(tmp_path, method):
+    run = tmp_path / "run"
+    m = [f"method={method}"] + (["method.graph_grid=30"] if method == "ghgg" else [])
+    p = train(run, *m)
+    result = json.loads((run / "result.json").read_text())
+    assert result["cycle"] == 2 and result["env_steps"] == 2 * 4 * 50 and result["updates"] > 0
+    assert (run / "latest").exists() and (run / "best").exists()
+    log = run / "log" / "scalars" / "test" / "success.csv"
+    assert len(log.read_text().splitlines()) == 2
+    # resume: one more epoch continues the counters and the curve
+    p = train(run, *m, "task.epochs=2")
+    assert "resumed from" in p.stdout
+    result = json.loads((run / "result.json").read_text())
+    assert result["cycle"] == 4 and result["env_steps"] == 4 * 4 * 50
+    assert len(log.read_text().splitlines()) == 4
+    # another config into the same folder is refused with a clear message
+    p = train(run, *m, "seed=5", check=False)
+    assert p.returncode != 0 and "checkpoint of another config" in (p.stdout + p.stderr)
+
+
+def test_unknown_method_is_refused(tmp_path):
+    p = train(tmp_path / "x", "method.name=ppo", check=False)
+    assert p.returncode != 0 and "unknown method 'ppo'" in (p.stdout + p.stderr)
