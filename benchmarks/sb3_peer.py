@@ -1,6 +1,6 @@
 """The peer: stable-baselines3 DDPG + HER trained on OUR FetchPush through :class:`bbhgg.envs.gym_adapter.GoalEnvAdapter`.
 
-Set-up as in ``/work/shared/reference/sb3-peer.md`` (there on gymnasium-robotics' FetchPush-v4), except
+Set-up as in the team's SB3 peer notes (``shared/reference/sb3-peer.md``) (there on gymnasium-robotics' FetchPush-v4), except
 gamma 0.98 (ours): ``MultiInputPolicy``, ``HerReplayBuffer`` (future, n_sampled_goal 4), net [256, 256, 256],
 batch 256, lr 1e-3, tau 0.05, ``NormalActionNoise`` sigma 0.2 on all 4 action dims, learning_starts 1000, no
 observation normalisation. Two update schedules:

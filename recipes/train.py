@@ -1,4 +1,4 @@
-"""Train and evaluate HER / HGG / G-HGG on a task, HGG-paper style (SPEC §4-5). Reads top to bottom.
+"""Train and evaluate HER / HGG / G-HGG / Real on a task, HGG-paper style (SPEC §4-5). Reads top to bottom.
 
     python recipes/train.py task=FetchPush method=her                 # the paper's schedule
     python recipes/train.py task=FetchPush method=hgg experiment=small # a few minutes
@@ -32,13 +32,10 @@ from torchrl.modules import AdditiveGaussianModule, EGreedyModule  # noqa: E402
 from torchrl.objectives import SoftUpdate  # noqa: E402
 from torchrl.record.loggers import CSVLogger  # noqa: E402
 
-from bbhgg.envs import make_env  # noqa: E402
-from bbhgg.graph import EuclideanDistance, GridDistance  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
-from bbhgg.modules import InputNormalizer, make_actor_critic  # noqa: E402
-from bbhgg.objectives import HERDDPGLoss  # noqa: E402
-from bbhgg.replay import HindsightReplayBuffer, goal_reward  # noqa: E402
+from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
+from bbhgg.train.builder import make_agent, make_distance, make_task_env, policy_keys, reward_fn  # noqa: E402
 from bbhgg.transforms import HGGGoalTransform  # noqa: E402
 
 
@@ -70,52 +67,45 @@ def main(dcfg: DictConfig) -> float:
     method, epochs = cfg.method, cfg.task.epochs
 
     # --- envs: training envs (one per episode of a cycle) with HGG's goals at reset; separate test envs ------
-    base_env = make_env(cfg.task.name, cfg.episodes, seed=cfg.seed)
-    eval_env = make_env(cfg.task.name, cfg.eval_episodes, seed=cfg.seed + 10_000)
+    pool = TrajectoryPool(method.hgg_pool)
+    sampler = HGGSampler(pool, lambda td: agent.loss.value(agent.normalizer.normalize(td)).squeeze(-1),
+                         c=method.hgg_c, noise=method.hgg_noise, stop_threshold=method.hgg_stop,
+                         generator=torch.Generator().manual_seed(cfg.seed))
+    hgg_goals = HGGGoalTransform(sampler, enabled=method.hgg)
+    env = make_task_env(cfg, cfg.episodes, cfg.seed, extra=[hgg_goals])
+    eval_env = make_task_env(cfg, cfg.eval_episodes, cfg.seed + 10_000)
+    base_env = env.base_env
     task, horizon = base_env.task, base_env.horizon
+    sampler.distance_threshold = task.distance_threshold
 
-    # --- networks, normaliser, loss, target updates, optimisers --------------------------------------------
-    in_keys = ["observation", "desired_goal"]
-    normalizer = InputNormalizer(in_keys, [base_env.observation_spec[k].shape[-1] for k in in_keys])
-    policy, actor, critic = make_actor_critic(normalizer, base_env.action_spec.shape[-1], hidden=cfg.hidden,
-                                              depth=cfg.depth)
-    q_min = min(method.eta, -1.0) / (1.0 - cfg.gamma)
-    loss = HERDDPGLoss(actor, critic, normalizer, gamma=cfg.gamma, action_l2=cfg.action_l2, q_min=q_min)
+    # --- networks, normaliser, loss, target updates, optimisers, exploration -------------------------------
+    agent = make_agent(cfg, env)
+    loss, normalizer, policy = agent.loss, agent.normalizer, agent.policy
     target_update = SoftUpdate(loss, tau=cfg.tau)
     opt_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=cfg.lr_actor)
     opt_critic = torch.optim.Adam(loss.value_network_params.values(True, True), lr=cfg.lr_critic)
     explore = TensorDictSequential(
         policy,
-        AdditiveGaussianModule(base_env.action_spec, sigma_init=cfg.explore_sigma, sigma_end=cfg.explore_sigma),
-        EGreedyModule(base_env.action_spec, eps_init=cfg.explore_eps, eps_end=cfg.explore_eps),
+        AdditiveGaussianModule(env.action_spec, sigma_init=cfg.explore_sigma, sigma_end=cfg.explore_sigma),
+        EGreedyModule(env.action_spec, eps_init=cfg.explore_eps, eps_end=cfg.explore_eps),
     )
-    random_policy = RandomPolicy(base_env.action_spec)
+    random_policy = RandomPolicy(env.action_spec)
 
-    # --- HGG: trajectory pool, distance, matching sampler, and the reset transform -------------------------
-    pool = TrajectoryPool(method.hgg_pool)
-    if method.distance == "graph":
-        # G-HGG: the graph is built once from the obstacles where they are at reset, assumed static
-        boxes = base_env.reset()["obstacle_boxes"][0]
-        distance = GridDistance(task.table_centre[:2], task.table_half[:2], boxes, grid_size=method.graph_grid)
-    else:
-        distance = EuclideanDistance()
-    sampler = HGGSampler(pool, lambda td: loss.value(normalizer.normalize(td)).squeeze(-1), distance=distance,
-                         c=method.hgg_c, noise=method.hgg_noise, stop_threshold=method.hgg_stop,
-                         distance_threshold=task.distance_threshold,
-                         generator=torch.Generator().manual_seed(cfg.seed))
+    # --- HGG's distance (Euclidean, or a graph from the method's obstacle source) and value scale ----------
+    sampler.distance = make_distance(cfg, env, seed=cfg.seed)
     if method.hgg_value_weight is None:  # the authors' scaling: max_dis over 1000 target pairs of the task
         pairs = [base_env.reset() for _ in range(max(1, 1000 // cfg.episodes))]
-        max_dis = max(float(torch.as_tensor(distance(p["achieved_goal"].double(), p["desired_goal"].double())).max())
-                      for p in pairs)
+        max_dis = max(float(torch.as_tensor(sampler.distance(p["achieved_goal"].double(),
+                                                             p["desired_goal"].double())).max()) for p in pairs)
         sampler.value_weight = HGGSampler.default_value_weight(max_dis, gamma=cfg.gamma,
                                                                lipschitz=method.hgg_lipschitz)
     else:
         sampler.value_weight = method.hgg_value_weight
-    hgg_goals = HGGGoalTransform(sampler, enabled=method.hgg)
-    env = TransformedEnv(base_env, hgg_goals)
+    init_keys = [k for k in policy_keys(cfg) if k != "desired_goal"]   # s_0 of the pool's trajectories
 
     # --- replay: whole episodes, HER "future" on ag_{t+1..T}, energy-based prioritisation -------------------
-    rb = HindsightReplayBuffer(goal_reward(task.distance_threshold), horizon=horizon,
+    stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
+    rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
                                capacity_episodes=cfg.buffer_episodes, energy=cfg.energy, her_ratio=cfg.her_ratio,
                                batch_size=cfg.batch_size)
 
@@ -135,7 +125,7 @@ def main(dcfg: DictConfig) -> float:
         sampler.load_state_dict(state["sampler"])
         sampler.value_weight = state["value_weight"]
         counters.update(state["counters"])
-        set_rng_state(state["rng"], [base_env, eval_env])
+        set_rng_state(state["rng"], [base_env, eval_env.base_env])
         if (folder / "replay").exists():
             rb.loads(folder / "replay")
         print(f"resumed from {folder} at cycle {counters['cycle']} ({counters['env_steps']} env steps, "
@@ -155,7 +145,8 @@ def main(dcfg: DictConfig) -> float:
             batch = env.rollout(horizon, random_policy if warm else explore, auto_reset=True,
                                 break_when_any_done=False)                   # [episodes, T]
         t_collect = time.perf_counter() - t0
-        rb.extend_episodes(batch)
+        rb.extend_episodes(batch.select(*stored, ("next", "reward"), ("next", "done"), ("next", "terminated"),
+                                        *[("next", k) for k in stored if k != "action"], strict=False))
         counters["env_steps"] += batch.numel()
         counters["episodes"] += cfg.episodes
         for _ in range(cfg.episodes):                                         # one HER batch per stored episode
@@ -163,7 +154,7 @@ def main(dcfg: DictConfig) -> float:
             normalizer.update(sample)
             normalizer.update(sample, ("next",))
         achieved = torch.cat([batch["achieved_goal"][:, :1], batch["next", "achieved_goal"]], dim=1)
-        pool.extend(achieved, batch[:, 0].select("observation"))
+        pool.extend(achieved, batch[:, 0].select(*init_keys))
         if method.hgg and hgg_goals.last_goals is not None:
             sampler.update_stop(hgg_goals.last_goals, hgg_goals.last_targets)
 
@@ -208,7 +199,7 @@ def main(dcfg: DictConfig) -> float:
         state = {
             "config": cfg.fingerprint(), "loss": loss.state_dict(), "opt_actor": opt_actor.state_dict(),
             "opt_critic": opt_critic.state_dict(), "sampler": sampler.state_dict(),
-            "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_env]),
+            "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_env.base_env]),
             "test": test,
         }
         extra = {"replay": rb.dumps} if cfg.save_replay else None

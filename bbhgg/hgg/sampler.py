@@ -56,6 +56,8 @@ class HGGSampler:
         stop_threshold (float): Defaults to 0.3.
         distance_threshold (float): Defaults to 0.05.
         generator (torch.Generator, optional): for the noise.
+        value_bf16 (bool): evaluate ``value_fn`` under bfloat16 autocast (about 2x faster on this CPU; the
+            value term is a small tie-breaker, bf16's ~0.4 % error moves it by under a millimetre). Defaults to True.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -73,13 +75,14 @@ class HGGSampler:
     def __init__(self, pool: TrajectoryPool, value_fn: Callable[[TensorDictBase], torch.Tensor], *,
                  distance: Callable | None = None, c: float = 3.0, value_weight: float = 0.002,
                  noise: float = 0.05, stop_threshold: float = 0.3, distance_threshold: float = 0.05,
-                 generator: torch.Generator | None = None) -> None:
+                 generator: torch.Generator | None = None, value_bf16: bool = True) -> None:
         self.pool = pool
         self.value_fn = value_fn
         self.distance = distance
         self.c, self.value_weight, self.noise = float(c), float(value_weight), float(noise)
         self.stop_threshold, self.distance_threshold = float(stop_threshold), float(distance_threshold)
         self.generator = generator
+        self.value_bf16 = bool(value_bf16)
         self.active = True
         self.last_cost: float | None = None
         self.last_matched = False  # whether the latest goals came from the pool (the stop rule needs that)
@@ -111,7 +114,8 @@ class HGGSampler:
         # V(s_0^i || ag_t^i) for every pool point in one batched call
         inputs = init[:, None].expand(n, steps).clone()
         inputs.set("desired_goal", achieved.to(torch.float32))
-        value = self.value_fn(inputs.reshape(-1)).reshape(n, steps).double()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.value_bf16):
+            value = self.value_fn(inputs.reshape(-1)).reshape(n, steps).double()
         # d(ag_t^i, g_j) for all points and targets in one look-up
         d = self._pairwise(achieved.reshape(-1, 3), desired.double()).reshape(n, steps, k)
         b = d - self.value_weight * value[..., None]

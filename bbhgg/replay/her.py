@@ -45,6 +45,7 @@ class HindsightReplayBuffer(HERReplayBuffer):
     * **interleaved episodes**: the parent finds episodes from done flags in storage order, so rows must be
       stored episode by episode. :meth:`extend_episodes` takes ``[n_episodes, T]`` batches (a collector's
       ``[n_envs, T]`` output), checks that each row is one whole episode, and writes them contiguously;
+    * **speed**: the goal rows are read as one column (the parent fetches whole transitions for them);
     * **goal offset**: goals are drawn from ``("next", "achieved_goal")`` of a step ``t' in [t, T-1]``, i.e.
       from ``ag_{t+1..T}`` as in the original code (the parent's default key would also allow ``ag_t``).
 
@@ -99,6 +100,28 @@ class HindsightReplayBuffer(HERReplayBuffer):
     # -- the fix of the wrap-around crash -------------------------------------------------------------------
     def _storage_cache_key(self, storage) -> tuple:
         return (len(storage), int(self.write_count))
+
+    def _sample(self, batch_size: int):
+        """The parent's relabelling, reading only the goal column for the goal rows (not whole transitions)."""
+        self._validate_storage_keys()
+        data, info = super(HERReplayBuffer, self)._sample(batch_size)
+        episode_ends = self._get_episode_ends(self._storage)
+        idx = info["index"]
+        idx = torch.as_tensor(idx[0] if isinstance(idx, tuple) else idx)
+        n_her = int(idx.shape[0] * self.her_ratio)
+        if len(episode_ends) == 0 or n_her == 0:
+            return data, info
+        storage_idx = idx[:n_her]
+        ep_starts, ep_ends = self._get_episode_range(storage_idx, episode_ends)
+        src = self._sample_goal_indices(storage_idx, ep_starts, ep_ends, len(self._storage))
+        goals = self._storage._storage.get(self.achieved_goal_key)[src]
+        her = data[:n_her]
+        with data.unlock_():
+            her.set_(self.goal_key, goals)
+            if her.get(self._next_key(self.goal_key), None) is not None:
+                her.set_(self._next_key(self.goal_key), goals)
+            her.set_(self.reward_key, self.reward_fn(her))
+        return data, info
 
     @property
     def n_episodes(self) -> int:

@@ -13,8 +13,9 @@ from bbhgg.envs.tasks import TASKS
 
 __all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "METHODS", "DISTANCES"]
 
-METHODS = ("her", "hgg", "ghgg")
+METHODS = ("her", "hgg", "ghgg", "real")
 DISTANCES = ("euclidean", "graph")
+GRAPH_OBSTACLES = ("reset", "regions")
 
 
 @dataclass
@@ -33,13 +34,17 @@ class MethodConfig:
     hgg: bool = False                 # HGG matching for exploration goals
     distance: str = "euclidean"       # HGG distance: euclidean | graph
     graph_grid: int = 100             # graph distance: grid vertices per axis
+    graph_obstacles: str = "reset"    # the graph's obstacles: reset (G-HGG, static at reset) | regions (eq. 11-12)
+    regions_episodes: int = 5         # random-action rollouts that estimate the always-occupied regions
+    regions_steps: int = 50
+    state_extension: bool = False     # obstacle_features (eq. 13) as policy inputs
     hgg_c: float = 3.0
     hgg_lipschitz: float = 5.0
     hgg_value_weight: float | None = None   # None: the authors' (1 - gamma) * max_dis / L
     hgg_pool: int = 1000
     hgg_noise: float = 0.05
     hgg_stop: float = 0.3
-    eta: float = -1.0                 # collision penalty (issue 4); -1 = none
+    eta: float = -1.0                 # collision penalty of eq. 14; -1 = no reward extension
 
 
 @dataclass
@@ -119,6 +124,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"unknown method {method.name!r}; known methods: {', '.join(METHODS)}")
     if method.distance not in DISTANCES:
         raise ValueError(f"unknown distance {method.distance!r}; known: {', '.join(DISTANCES)}")
+    if method.graph_obstacles not in GRAPH_OBSTACLES:
+        raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta > -1:
         raise ValueError(f"eta must be <= -1 (a penalty at least as bad as a step away from the goal), got {method.eta}")
     for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",

@@ -17,8 +17,9 @@ def evaluate(env: EnvBase, policy, *, tolerances: tuple[int, ...] = (0, 2, 4)) -
         most ``k`` steps with a puck-obstacle MuJoCo ``contact``, the paper's Fig. 9 protocol),
         ``contact_steps`` and ``collision_steps`` (means per episode) and ``final_distance``.
     """
+    horizon = env.base_env.horizon if hasattr(env, "base_env") else env.horizon
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        td = env.rollout(env.horizon, policy, auto_reset=True, break_when_any_done=False)
+        td = env.rollout(horizon, policy, auto_reset=True, break_when_any_done=False)
     nxt = td["next"]
     success = nxt["is_success"][:, -1, 0]
     contacts = nxt["contact"][..., 0].sum(-1)

@@ -1,4 +1,6 @@
-"""TorchRL transforms of bbhgg (goal generation at reset; state extension and reward come with issue 4)."""
+"""TorchRL transforms of bbhgg: goal generation at reset, state extension (eq. 13), collision reward (eq. 14)."""
 from bbhgg.transforms.goal import HGGGoalTransform
+from bbhgg.transforms.reward import CollisionPenaltyReward
+from bbhgg.transforms.state import ObstacleStateExtension
 
-__all__ = ["HGGGoalTransform"]
+__all__ = ["HGGGoalTransform", "ObstacleStateExtension", "CollisionPenaltyReward"]

@@ -2,8 +2,8 @@
 defaults:
   - task: FetchPush
   - method: her
-  - experiment: paper
   - _self_
+  - experiment: paper   # last: an experiment preset overrides the values above
 
 seed: 0
 batch_size: 256

@@ -8,3 +8,4 @@ updates_per_episode: 10
 warmup_steps: 1000
 eval_episodes: 20
 buffer_episodes: 2000
+run_dir: runs/small/${task.name}/${method.name}/seed${seed}

@@ -9,3 +9,6 @@ hgg_value_weight: null
 hgg_pool: 1000
 hgg_noise: 0.05
 hgg_stop: 0.3
+graph_obstacles: reset
+state_extension: false
+eta: -1.0

@@ -2,3 +2,7 @@
 name: her
 hgg: false
 distance: euclidean
+graph_grid: 100
+graph_obstacles: reset
+state_extension: false
+eta: -1.0

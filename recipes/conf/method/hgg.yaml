@@ -8,3 +8,7 @@ hgg_value_weight: null   # null: the authors' (1 - gamma) * max_dis / L; 1/L for
 hgg_pool: 1000
 hgg_noise: 0.05
 hgg_stop: 0.3
+graph_grid: 100
+graph_obstacles: reset
+state_extension: false
+eta: -1.0

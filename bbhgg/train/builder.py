@@ -1,0 +1,104 @@
+"""Builds what a run needs from its config: envs with their transforms, the agent, the HGG distance.
+
+The training recipe, the evaluation recipe and the benchmarks build through these functions, so a checkpoint
+always meets the networks and inputs it was trained with.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torchrl.envs import Compose, EnvBase, TransformedEnv
+
+from bbhgg.envs import FetchObstacleEnv, make_env
+from bbhgg.modules import InputNormalizer, make_actor_critic
+from bbhgg.objectives import HERDDPGLoss
+from bbhgg.replay import goal_reward
+from bbhgg.train.config import ExperimentConfig
+
+__all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn"]
+
+
+@dataclass
+class Agent:
+    normalizer: InputNormalizer
+    policy: torch.nn.Module
+    actor: torch.nn.Module
+    critic: torch.nn.Module
+    loss: HERDDPGLoss
+
+
+def policy_keys(cfg: ExperimentConfig) -> list[str]:
+    """The policy's inputs, in order: observation, goal, and the obstacle features with the state extension."""
+    keys = ["observation", "desired_goal"]
+    if cfg.method.state_extension:
+        keys.append("obstacle_features")
+    return keys
+
+
+def _extensions(cfg: ExperimentConfig, base: FetchObstacleEnv) -> list:
+    out = []
+    if cfg.method.state_extension:
+        from bbhgg.transforms import ObstacleStateExtension
+
+        out.append(ObstacleStateExtension(dt=base.control_dt))
+    if cfg.method.eta < -1:
+        from bbhgg.transforms import CollisionPenaltyReward
+
+        out.append(CollisionPenaltyReward(eta=cfg.method.eta, distance_threshold=base.task.distance_threshold))
+    return out
+
+
+def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=()) -> EnvBase:
+    """The task env with the method's transforms (state extension, collision reward) and ``extra`` ones after."""
+    base = make_env(cfg.task.name, n_envs, seed=seed)
+    transforms = _extensions(cfg, base) + list(extra)
+    if not transforms:
+        return TransformedEnv(base)
+    return TransformedEnv(base, Compose(*transforms))
+
+
+def reward_fn(cfg: ExperimentConfig, distance_threshold: float):
+    """HER's reward for relabelled transitions: the goal reward, with eta on stored collisions if the method has it."""
+    if cfg.method.eta < -1:
+        from bbhgg.transforms import CollisionPenaltyReward
+
+        return CollisionPenaltyReward(eta=cfg.method.eta, distance_threshold=distance_threshold).reward_fn
+    return goal_reward(distance_threshold)
+
+
+def make_agent(cfg: ExperimentConfig, env: EnvBase) -> Agent:
+    keys = policy_keys(cfg)
+    spec = env.observation_spec
+    normalizer = InputNormalizer(keys, [spec[k].shape[-1] for k in keys])
+    policy, actor, critic = make_actor_critic(normalizer, env.action_spec.shape[-1], hidden=cfg.hidden, depth=cfg.depth)
+    q_min = min(cfg.method.eta, -1.0) / (1.0 - cfg.gamma)
+    loss = HERDDPGLoss(actor, critic, normalizer, gamma=cfg.gamma, action_l2=cfg.action_l2, q_min=q_min)
+    return Agent(normalizer, policy, actor, critic, loss)
+
+
+def make_distance(cfg: ExperimentConfig, env: EnvBase, *, seed: int = 0):
+    """HGG's distance: Euclidean, or a 2-D graph over the table with obstacles from the method's source.
+
+    ``graph_obstacles="reset"`` (G-HGG): the obstacles where they are at a reset, assumed static.
+    ``graph_obstacles="regions"`` (Real / Bbox-HGG): the region each obstacle always occupies over
+    ``regions_episodes`` random-action rollouts (eq. 11-12); an obstacle that travels farther than its width
+    leaves no region.
+    """
+    from bbhgg.graph import EuclideanDistance, GridDistance, always_occupied_regions
+
+    m = cfg.method
+    if m.distance == "euclidean":
+        return EuclideanDistance()
+    base = env.base_env if hasattr(env, "base_env") else env
+    task = base.task
+    if m.graph_obstacles == "reset":
+        boxes, present = base.reset()["obstacle_boxes"][0], None
+    else:
+        probe = make_env(task.name, m.regions_episodes, seed=seed + 777)
+        td = probe.rollout(m.regions_steps, auto_reset=True, break_when_any_done=False)
+        seen = torch.cat([td["obstacle_boxes"][:, :1], td["next", "obstacle_boxes"]], dim=1)  # [E, T+1, n, 4]
+        regions = always_occupied_regions(seen)
+        boxes, present = regions.boxes, regions.present
+        probe.close()
+    return GridDistance(task.table_centre[:2], task.table_half[:2], boxes, present=present, grid_size=m.graph_grid)

@@ -1,0 +1,275 @@
+"""The state extension of eq. 13: per-obstacle position, velocity, distances and angle to the puck.
+
+``obstacle_features`` ``[n_obstacles * F]`` is laid out obstacle by obstacle (the order of ``obstacle_boxes``:
+blue, purple, yellow), each obstacle's ``F`` numbers as :data:`OBSTACLE_FEATURE_LAYOUT` (``F = 11``, the
+default ``angle="sincos"``) or :data:`OBSTACLE_FEATURE_LAYOUT_DEGREES` (``F = 10``, ``angle="degrees"``, the
+paper's raw angle). Obstacle ``i``'s entry ``name`` sits at ``i * F + slice``. All positions and distances
+are in the units of the boxes (table metres; SPEC §2), velocities in those units per second.
+
+Differences from the authors' ``ObsExtPAV`` (reference note §4.2), all deliberate:
+
+* the order within an obstacle is (pos, vel, min_dist, corners, angle) instead of (min_dist, corners, pos,
+  angle, vel); the policy and its normaliser do not care about the order;
+* the angle is ``(sin, cos)`` by default: the raw degrees jump from 359 to 0 when an obstacle passes to the
+  right of the puck;
+* there is no "puck not visible" code (distances 1000, angle -1): an invisible puck is the perception's
+  business, before ``object_box`` is written.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import Composite, TensorSpec, Unbounded
+from torchrl.envs import Transform
+
+from bbhgg.geometry import bearing, box_distance, corner_distances
+
+__all__ = ["ObstacleStateExtension", "obstacle_features", "feature_size", "OBSTACLE_FEATURE_LAYOUT",
+           "OBSTACLE_FEATURE_LAYOUT_DEGREES"]
+
+#: One obstacle's 11 numbers in ``obstacle_features`` (``angle="sincos"``), offsets within the obstacle's block.
+OBSTACLE_FEATURE_LAYOUT: tuple[tuple[str, slice], ...] = (
+    ("pos", slice(0, 2)),          # obstacle centre (x, y)
+    ("vel", slice(2, 4)),          # (centre_t - centre_{t-1}) / dt; 0 at the first observation after a reset
+    ("min_dist", slice(4, 5)),     # Euclidean gap between puck box and obstacle box; 0 if they overlap or touch
+    ("corner_dist", slice(5, 9)),  # puck centre to the corners left-up, left-down, right-up, right-down
+    ("angle", slice(9, 11)),       # sin, cos of atan2(obst_y - puck_y, obst_x - puck_x)
+)
+#: One obstacle's 10 numbers with ``angle="degrees"``: as above, the angle as the paper's raw degrees.
+OBSTACLE_FEATURE_LAYOUT_DEGREES: tuple[tuple[str, slice], ...] = OBSTACLE_FEATURE_LAYOUT[:4] + (
+    ("angle_deg", slice(9, 10)),   # atan2(obst_y - puck_y, obst_x - puck_x) in degrees, in [0, 360)
+)
+_ANGLES = ("sincos", "degrees")
+
+
+def feature_size(angle: str = "sincos") -> int:
+    """Numbers per obstacle: 11 for ``"sincos"``, 10 for ``"degrees"``.
+
+    Args:
+        angle: ``"sincos"`` or ``"degrees"``.
+
+    Examples:
+        >>> feature_size(), feature_size("degrees")
+        (11, 10)
+    """
+    if angle not in _ANGLES:
+        raise ValueError(f"angle must be one of {_ANGLES}, got {angle!r}")
+    return 11 if angle == "sincos" else 10
+
+
+def _features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: torch.Tensor,
+              angle: str) -> torch.Tensor:
+    puck = object_box[..., None, :]                                       # [*B, 1, 4]
+    pos = obstacle_boxes[..., :2]                                         # [*B, k, 2]
+    dist = box_distance(puck, obstacle_boxes)[..., None]                  # [*B, k, 1]
+    corners = corner_distances(puck[..., :2], obstacle_boxes)             # [*B, k, 4]
+    a = bearing(puck[..., :2], pos)                                       # [*B, k]
+    if angle == "sincos":
+        ang = torch.stack([a.sin(), a.cos()], dim=-1)
+    else:
+        deg = torch.rad2deg(a).remainder(360.0)
+        ang = torch.where(deg >= 360.0, deg - 360.0, deg)[..., None]  # -tiny rounds to 360.0 in float
+    return torch.cat([pos, velocity, dist, corners, ang], dim=-1).flatten(-2)
+
+
+def obstacle_features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor,
+                      prev_obstacle_boxes: torch.Tensor | None = None, dt: float | None = None, *,
+                      angle: str = "sincos") -> torch.Tensor:
+    """The stateless state extension: ``[*B, n_obstacles * F]`` features of boxes with any batch shape ``B``.
+
+    The velocity is ``(obstacle_boxes - prev_obstacle_boxes)[..., :2] / dt``; without ``prev_obstacle_boxes``
+    it is 0 (the convention of the first observation after a reset).
+
+    Args:
+        object_box: ``[*B, 4]`` puck box ``(x, y, hx, hy)``.
+        obstacle_boxes: ``[*B, n_obstacles, 4]``.
+        prev_obstacle_boxes: ``[*B, n_obstacles, 4]`` the boxes one control step earlier, or None.
+        dt: the control time step in seconds; required with ``prev_obstacle_boxes``.
+
+    Keyword Args:
+        angle (str): ``"sincos"`` (11 numbers per obstacle) or ``"degrees"`` (10). Defaults to ``"sincos"``.
+
+    Raises:
+        ValueError: bad ``angle``, a missing or non-positive ``dt`` with ``prev_obstacle_boxes``, or shapes
+            that do not match.
+
+    Examples:
+        >>> puck = torch.tensor([0.0, 0.0, 0.1, 0.1])
+        >>> bar = torch.tensor([[1.0, 0.0, 0.2, 0.1]])
+        >>> f = obstacle_features(puck, bar, bar - torch.tensor([0.25, 0.0, 0.0, 0.0]), dt=0.25)
+        >>> f[OBSTACLE_FEATURE_LAYOUT[1][1]], f[4]   # velocity (1 m/s along x) and the gap 1 - 0.1 - 0.2
+        (tensor([1., 0.]), tensor(0.7000))
+        >>> obstacle_features(puck, torch.zeros(0, 4)).shape   # no obstacle: an empty feature
+        torch.Size([0])
+    """
+    feature_size(angle)  # validates ``angle``
+    if object_box.shape[-1] != 4 or obstacle_boxes.shape[-1] != 4 or obstacle_boxes.dim() < 2 \
+            or obstacle_boxes.shape[:-2] != object_box.shape[:-1]:
+        raise ValueError(f"expected object_box [*B, 4] and obstacle_boxes [*B, k, 4], got "
+                         f"{tuple(object_box.shape)} and {tuple(obstacle_boxes.shape)}")
+    pos = obstacle_boxes[..., :2]
+    if prev_obstacle_boxes is None:
+        velocity = torch.zeros_like(pos)
+    else:
+        if prev_obstacle_boxes.shape != obstacle_boxes.shape:
+            raise ValueError(f"prev_obstacle_boxes {tuple(prev_obstacle_boxes.shape)} does not match "
+                             f"obstacle_boxes {tuple(obstacle_boxes.shape)}")
+        velocity = (pos - prev_obstacle_boxes[..., :2]) / _check_dt(dt)
+    return _features(object_box, obstacle_boxes, velocity, angle)
+
+
+def _check_dt(dt: float | None) -> float:
+    if dt is None:
+        raise ValueError("dt is needed for the velocity: pass it, or attach the transform to an env with control_dt")
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive finite number of seconds, got {dt}")
+    return dt
+
+
+class ObstacleStateExtension(Transform):
+    """Writes ``obstacle_features`` (eq. 13) from ``object_box`` and ``obstacle_boxes``.
+
+    Per obstacle: its centre, its velocity (finite difference of the centre over the control ``dt``), the
+    minimal box-to-box distance to the puck ``d_i``, the distances from the puck centre to the obstacle's
+    four corners and the angle from the puck to the obstacle; see :data:`OBSTACLE_FEATURE_LAYOUT`. A task
+    without obstacles (FetchPush) gets a ``[0]``-wide feature.
+
+    **On an env** (:class:`~torchrl.envs.TransformedEnv`) the transform is stateful: it keeps the obstacle
+    centres of the latest observation and the latest velocity per env (non-persistent buffers of the env's
+    batch shape, sized at the first reset). A reset, full or partial through ``"_reset"``, zeroes the
+    velocity of the reset envs only; their next step's velocity is measured from the reset positions. The
+    other envs keep their state (the reset output repeats their latest features). ``dt`` defaults to the base
+    env's ``control_dt``.
+
+    **On a tensordict** (``forward``: a replay-buffer transform, or ``t(td)`` offline, any batch shape) it
+    is stateless and reads only the tensordict:
+
+    * ``("next", "obstacle_features")`` from the ``"next"`` boxes, with the root ``obstacle_boxes`` as the
+      previous boxes: exact, since a transition never spans a reset;
+    * the root ``obstacle_features`` from the root boxes, with the velocity from ``prev_key`` (the boxes one
+      step earlier) when the tensordict carries it, else 0.
+
+    .. warning:: A stored transition does not hold the boxes before its root observation, so a replay
+        buffer that recomputes root features without ``prev_key`` zeroes the root velocity. Data collected
+        through the env path already hold exact features at both levels: recompute only what changed (e.g.
+        after editing boxes), or use :func:`obstacle_features` directly.
+
+    Args:
+        dt (float, optional): control time step in seconds. Defaults to the parent env's ``control_dt``.
+
+    Keyword Args:
+        angle (str): ``"sincos"`` (11 numbers per obstacle) or ``"degrees"`` (the paper's raw angle mod 360,
+            10 numbers). Defaults to ``"sincos"``.
+        in_keys (list of NestedKey): the puck box and obstacle boxes keys. Defaults to
+            ``["object_box", "obstacle_boxes"]``.
+        out_keys (list of NestedKey): the feature key. Defaults to ``["obstacle_features"]``.
+        prev_key (NestedKey): where ``forward`` looks for the boxes one step before the root observation.
+            Defaults to ``"prev_obstacle_boxes"``.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from bbhgg.envs import make_env
+        >>> env = TransformedEnv(make_env("FetchMovingObstacle", 2, seed=0), ObstacleStateExtension())
+        >>> td = env.reset()
+        >>> td["obstacle_features"].shape
+        torch.Size([2, 11])
+        >>> bool((td["obstacle_features"][:, 2:4] == 0).all())   # no velocity at the first observation
+        True
+        >>> td = env.rand_step(td)
+        >>> bool((td["next", "obstacle_features"][:, 2] != 0).all())   # the bar moves along x
+        True
+    """
+
+    def __init__(self, dt: float | None = None, *, angle: str = "sincos", in_keys: list[NestedKey] | None = None,
+                 out_keys: list[NestedKey] | None = None, prev_key: NestedKey = "prev_obstacle_boxes") -> None:
+        in_keys = ["object_box", "obstacle_boxes"] if in_keys is None else list(in_keys)
+        out_keys = ["obstacle_features"] if out_keys is None else list(out_keys)
+        if len(in_keys) != 2 or len(out_keys) != 1:
+            raise ValueError(f"in_keys must be [object_box, obstacle_boxes] and out_keys one key, got {in_keys}, "
+                             f"{out_keys}")
+        super().__init__(in_keys=in_keys, out_keys=out_keys)
+        self.angle = angle
+        self.feature_size = feature_size(angle)
+        self.dt = None if dt is None else _check_dt(dt)
+        self.prev_key = prev_key
+        self.register_buffer("_prev_pos", None, persistent=False)
+        self.register_buffer("_vel", None, persistent=False)
+
+    # ---------------------------------------------------------------------------------------------- helpers
+    def _env_dt(self) -> float:
+        if self.dt is None:
+            try:
+                parent = self.parent
+            except AttributeError:
+                parent = None
+            base = getattr(parent, "base_env", parent)
+            self.dt = _check_dt(getattr(base, "control_dt", None))
+        return self.dt
+
+    def _write(self, td: TensorDictBase, velocity: torch.Tensor) -> TensorDictBase:
+        obj_key, boxes_key = self.in_keys
+        td.set(self.out_keys[0], _features(td[obj_key], td[boxes_key], velocity, self.angle))
+        return td
+
+    # ------------------------------------------------------------------------------------- env (stateful)
+    def _reset(self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        pos = tensordict_reset[self.in_keys[1]][..., :2]
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None or self._prev_pos is None or self._prev_pos.shape != pos.shape:
+            prev, vel = pos.clone(), torch.zeros_like(pos)
+        else:
+            m = mask.reshape(tensordict_reset.batch_size)[..., None, None]
+            prev = torch.where(m, pos, self._prev_pos)
+            vel = torch.where(m, torch.zeros_like(pos), self._vel)
+        # re-assigned, never updated in place: ``clone()`` shares buffers
+        self._prev_pos, self._vel = prev, vel
+        return self._write(tensordict_reset, vel)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        pos = next_tensordict[self.in_keys[1]][..., :2]
+        if self._prev_pos is None or self._prev_pos.shape != pos.shape:  # stepped before any reset through us
+            vel = torch.zeros_like(pos)
+        else:
+            vel = (pos - self._prev_pos) / self._env_dt()
+        self._prev_pos, self._vel = pos.clone(), vel
+        return self._write(next_tensordict, vel)
+
+    # ------------------------------------------------------------------------------- tensordict (stateless)
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obj_key, boxes_key = self.in_keys
+        out_key = self.out_keys[0]
+        nxt = ("next", boxes_key) if isinstance(boxes_key, str) else ("next", *boxes_key)
+        has_root = boxes_key in tensordict.keys(True) and obj_key in tensordict.keys(True)
+        has_next = nxt in tensordict.keys(True)
+        if not (has_root or has_next):
+            raise KeyError(f"{type(self).__name__}: none of {self.in_keys} found at the root or under 'next'")
+        if has_next:
+            n = tensordict["next"]
+            prev = tensordict[boxes_key] if has_root else None
+            n.set(out_key, obstacle_features(n[obj_key], n[boxes_key], prev, self._dt_if(prev), angle=self.angle))
+        if has_root:
+            prev = tensordict.get(self.prev_key, None)
+            tensordict.set(out_key, obstacle_features(tensordict[obj_key], tensordict[boxes_key], prev,
+                                                      self._dt_if(prev), angle=self.angle))
+        return tensordict
+
+    def _dt_if(self, prev: torch.Tensor | None) -> float | None:
+        return None if prev is None else self._env_dt()
+
+    # ------------------------------------------------------------------------------------------------ specs
+    def transform_observation_spec(self, observation_spec: TensorSpec) -> TensorSpec:
+        boxes = observation_spec[self.in_keys[1]]
+        shape = (*boxes.shape[:-2], boxes.shape[-2] * self.feature_size)
+        spec = Unbounded(shape, dtype=boxes.dtype, device=boxes.device)
+        if isinstance(observation_spec, Composite):
+            observation_spec[self.out_keys[0]] = spec
+            return observation_spec
+        return spec
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(dt={self.dt}, angle={self.angle!r}, in_keys={self.in_keys}, " \
+               f"out_keys={self.out_keys})"

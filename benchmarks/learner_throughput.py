@@ -1,0 +1,176 @@
+"""Gradient updates per second of the bbhgg DDPG update beside a plain-torch update of the same networks.
+
+Both variants do, per update: draw a HER batch of 256 (80 % relabelled with a future achieved goal of the same
+episode, reward recomputed), normalise the inputs, one critic and one actor Adam step (target-Q clip, action L2),
+and every 20 updates a soft target update (tau 0.05). Networks: actor and critic 3 x 256 ReLU (SPEC §5),
+observation 25 + goal 3, action 4.
+
+* ``bbhgg``: :class:`bbhgg.replay.HindsightReplayBuffer` (TorchRL's HER buffer with the fixes, energy sampler) +
+  :class:`bbhgg.objectives.HERDDPGLoss` (a TorchRL ``DDPGLoss``) + TorchRL ``SoftUpdate``;
+* ``plain``: the same maths written directly in torch on flat tensors (index arithmetic for HER, hand-written
+  losses, ``torch._foreach_lerp_`` for the targets): what a hand-rolled HER+DDPG does.
+* ``torchrl_stock``: TorchRL's own ``DDPGLoss`` forward (parameters swapped in and out per call) on the same
+  batch, for reference (the notes measured it at about 0.75 of plain torch).
+
+The variants run round-robin in one process; ``ratio_vs_plain_torch`` = bbhgg / plain updates per second.
+
+    python benchmarks/learner_throughput.py [--threads 1] [--updates 200] [--rounds 5]
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import torch  # noqa: E402
+from _common import emit, interleaved, machine  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
+from torchrl.objectives import SoftUpdate  # noqa: E402
+
+from bbhgg.modules import InputNormalizer, make_actor_critic  # noqa: E402
+from bbhgg.objectives import HERDDPGLoss  # noqa: E402
+from bbhgg.replay import HindsightReplayBuffer, goal_reward  # noqa: E402
+
+T, N_EP, B, OBS, GOAL, ACT = 50, 1000, 256, 25, 3, 4
+
+
+def episodes(n: int) -> TensorDict:
+    done = torch.arange(T).eq(T - 1).expand(n, T)[..., None]
+    ag = torch.cumsum(torch.randn(n, T + 1, 3) * 0.01, 1)
+    return TensorDict({
+        "observation": torch.randn(n, T, OBS), "desired_goal": torch.randn(n, T, GOAL) * 0.1,
+        "achieved_goal": ag[:, :-1], "action": torch.rand(n, T, ACT) * 2 - 1,
+        "next": {"observation": torch.randn(n, T, OBS), "desired_goal": torch.randn(n, T, GOAL) * 0.1,
+                 "achieved_goal": ag[:, 1:], "reward": -torch.ones(n, T, 1), "done": done.clone(),
+                 "truncated": done.clone(), "terminated": torch.zeros(n, T, 1, dtype=torch.bool)},
+    }, [n, T])
+
+
+class Plain:
+    """Hand-written HER sampling and DDPG update on flat tensors."""
+
+    def __init__(self, data: TensorDict, actor: torch.nn.Module, critic: torch.nn.Module, norm) -> None:
+        flat = data.reshape(-1)
+        self.obs, self.obs2 = flat["observation"], flat["next", "observation"]
+        self.goal, self.ag2 = flat["desired_goal"], flat["next", "achieved_goal"]
+        self.act, self.n = flat["action"], flat.shape[0]
+        self.actor, self.critic = actor, critic
+        self.t_actor, self.t_critic = copy.deepcopy(actor), copy.deepcopy(critic)
+        for p in list(self.t_actor.parameters()) + list(self.t_critic.parameters()):
+            p.requires_grad_(False)
+        self.norm = norm
+        self.opt_a = torch.optim.Adam(actor.parameters(), 1e-3)
+        self.opt_c = torch.optim.Adam(critic.parameters(), 1e-3)
+        self.k = 0
+
+    def sample(self):
+        idx = torch.randint(self.n, (B,))
+        t = idx % T
+        n_her = int(0.8 * B)
+        future = idx[:n_her] + (torch.rand(n_her) * (T - t[:n_her])).long()   # ag_{t+1..T} of the same episode
+        goal = self.goal[idx].clone()
+        goal[:n_her] = self.ag2[future]
+        reward = ((self.ag2[idx] - goal).norm(dim=-1, keepdim=True) < 0.05).float() - 1.0
+        return self.obs[idx], self.obs2[idx], goal, self.act[idx], reward
+
+    def update(self):
+        obs, obs2, goal, act, reward = self.sample()
+        x = self.norm(torch.cat([obs, goal], -1))
+        x2 = self.norm(torch.cat([obs2, goal], -1))
+        with torch.no_grad():
+            q2 = self.t_critic(x2, self.t_actor(x2)).clamp(-50.0, 0.0)
+            y = reward + 0.98 * q2
+        loss_q = (self.critic(x, act) - y).pow(2).mean()
+        for p in self.critic.parameters():
+            p.requires_grad_(False)
+        pi = self.actor(x)
+        loss_pi = -self.critic(x, pi).mean() + pi.pow(2).mean()
+        for p in self.critic.parameters():
+            p.requires_grad_(True)
+        self.opt_a.zero_grad(set_to_none=True)
+        self.opt_c.zero_grad(set_to_none=True)
+        (loss_q + loss_pi).backward()
+        self.opt_a.step()
+        self.opt_c.step()
+        self.k += 1
+        if self.k % 20 == 0:
+            with torch.no_grad():
+                for src, dst in ((self.actor, self.t_actor), (self.critic, self.t_critic)):
+                    torch._foreach_lerp_(list(dst.parameters()), list(src.parameters()), 0.05)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--updates", type=int, default=200, help="updates per timed block")
+    p.add_argument("--rounds", type=int, default=5)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    data = episodes(N_EP)
+
+    # bbhgg
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=N_EP, energy=True, batch_size=B)
+    rb.extend_episodes(data)
+    norm = InputNormalizer(["observation", "desired_goal"], [OBS, GOAL])
+    norm.update(rb.sample())
+    policy, actor, critic = make_actor_critic(norm, ACT)
+    loss = HERDDPGLoss(actor, critic, norm)
+    up = SoftUpdate(loss, tau=0.05)
+    opt_a = torch.optim.Adam(loss.actor_network_params.values(True, True), 1e-3)
+    opt_c = torch.optim.Adam(loss.value_network_params.values(True, True), 1e-3)
+    state = {"k": 0}
+
+    def bbhgg_update():
+        out = loss(rb.sample())
+        opt_a.zero_grad(set_to_none=True)
+        opt_c.zero_grad(set_to_none=True)
+        (out["loss_actor"] + out["loss_value"]).backward()
+        opt_a.step()
+        opt_c.step()
+        state["k"] += 1
+        if state["k"] % 20 == 0:
+            up.step()
+
+    # TorchRL's stock DDPGLoss path (parameter swapping per call) on the same batches, for reference
+    def stock_update():
+        td = rb.sample()
+        td["policy_input"] = norm.normalize(td)
+        td["next", "policy_input"] = norm.normalize(td, ("next",))
+        lv, _ = loss.loss_value(td)
+        la, _ = loss.loss_actor(td)
+        opt_a.zero_grad(set_to_none=True)
+        opt_c.zero_grad(set_to_none=True)
+        (la + lv).backward()
+        opt_a.step()
+        opt_c.step()
+
+    # plain torch: same architecture, fresh copies
+    plain = Plain(data, copy.deepcopy(actor.module), copy.deepcopy(critic.module), copy.deepcopy(norm.norm))
+
+    def block(fn):
+        def run():
+            for _ in range(args.updates):
+                fn()
+        return run
+
+    for fn in (bbhgg_update, plain.update, stock_update):  # warm up
+        for _ in range(10):
+            fn()
+    t = interleaved({"bbhgg": block(bbhgg_update), "plain": block(plain.update), "torchrl_stock": block(stock_update)},
+                    repeat=1, rounds=args.rounds)
+    ups = {k: args.updates / v for k, v in t.items()}
+    for k, v in ups.items():
+        print(f"{k:14s} {v:7.1f} updates/s  ({1000 / v:.2f} ms per update)")
+    emit({"benchmark": "learner_throughput", "threads": args.threads, "batch": B,
+          "bbhgg_updates_per_s": ups["bbhgg"], "plain_updates_per_s": ups["plain"],
+          "torchrl_stock_updates_per_s": ups["torchrl_stock"],
+          "ratio_vs_plain_torch": ups["bbhgg"] / ups["plain"],
+          "stock_ratio_vs_plain_torch": ups["torchrl_stock"] / ups["plain"], "machine": machine()})
+
+
+if __name__ == "__main__":
+    main()

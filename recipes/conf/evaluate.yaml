@@ -1,0 +1,10 @@
+# The paper's Fig. 9 protocol (SPEC §7): python recipes/evaluate.py run_dir=runs/FetchPush/her/seed0
+run_dir: ???
+tag: best            # best = the checkpoint with the highest training-test success; or latest
+episodes: 100
+tolerances: [0, 2, 4]
+seed: 20261213       # test episodes differ from the training and the training-test ones
+hydra:
+  run:
+    dir: ${run_dir}/.hydra
+  output_subdir: null

@@ -1,0 +1,18 @@
+# Real: Bbox-HGG on simulator boxes (SPEC §4): HGG matching, a graph from the regions the obstacles always
+# occupy over random-action rollouts (eq. 11-12), the state extension (eq. 13) and the collision penalty (eq. 14).
+# Ablations as overrides: method.eta=-1|-3|-5|-10, method.state_extension=false, method.eta=-1 (no reward extension).
+name: real
+hgg: true
+distance: graph
+graph_grid: 100
+graph_obstacles: regions
+regions_episodes: 5
+regions_steps: 50
+state_extension: true
+eta: -3.0
+hgg_c: 3.0
+hgg_lipschitz: 5.0
+hgg_value_weight: null
+hgg_pool: 1000
+hgg_noise: 0.05
+hgg_stop: 0.3

@@ -1,0 +1,47 @@
+"""Evaluate a run's checkpoint with the paper's Fig. 9 protocol (SPEC §7).
+
+``episodes`` deterministic test episodes; an episode succeeds if the puck ends within the threshold of the goal
+and had at most N steps with a puck-obstacle MuJoCo contact, for each N in ``tolerances``. Prints a table and
+writes ``<run_dir>/eval-<tag>.json``.
+
+    python recipes/evaluate.py run_dir=runs/FetchMovingObstacle/real/seed0 [tag=best] [episodes=100]
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("LP_NUM_THREADS", "0")
+
+import hydra  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from bbhgg.train import evaluate, load_checkpoint, parse_config  # noqa: E402
+from bbhgg.train.builder import make_agent, make_task_env  # noqa: E402
+
+
+@hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
+def main(ecfg: DictConfig) -> dict:
+    run_dir = Path(hydra.utils.to_absolute_path(ecfg.run_dir))
+    cfg = parse_config(json.loads((run_dir / "config.json").read_text()))
+    state, folder = load_checkpoint(run_dir, ecfg.tag)
+    env = make_task_env(cfg, ecfg.episodes, ecfg.seed)
+    agent = make_agent(cfg, env)
+    agent.loss.load_state_dict(state["loss"])
+    result = evaluate(env, agent.policy, tolerances=tuple(ecfg.tolerances))
+    out = {"task": cfg.task.name, "method": cfg.method.name, "seed": cfg.seed, "checkpoint": folder.name,
+           "cycle": state["counters"]["cycle"], "episodes": ecfg.episodes, "eval_seed": ecfg.seed, **result}
+    (run_dir / f"eval-{ecfg.tag}.json").write_text(json.dumps(out, indent=2))
+    print(f"{cfg.task.name} {cfg.method.name} seed {cfg.seed} ({folder.name}, cycle {out['cycle']}), "
+          f"{ecfg.episodes} episodes")
+    print("| N | success |\n|---|---|")
+    for n in ecfg.tolerances:
+        print(f"| {n} | {result[f'success_N{n}']:.2f} |")
+    print(f"| no collision criterion | {result['success']:.2f} |  (mean contact steps {result['contact_steps']:.1f})")
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+"""Fig. 8-style learning curves (median and 25-75 % band over seeds) and Fig. 9-style bars, as PNG.
+
+It collects every run folder below ``runs`` (a folder with ``config.json`` and a TorchRL CSV log), groups them
+by (task, method), and writes ``<out>/curves-<task>.png`` (``metric`` per episode, one line per method) and
+``<out>/bars-<task>.png`` (test success at each tolerance N from ``eval-<tag>.json``, mean and std over seeds),
+plus ``<out>/summary.json`` with the numbers drawn.
+
+    python recipes/plot.py runs=[runs] out=docs/figures
+"""
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import hydra
+import matplotlib
+import numpy as np
+from omegaconf import DictConfig
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def find_runs(roots) -> list[Path]:
+    runs = []
+    for root in roots:
+        for cfg in sorted(Path(root).rglob("config.json")):
+            if (cfg.parent / "log" / "scalars").exists():
+                runs.append(cfg.parent)
+    return runs
+
+
+def read_metric(run: Path, metric: str) -> tuple[np.ndarray, np.ndarray]:
+    f = run / "log" / "scalars" / f"{metric}.csv"
+    if not f.exists():
+        return np.zeros(0), np.zeros(0)
+    rows = [line.split(",") for line in f.read_text().split() if line]
+    data = {}
+    for step, value in rows:  # a resumed run may repeat a step: keep the last value
+        data[int(float(step))] = float(value)
+    steps = np.array(sorted(data))
+    return steps, np.array([data[s] for s in steps])
+
+
+@hydra.main(config_path="conf", config_name="plot", version_base="1.3")
+def main(pcfg: DictConfig) -> dict:
+    roots = [hydra.utils.to_absolute_path(r) for r in pcfg.runs]
+    out = Path(hydra.utils.to_absolute_path(pcfg.out))
+    out.mkdir(parents=True, exist_ok=True)
+    groups: dict = defaultdict(list)
+    for run in find_runs(roots):
+        cfg = json.loads((run / "config.json").read_text())
+        groups[(cfg["task"]["name"], cfg["method"]["name"])].append((run, cfg))
+    summary = {}
+    for task in sorted({t for t, _ in groups}):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        bars = {}
+        for (t, method), runs in sorted(groups.items()):
+            if t != task:
+                continue
+            curves = [read_metric(r, pcfg.metric) for r, _ in runs]
+            curves = [c for c in curves if len(c[0])]
+            if curves:
+                n = min(len(c[0]) for c in curves)
+                steps = curves[0][0][:n] * runs[0][1]["episodes"]
+                ys = np.stack([c[1][:n] for c in curves])
+                med, lo, hi = np.median(ys, 0), np.percentile(ys, 25, 0), np.percentile(ys, 75, 0)
+                ax.plot(steps, med, label=f"{method} ({len(curves)} seeds)")
+                ax.fill_between(steps, lo, hi, alpha=0.25)
+                summary.setdefault(task, {})[method] = {"episodes": steps.tolist(), "median": med.tolist(),
+                                                        "q25": lo.tolist(), "q75": hi.tolist(), "seeds": len(curves)}
+            evals = [json.loads((r / f"eval-{pcfg.tag}.json").read_text()) for r, _ in runs
+                     if (r / f"eval-{pcfg.tag}.json").exists()]
+            if evals:
+                keys = sorted(k for k in evals[0] if k.startswith("success_N"))
+                bars[method] = {k: (float(np.mean([e[k] for e in evals])), float(np.std([e[k] for e in evals])))
+                                for k in keys}
+                summary.setdefault(task, {}).setdefault(method, {})["eval"] = bars[method]
+        ax.set_xlabel("episodes")
+        ax.set_ylabel(pcfg.metric)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(task)
+        ax.legend(loc="upper left", fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / f"curves-{task}.png", dpi=120)
+        plt.close(fig)
+        if bars:
+            fig, ax = plt.subplots(figsize=(6, 4))
+            keys = sorted({k for v in bars.values() for k in v}, key=lambda k: int(k[9:]))
+            width = 0.8 / len(bars)
+            for i, (method, v) in enumerate(sorted(bars.items())):
+                x = np.arange(len(keys)) + i * width
+                ax.bar(x, [v[k][0] for k in keys], width, yerr=[v[k][1] for k in keys], label=method, capsize=3)
+            ax.set_xticks(np.arange(len(keys)) + 0.4 - width / 2, [f"N = {k[9:]}" for k in keys])
+            ax.set_ylabel("test success")
+            ax.set_ylim(0, 1.05)
+            ax.set_title(f"{task}: success with at most N contact steps")
+            ax.legend(fontsize=8)
+            fig.tight_layout()
+            fig.savefig(out / f"bars-{task}.png", dpi=120)
+            plt.close(fig)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print(f"{len(groups)} (task, method) groups from {sum(len(v) for v in groups.values())} runs -> {out}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
