@@ -40,10 +40,14 @@ def collision_penalty_reward(achieved_goal: torch.Tensor, desired_goal: torch.Te
                 [-1.],
                 [-5.]])
     """
-    d = (achieved_goal - desired_goal).norm(dim=-1, keepdim=True)
-    r = (d < distance_threshold).to(achieved_goal.dtype) - 1.0
-    hit = collision.to(torch.bool).reshape(r.shape)
-    return torch.where(hit, torch.full_like(r, eta), r)
+    d = torch.linalg.vector_norm(achieved_goal - desired_goal, dim=-1, keepdim=True)
+    r = torch.where(d < distance_threshold, 0.0, -1.0)
+    if r.dtype != achieved_goal.dtype:
+        r = r.to(achieved_goal.dtype)
+    hit = collision if collision.dtype == torch.bool else collision != 0
+    if hit.shape != r.shape:
+        hit = hit.reshape(r.shape)
+    return torch.where(hit, eta, r)
 
 
 class CollisionPenaltyReward(Transform):
@@ -123,7 +127,7 @@ class CollisionPenaltyReward(Transform):
         """
         flag = td.get(self.collision_key, None)
         if flag is not None:
-            return flag.to(torch.bool)
+            return flag if flag.dtype == torch.bool else flag != 0
         puck, boxes = td[self.object_box_key], td[self.obstacle_boxes_key]
         return boxes_overlap(puck[..., None, :], boxes).any(dim=-1, keepdim=True)
 

@@ -25,7 +25,6 @@ from tensordict.utils import NestedKey
 from torchrl.data import Composite, TensorSpec, Unbounded
 from torchrl.envs import Transform
 
-from bbhgg.geometry import bearing, box_distance, corner_distances
 
 __all__ = ["ObstacleStateExtension", "obstacle_features", "feature_size", "OBSTACLE_FEATURE_LAYOUT",
            "OBSTACLE_FEATURE_LAYOUT_DEGREES"]
@@ -60,19 +59,37 @@ def feature_size(angle: str = "sincos") -> int:
     return 11 if angle == "sincos" else 10
 
 
+_CORNER_SIGNS: dict[tuple[torch.dtype, torch.device], torch.Tensor] = {}
+
+
+def _corner_signs(like: torch.Tensor) -> torch.Tensor:
+    """``[4, 2]`` signs of (hx, hy) for the corners left-up, left-down, right-up, right-down."""
+    key = (like.dtype, like.device)
+    if key not in _CORNER_SIGNS:
+        _CORNER_SIGNS[key] = torch.tensor([[-1.0, 1.0], [-1.0, -1.0], [1.0, 1.0], [1.0, -1.0]], dtype=like.dtype,
+                                          device=like.device)
+    return _CORNER_SIGNS[key]
+
+
 def _features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: torch.Tensor,
               angle: str) -> torch.Tensor:
-    puck = object_box[..., None, :]                                       # [*B, 1, 4]
-    pos = obstacle_boxes[..., :2]                                         # [*B, k, 2]
-    dist = box_distance(puck, obstacle_boxes)[..., None]                  # [*B, k, 1]
-    corners = corner_distances(puck[..., :2], obstacle_boxes)             # [*B, k, 4]
-    a = bearing(puck[..., :2], pos)                                       # [*B, k]
+    # The ops of bbhgg.geometry (box_distance, corner_distances, bearing), fused into a few tensor ops: this
+    # runs on every env step (the tests check it against the geometry helpers).
+    pos, half = obstacle_boxes.split(2, dim=-1)                           # [*B, k, 2] each
+    centre, puck_half = object_box.unsqueeze(-2).split(2, dim=-1)         # [*B, 1, 2] each
+    rel = pos - centre                                                    # puck centre -> obstacle centre
+    gap = (rel.abs() - (half + puck_half)).clamp_min(0.0)                 # box_gap
+    corners = rel.unsqueeze(-2) + _corner_signs(rel) * half.unsqueeze(-2)  # [*B, k, 4, 2] puck -> corners
+    v = torch.cat([gap.unsqueeze(-2), corners], dim=-2)                   # [*B, k, 5, 2]
+    dists = torch.hypot(*v.unbind(-1))                                    # [*B, k, 5]: d_i, then the corners
+    dx, dy = rel.unbind(-1)
+    a = torch.atan2(dy, dx)                                               # [*B, k]
     if angle == "sincos":
         ang = torch.stack([a.sin(), a.cos()], dim=-1)
     else:
         deg = torch.rad2deg(a).remainder(360.0)
         ang = torch.where(deg >= 360.0, deg - 360.0, deg)[..., None]  # -tiny rounds to 360.0 in float
-    return torch.cat([pos, velocity, dist, corners, ang], dim=-1).flatten(-2)
+    return torch.cat([pos, velocity, dists, ang], dim=-1).flatten(-2)
 
 
 def obstacle_features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor,
@@ -142,8 +159,9 @@ class ObstacleStateExtension(Transform):
     centres of the latest observation and the latest velocity per env (non-persistent buffers of the env's
     batch shape, sized at the first reset). A reset, full or partial through ``"_reset"``, zeroes the
     velocity of the reset envs only; their next step's velocity is measured from the reset positions. The
-    other envs keep their state (the reset output repeats their latest features). ``dt`` defaults to the base
-    env's ``control_dt``.
+    other envs keep their state (TorchRL's ``EnvBase.reset`` returns zeros in the rows it did not reset; a
+    rollout or collector keeps those rows' latest step). ``dt`` defaults to the base env's ``control_dt``,
+    looked up at the first step (and again after :meth:`clone`).
 
     **On a tensordict** (``forward``: a replay-buffer transform, or ``t(td)`` offline, any batch shape) it
     is stateless and reads only the tensordict:
@@ -196,19 +214,32 @@ class ObstacleStateExtension(Transform):
         self.feature_size = feature_size(angle)
         self.dt = None if dt is None else _check_dt(dt)
         self.prev_key = prev_key
+        self._env_dt_cache: float | None = None
         self.register_buffer("_prev_pos", None, persistent=False)
         self.register_buffer("_vel", None, persistent=False)
 
     # ---------------------------------------------------------------------------------------------- helpers
     def _env_dt(self) -> float:
-        if self.dt is None:
+        if self.dt is not None:
+            return self.dt
+        if self._env_dt_cache is None:
             try:
                 parent = self.parent
             except AttributeError:
                 parent = None
             base = getattr(parent, "base_env", parent)
-            self.dt = _check_dt(getattr(base, "control_dt", None))
-        return self.dt
+            self._env_dt_cache = _check_dt(getattr(base, "control_dt", None))
+        return self._env_dt_cache
+
+    def clone(self) -> ObstacleStateExtension:
+        out = super().clone()
+        out._env_dt_cache = None  # the clone may go on another env
+        return out
+
+    def _set_state(self, prev: torch.Tensor, vel: torch.Tensor) -> None:
+        # Re-assigned, never updated in place (``clone()`` shares buffers); written straight into ``_buffers``,
+        # which is what ``nn.Module.__setattr__`` does for a registered buffer, at a fraction of its cost.
+        self._buffers["_prev_pos"], self._buffers["_vel"] = prev, vel
 
     def _write(self, td: TensorDictBase, velocity: torch.Tensor) -> TensorDictBase:
         obj_key, boxes_key = self.in_keys
@@ -225,8 +256,7 @@ class ObstacleStateExtension(Transform):
             m = mask.reshape(tensordict_reset.batch_size)[..., None, None]
             prev = torch.where(m, pos, self._prev_pos)
             vel = torch.where(m, torch.zeros_like(pos), self._vel)
-        # re-assigned, never updated in place: ``clone()`` shares buffers
-        self._prev_pos, self._vel = prev, vel
+        self._set_state(prev, vel)
         return self._write(tensordict_reset, vel)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -235,7 +265,7 @@ class ObstacleStateExtension(Transform):
             vel = torch.zeros_like(pos)
         else:
             vel = (pos - self._prev_pos) / self._env_dt()
-        self._prev_pos, self._vel = pos.clone(), vel
+        self._set_state(pos.clone(), vel)
         return self._write(next_tensordict, vel)
 
     # ------------------------------------------------------------------------------- tensordict (stateless)
@@ -243,14 +273,16 @@ class ObstacleStateExtension(Transform):
         obj_key, boxes_key = self.in_keys
         out_key = self.out_keys[0]
         nxt = ("next", boxes_key) if isinstance(boxes_key, str) else ("next", *boxes_key)
-        has_root = boxes_key in tensordict.keys(True) and obj_key in tensordict.keys(True)
-        has_next = nxt in tensordict.keys(True)
+        keys = tensordict.keys(True)
+        root_boxes = tensordict.get(boxes_key, None)
+        has_root = root_boxes is not None and obj_key in keys
+        has_next = nxt in keys
         if not (has_root or has_next):
-            raise KeyError(f"{type(self).__name__}: none of {self.in_keys} found at the root or under 'next'")
+            raise KeyError(f"{type(self).__name__}: {self.in_keys} found neither at the root nor under 'next'")
         if has_next:
             n = tensordict["next"]
-            prev = tensordict[boxes_key] if has_root else None
-            n.set(out_key, obstacle_features(n[obj_key], n[boxes_key], prev, self._dt_if(prev), angle=self.angle))
+            n.set(out_key, obstacle_features(n[obj_key], n[boxes_key], root_boxes, self._dt_if(root_boxes),
+                                             angle=self.angle))
         if has_root:
             prev = tensordict.get(self.prev_key, None)
             tensordict.set(out_key, obstacle_features(tensordict[obj_key], tensordict[boxes_key], prev,

@@ -158,3 +158,22 @@ def test_transform_hands_goals_to_the_env():
     env2 = TransformedEnv(make_env("FetchPush", 3, seed=0), HGGGoalTransform(sampler, enabled=False))
     ref = make_env("FetchPush", 3, seed=0).reset()
     torch.testing.assert_close(env2.reset()["desired_goal"], ref["desired_goal"])
+
+
+def test_transform_composes_with_a_collector():
+    from torchrl.collectors import Collector
+
+    trajs = np.zeros((2, 3, 3))
+    trajs[:, :, 0] = [1.30, 1.35, 1.40]
+    trajs[:, :, 1] = 0.75
+    trajs[:, :, 2] = 0.425
+    sampler = HGGSampler(make_pool(trajs), zero_value, noise=0.0, value_weight=0.0)
+    transform = HGGGoalTransform(sampler)
+    env = TransformedEnv(make_env("FetchPush", 2, seed=0), transform)
+    col = Collector(env, None, frames_per_batch=2 * 50, total_frames=2 * 100)
+    for batch in col:
+        # every episode of the batch pursues the goal HGG matched at its reset
+        goals = batch["desired_goal"][:, 0]
+        assert (batch["desired_goal"] == goals[:, None]).all()
+        assert torch.cdist(goals.double(), sampler.pool.achieved.reshape(-1, 3).double()).min(1).values.max() < 1e-6
+    col.shutdown()
