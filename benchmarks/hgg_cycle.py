@@ -57,7 +57,7 @@ def main() -> None:
 
     out = {}
     for name, dist in (("euclidean", None), ("graph", graph)):
-        s = HGGSampler(pool, value_fn, distance=dist, noise=0.0)
+        s = HGGSampler(pool, value_fn, distance=dist, noise=0.0, value_range=(loss.q_min, loss.q_max))
         s.match(init, desired)  # warm-up
         times, parts = [], []
         for _ in range(args.repeat):
@@ -65,7 +65,11 @@ def main() -> None:
             s.match(init, desired)
             times.append(time.perf_counter() - t0)
         out[name] = statistics.median(times)
-        print(f"{name:10s} matching {out[name]:.3f} s (median of {args.repeat})", flush=True)
+        out[name + "_value_fraction"] = s.last_value_fraction
+        ref = HGGSampler(pool, value_fn, distance=dist, noise=0.0)  # V at every point: the same goals
+        assert torch.equal(ref.match(init, desired), s.match(init, desired))
+        print(f"{name:10s} matching {out[name]:.3f} s (median of {args.repeat}; V evaluated on "
+              f"{100 * s.last_value_fraction:.0f} % of the points, same goals as on all)", flush=True)
     t0 = time.perf_counter()
     inputs = pool.init[:, None].expand(POOL, T + 1).clone()
     inputs.set("desired_goal", pool.achieved.float())
@@ -75,6 +79,7 @@ def main() -> None:
     print(f"of which the batched critic call on {POOL * (T + 1)} points: {value_s:.3f} s; graph build {build_s:.1f} s")
     emit({"benchmark": "hgg_cycle", "pool": POOL, "points_per_trajectory": T + 1, "K": K, "threads": args.threads,
           "euclidean_seconds": out["euclidean"], "graph_seconds": out["graph"], "value_call_seconds": value_s,
+          "euclidean_value_fraction": out["euclidean_value_fraction"], "graph_value_fraction": out["graph_value_fraction"],
           "graph_build_seconds": build_s, "graph_matrix_mb": graph.nbytes / 2**20, "machine": machine()})
 
 

@@ -93,6 +93,7 @@ def main(dcfg: DictConfig) -> float:
 
     # --- HGG's distance (Euclidean, or a graph from the method's obstacle source) and value scale ----------
     sampler.distance = make_distance(cfg, env, seed=cfg.seed)
+    sampler.value_range = (loss.q_min, loss.q_max)
     if method.hgg_value_weight is None:  # the authors' scaling: max_dis over 1000 target pairs of the task
         pairs = [base_env.reset() for _ in range(max(1, 1000 // cfg.episodes))]
         max_dis = max(float(torch.as_tensor(sampler.distance(p["achieved_goal"].double(),

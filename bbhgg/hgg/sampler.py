@@ -56,6 +56,10 @@ class HGGSampler:
         stop_threshold (float): Defaults to 0.3.
         distance_threshold (float): Defaults to 0.05.
         generator (torch.Generator, optional): for the noise.
+        value_range (tuple, optional): ``(v_min, v_max)`` bounds of ``value_fn`` (the Q clip). With it, ``V`` is
+            evaluated only at points within ``value_weight * (v_max - v_min)`` of their trajectory's closest
+            point to some target: the others can never be the argmin, so the result is exact. Defaults to None
+            (every point).
         value_bf16 (bool): evaluate ``value_fn`` under bfloat16 autocast (about 2x faster on this CPU; the
             value term is a small tie-breaker, bf16's ~0.4 % error moves it by under a millimetre). Defaults to True.
 
@@ -75,7 +79,8 @@ class HGGSampler:
     def __init__(self, pool: TrajectoryPool, value_fn: Callable[[TensorDictBase], torch.Tensor], *,
                  distance: Callable | None = None, c: float = 3.0, value_weight: float = 0.002,
                  noise: float = 0.05, stop_threshold: float = 0.3, distance_threshold: float = 0.05,
-                 generator: torch.Generator | None = None, value_bf16: bool = True) -> None:
+                 generator: torch.Generator | None = None, value_range: tuple[float, float] | None = None,
+                 value_bf16: bool = True) -> None:
         self.pool = pool
         self.value_fn = value_fn
         self.distance = distance
@@ -83,6 +88,8 @@ class HGGSampler:
         self.stop_threshold, self.distance_threshold = float(stop_threshold), float(distance_threshold)
         self.generator = generator
         self.value_bf16 = bool(value_bf16)
+        self.value_range = None if value_range is None else (float(value_range[0]), float(value_range[1]))
+        self.last_value_fraction = 1.0
         self.active = True
         self.last_cost: float | None = None
         self.last_matched = False  # whether the latest goals came from the pool (the stop rule needs that)
@@ -112,12 +119,20 @@ class HGGSampler:
             n = achieved.shape[0]
         steps = achieved.shape[1]
         # V(s_0^i || ag_t^i) for every pool point in one batched call
-        inputs = init[:, None].expand(n, steps).clone()
-        inputs.set("desired_goal", achieved.to(torch.float32))
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.value_bf16):
-            value = self.value_fn(inputs.reshape(-1)).reshape(n, steps).double()
         # d(ag_t^i, g_j) for all points and targets in one look-up
         d = self._pairwise(achieved.reshape(-1, 3), desired.double()).reshape(n, steps, k)
+        # V(s_0^i || ag_t^i) in one batched call, on the points that can still win: with V in [v_min, v_max],
+        # a point farther than min_t d + value_weight * (v_max - v_min) from every target is never the argmin
+        keep = torch.ones(n, steps, dtype=torch.bool)
+        if self.value_range is not None:
+            margin = self.value_weight * (self.value_range[1] - self.value_range[0])
+            keep = (d <= d.min(dim=1, keepdim=True).values + margin).any(-1)
+        value = torch.full((n, steps), float(self.value_range[0]) if self.value_range else 0.0, dtype=torch.float64)
+        inputs = init[:, None].expand(n, steps)[keep]
+        inputs.set("desired_goal", achieved[keep].to(torch.float32))
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.value_bf16):
+            value[keep] = self.value_fn(inputs).double()
+        self.last_value_fraction = float(keep.double().mean())
         b = d - self.value_weight * value[..., None]
         best, t_star = b.min(dim=1)                        # [n, k]
         d0 = euclidean_pairwise(achieved[:, 0], init_achieved.double())   # [n, k]

@@ -177,3 +177,19 @@ def test_transform_composes_with_a_collector():
         assert (batch["desired_goal"] == goals[:, None]).all()
         assert torch.cdist(goals.double(), sampler.pool.achieved.reshape(-1, 3).double()).min(1).values.max() < 1e-6
     col.shutdown()
+
+
+def test_value_pruning_is_exact():
+    """Evaluating V only where a point can still win gives the same goals as evaluating it everywhere."""
+    rng = np.random.default_rng(3)
+    trajs = np.cumsum(rng.normal(0, 0.1, size=(40, 11, 3)), axis=1)
+    pool = make_pool(trajs)
+    w = torch.as_tensor(rng.normal(size=3), dtype=torch.float32)
+    value = lambda td: (-50 * torch.sigmoid(td["desired_goal"] @ w)).clamp(-50, 0)  # noqa: E731
+    init = torch.as_tensor(rng.normal(0, 0.05, size=(8, 3)), dtype=torch.float32)
+    desired = torch.as_tensor(rng.normal(0, 0.3, size=(8, 3)), dtype=torch.float32)
+    full = HGGSampler(pool, value, noise=0.0, value_weight=0.002, value_bf16=False)
+    pruned = HGGSampler(pool, value, noise=0.0, value_weight=0.002, value_bf16=False, value_range=(-50.0, 0.0))
+    torch.testing.assert_close(pruned.match(init, desired), full.match(init, desired))
+    assert pruned.last_cost == pytest.approx(full.last_cost)
+    assert pruned.last_value_fraction < 1.0

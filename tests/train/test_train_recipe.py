@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-TINY = ["task=FetchPush", "experiment=small", "cycles=2", "episodes=4", "updates_per_episode=2", "warmup_steps=100",
+TINY = ["experiment=small", "task=FetchPush", "cycles=2", "episodes=4", "updates_per_episode=2", "warmup_steps=100",
         "eval_episodes=4", "batch_size=32", "buffer_episodes=20", "hidden=32", "threads=1"]
 
 
@@ -47,3 +47,27 @@ def test_train_resume_and_refuse(tmp_path, method):
 def test_unknown_method_is_refused(tmp_path):
     p = train(tmp_path / "x", "method.name=ppo", check=False)
     assert p.returncode != 0 and "unknown method 'ppo'" in (p.stdout + p.stderr)
+
+
+def test_real_method_evaluate_and_plot(tmp_path):
+    """The Real method trains with its transforms; evaluate.py and plot.py read its run folder."""
+    run = tmp_path / "runs" / "real"
+    train(run, "task=FetchMovingObstacle", "method=real", "method.graph_grid=30", "method.regions_episodes=2",
+          "cycles=1")
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["method"]["state_extension"] and cfg["method"]["eta"] == -3.0
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), f"run_dir={run}", "episodes=3"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    ev = json.loads((run / "eval-best.json").read_text())
+    assert {"success_N0", "success_N2", "success_N4", "contact_steps"} <= set(ev) and ev["episodes"] == 3
+    assert ev["success_N0"] <= ev["success_N2"] <= ev["success_N4"] <= ev["success"]
+    out = tmp_path / "figs"
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "plot.py"), f"runs=[{tmp_path / 'runs'}]", f"out={out}"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert (out / "curves-FetchMovingObstacle.png").stat().st_size > 1000
+    assert (out / "bars-FetchMovingObstacle.png").stat().st_size > 1000
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["FetchMovingObstacle"]["real"]["seeds"] == 1
