@@ -33,6 +33,7 @@ from torchrl.objectives import SoftUpdate  # noqa: E402
 from bbhgg.modules import InputNormalizer, make_actor_critic  # noqa: E402
 from bbhgg.objectives import HERDDPGLoss  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer, goal_reward  # noqa: E402
+from bbhgg.train.update import ddpg_update, make_optimizers  # noqa: E402
 
 T, N_EP, B, OBS, GOAL, ACT = 50, 1000, 256, 25, 3, 4
 
@@ -120,17 +121,11 @@ def main() -> None:
     policy, actor, critic = make_actor_critic(norm, ACT)
     loss = HERDDPGLoss(actor, critic, norm)
     up = SoftUpdate(loss, tau=0.05)
-    opt_a = torch.optim.Adam(loss.actor_network_params.values(True, True), 1e-3)
-    opt_c = torch.optim.Adam(loss.value_network_params.values(True, True), 1e-3)
+    opt_a, opt_c = make_optimizers(loss)
     state = {"k": 0}
 
     def bbhgg_update():
-        out = loss(rb.sample())
-        opt_a.zero_grad(set_to_none=True)
-        opt_c.zero_grad(set_to_none=True)
-        (out["loss_actor"] + out["loss_value"]).backward()
-        opt_a.step()
-        opt_c.step()
+        ddpg_update(loss, rb.sample(), opt_a, opt_c)
         state["k"] += 1
         if state["k"] % 20 == 0:
             up.step()

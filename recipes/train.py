@@ -36,6 +36,7 @@ from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
 from bbhgg.train.builder import make_agent, make_distance, make_task_env, policy_keys, reward_fn  # noqa: E402
+from bbhgg.train.update import ddpg_update, make_optimizers  # noqa: E402
 from bbhgg.transforms import HGGGoalTransform  # noqa: E402
 
 
@@ -82,8 +83,7 @@ def main(dcfg: DictConfig) -> float:
     agent = make_agent(cfg, env)
     loss, normalizer, policy = agent.loss, agent.normalizer, agent.policy
     target_update = SoftUpdate(loss, tau=cfg.tau)
-    opt_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=cfg.lr_actor)
-    opt_critic = torch.optim.Adam(loss.value_network_params.values(True, True), lr=cfg.lr_critic)
+    opt_actor, opt_critic = make_optimizers(loss, cfg.lr_actor, cfg.lr_critic)
     explore = TensorDictSequential(
         policy,
         AdditiveGaussianModule(env.action_spec, sigma_init=cfg.explore_sigma, sigma_end=cfg.explore_sigma),
@@ -164,14 +164,9 @@ def main(dcfg: DictConfig) -> float:
         if counters["env_steps"] >= cfg.warmup_steps:
             for _ in range(cfg.episodes):
                 for _ in range(cfg.updates_per_episode):
-                    out = loss(rb.sample())
-                    opt_actor.zero_grad(set_to_none=True)
-                    opt_critic.zero_grad(set_to_none=True)
-                    (out["loss_actor"] + out["loss_value"]).backward()
-                    opt_actor.step()
-                    opt_critic.step()
+                    out = ddpg_update(loss, rb.sample(), opt_actor, opt_critic)
                     counters["updates"] += 1
-                stats.append(out.detach())
+                stats.append(out)
                 target_update.step()
         t_update = time.perf_counter() - t1
 
