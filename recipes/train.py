@@ -32,6 +32,7 @@ from torchrl.modules import AdditiveGaussianModule, EGreedyModule  # noqa: E402
 from torchrl.objectives import SoftUpdate  # noqa: E402
 from torchrl.record.loggers import CSVLogger  # noqa: E402
 
+from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
@@ -96,8 +97,9 @@ def main(dcfg: DictConfig) -> float:
     sampler.value_range = (loss.q_min, loss.q_max)
     if method.hgg_value_weight is None:  # the authors' scaling: max_dis over 1000 target pairs of the task
         pairs = [base_env.reset() for _ in range(max(1, 1000 // cfg.episodes))]
-        max_dis = max(float(torch.as_tensor(sampler.distance(p["achieved_goal"].double(),
-                                                             p["desired_goal"].double())).max()) for p in pairs)
+        d = torch.cat([torch.as_tensor(sampler.distance(p["achieved_goal"].double(), p["desired_goal"].double()))
+                       for p in pairs])
+        max_dis = float(d[d < UNREACHABLE].max()) if (d < UNREACHABLE).any() else 1.0
         sampler.value_weight = HGGSampler.default_value_weight(max_dis, gamma=cfg.gamma,
                                                                lipschitz=method.hgg_lipschitz)
     else:
