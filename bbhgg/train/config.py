@@ -59,6 +59,7 @@ class ExperimentConfig:
     updates_per_episode: int = 20
     batch_size: int = 256
     gamma: float = 0.98
+    q_min: float | None = None        # lower target-Q (and HGG V) clip; None: min(eta, -1) / (1 - gamma) (SPEC §5)
     lr_actor: float = 1e-3
     lr_critic: float = 1e-3
     tau: float = 0.05
@@ -134,6 +135,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
             raise ValueError(f"{name} must be positive, got {getattr(exp, name)}")
     if task.epochs <= 0:
         raise ValueError(f"task.epochs must be positive, got {task.epochs}")
+    if exp.q_min is not None and not exp.q_min < 0:
+        raise ValueError(f"q_min must be negative (the target-Q clip is [q_min, 0]), got {exp.q_min}")
     if not 0.0 <= exp.her_ratio <= 1.0:
         raise ValueError("her_ratio must be in [0, 1]")
     return exp

@@ -8,6 +8,7 @@ defaults:
 seed: 0
 batch_size: 256
 gamma: 0.98
+q_min: null      # null: min(eta, -1) / (1 - gamma); the authors' code clipped at -1 / (1 - gamma) = -50 whatever eta
 lr_actor: 0.001
 lr_critic: 0.001
 tau: 0.05

@@ -15,6 +15,8 @@ from bbhgg.train.checkpoint import list_checkpoints
     ({"method": {"name": "hgg", "distance": "manhattan"}}, "unknown distance"),
     ({"cycles": 0}, "cycles must be positive"),
     ({"lr": 0.1}, "unknown ExperimentConfig keys"),
+    ({"q_min": 5.0}, "q_min must be negative"),
+    ({"method": {"name": "real", "graph_obstacles": "sometimes"}}, "unknown graph_obstacles"),
 ])
 def test_bad_configs(bad, match):
     with pytest.raises(ValueError, match=match):
