@@ -1,7 +1,8 @@
 """Fig. 8-style learning curves (median and 25-75 % band over seeds) and Fig. 9-style bars, as PNG.
 
 It collects every run folder below ``runs`` (a folder with ``config.json`` and a TorchRL CSV log), groups them
-by (task, method), and writes ``<out>/curves-<task>.png`` (``metric`` per episode, one line per method) and
+by (task, label), the label being the run folder's parent folder name (``runs/<task>/<method or ablation>/seed<k>``,
+as the authors' plot script did), and writes ``<out>/curves-<task>.png`` (``metric`` per episode, one line per method) and
 ``<out>/bars-<task>.png`` (test success at each tolerance N from ``eval-<tag>.json``, mean and std over seeds),
 plus ``<out>/summary.json`` with the numbers drawn.
 
@@ -51,7 +52,8 @@ def main(pcfg: DictConfig) -> dict:
     groups: dict = defaultdict(list)
     for run in find_runs(roots):
         cfg = json.loads((run / "config.json").read_text())
-        groups[(cfg["task"]["name"], cfg["method"]["name"])].append((run, cfg))
+        # the label is the run's parent folder (runs/<task>/<label>/seed<k>), so ablations get their own curve
+        groups[(cfg["task"]["name"], run.parent.name)].append((run, cfg))
     summary = {}
     for task in sorted({t for t, _ in groups}):
         fig, ax = plt.subplots(figsize=(6, 4))

@@ -51,7 +51,7 @@ def test_unknown_method_is_refused(tmp_path):
 
 def test_real_method_evaluate_and_plot(tmp_path):
     """The Real method trains with its transforms; evaluate.py and plot.py read its run folder."""
-    run = tmp_path / "runs" / "real"
+    run = tmp_path / "runs" / "real" / "seed0"
     train(run, "task=FetchMovingObstacle", "method=real", "method.graph_grid=30", "method.regions_episodes=2",
           "cycles=1")
     cfg = json.loads((run / "config.json").read_text())
