@@ -10,10 +10,7 @@ Examples:
 """
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; set before dm_control or a Renderer loads GL
-
+import bbhgg  # noqa: F401  (sets MUJOCO_GL=egl unless set)
 from bbhgg.envs.camera import TopDownCamera  # noqa: E402
 from bbhgg.envs.fetch import OBSERVATION_LAYOUT, FetchObstacleEnv  # noqa: E402
 from bbhgg.envs.tasks import TASKS, ObstacleSpec, PuckSpec, TaskSpec, get_task, task_names  # noqa: E402
