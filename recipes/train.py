@@ -183,6 +183,8 @@ def main(dcfg: DictConfig) -> float:
             "test/contact_steps": test["contact_steps"], "test/final_distance": test["final_distance"],
             "train/success": train_success, "train/hgg_active": float(method.hgg and sampler.active),
             "train/pool": float(len(pool)), "time/collect": t_collect, "time/update": t_update,
+            "train/hgg_goal_to_target": (float((hgg_goals.last_goals - hgg_goals.last_targets).norm(dim=-1).mean())
+                                         if hgg_goals.last_goals is not None else 0.0),
             "time/eval": t_eval, "time/wall_clock": counters["wall_clock"],
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
         }
