@@ -101,28 +101,13 @@ class HindsightReplayBuffer(HERReplayBuffer):
     def _storage_cache_key(self, storage) -> tuple:
         return (len(storage), int(self.write_count))
 
-    def sample(self, batch_size: int | None = None, return_info: bool = False, include_info=None):
-        """A relabelled batch. Without buffer transforms this skips the generic path of TorchRL's ``sample``
-        (locks, info bookkeeping: about a third of its cost here) and returns ``_sample``'s batch with its
-        ``"index"``; with transforms, or ``return_info``, it is TorchRL's ``sample``."""
-        if return_info or include_info or len(self._transform) or self._prefetch_cap:
-            return super().sample(batch_size, return_info=return_info)
-        if batch_size is None:
-            batch_size = self._batch_size
-        data, info = self._sample(batch_size)
-        data.set("index", info["index"])
-        return data
-
     def _sample(self, batch_size: int):
-        """The parent's relabelling on a plain gather of the sampled rows, reading only the goal column for the
-        goal rows (the parent fetches whole transitions for them)."""
+        """The parent's relabelling, reading only the goal column for the goal rows (the parent fetches whole
+        transitions for them)."""
         self._validate_storage_keys()
-        if len(self._storage) == 0:
-            raise RuntimeError("cannot sample from an empty buffer")
-        idx, info = self._sampler.sample(self._storage, batch_size)
-        idx = torch.as_tensor(idx)
-        info["index"] = idx
-        data = self._storage._storage[idx]
+        data, info = super(HERReplayBuffer, self)._sample(batch_size)
+        idx = info["index"]
+        idx = torch.as_tensor(idx[0] if isinstance(idx, tuple) else idx)
         episode_ends = self._get_episode_ends(self._storage)
         n_her = int(idx.shape[0] * self.her_ratio)
         if len(episode_ends) == 0 or n_her == 0:

@@ -19,7 +19,8 @@ class HGGGoalTransform(Transform):
     collector batch of whole episodes starts with one reset, hence one matching per cycle. While
     ``enabled`` is False (e.g. for HER, or after HGG stopped) the env's own goals pass through.
 
-    ``last_targets`` and ``last_goals`` keep the latest targets and goals, for the stop rule
+    ``last_targets`` and ``last_goals`` keep the latest reset's targets and goals (None when nothing was
+    matched), for the stop rule
     (:meth:`HGGSampler.update_stop`) and for logging.
 
     Args:
@@ -48,6 +49,7 @@ class HGGGoalTransform(Transform):
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         if not (self.enabled and self.sampler.active):
+            self.last_targets = self.last_goals = None  # nothing matched at this reset
             return tensordict_reset
         n = tensordict_reset.shape[0]
         mask = None if tensordict is None else tensordict.get("_reset", None)

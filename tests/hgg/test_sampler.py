@@ -150,7 +150,9 @@ def test_transform_hands_goals_to_the_env():
     sampler = HGGSampler(make_pool(trajs), zero_value, noise=0.0, value_weight=0.0)
     env = TransformedEnv(make_env("FetchPush", 3, seed=0), HGGGoalTransform(sampler))
     td = env.reset()
-    assert torch.allclose(td["desired_goal"], sampler.pool.achieved[0, 1:].repeat(2, 1)[:3], atol=0.06)
+    # every env pursues a point of the pool (noise 0), and the env itself holds that goal
+    pts = sampler.pool.achieved.reshape(-1, 3).double()
+    assert torch.cdist(td["desired_goal"].double(), pts).min(1).values.max() < 1e-6
     np.testing.assert_allclose(env.base_env._goal, td["desired_goal"].double().numpy(), atol=1e-6)
     td = env.step(td.set("action", torch.zeros(3, 4)))
     torch.testing.assert_close(td["next", "desired_goal"], td["desired_goal"])
@@ -158,6 +160,7 @@ def test_transform_hands_goals_to_the_env():
     env2 = TransformedEnv(make_env("FetchPush", 3, seed=0), HGGGoalTransform(sampler, enabled=False))
     ref = make_env("FetchPush", 3, seed=0).reset()
     torch.testing.assert_close(env2.reset()["desired_goal"], ref["desired_goal"])
+    assert env2.transform.last_goals is None
 
 
 def test_transform_composes_with_a_collector():
