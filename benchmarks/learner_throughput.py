@@ -9,10 +9,14 @@ observation 25 + goal 3, action 4.
   :class:`bbhgg.objectives.HERDDPGLoss` (a TorchRL ``DDPGLoss``) + TorchRL ``SoftUpdate``;
 * ``plain``: the same maths written directly in torch on flat tensors (index arithmetic for HER, hand-written
   losses, ``torch._foreach_lerp_`` for the targets): what a hand-rolled HER+DDPG does.
+* ``plain_fused_adam``: the same plain update with torch's fused Adam, the kernel bbhgg's optimisers use (so the
+  share of bbhgg's lead that is only the kernel is visible);
 * ``torchrl_stock``: TorchRL's own ``DDPGLoss`` forward (parameters swapped in and out per call) on the same
   batch, for reference (the notes measured it at about 0.75 of plain torch).
 
-The variants run round-robin in one process; ``ratio_vs_plain_torch`` = bbhgg / plain updates per second.
+The variants run round-robin in one process; ``ratio_vs_plain_torch`` = bbhgg / plain updates per second (the
+plain update with torch's default Adam, as a hand-written HER+DDPG has it); ``ratio_vs_plain_torch_fused_adam``
+against the plain update with the same fused Adam.
 
     python benchmarks/learner_throughput.py [--threads 1] [--updates 200] [--rounds 5]
 """
@@ -53,7 +57,7 @@ def episodes(n: int) -> TensorDict:
 class Plain:
     """Hand-written HER sampling and DDPG update on flat tensors."""
 
-    def __init__(self, data: TensorDict, actor: torch.nn.Module, critic: torch.nn.Module, norm) -> None:
+    def __init__(self, data: TensorDict, actor: torch.nn.Module, critic: torch.nn.Module, norm, fused: bool = False) -> None:
         flat = data.reshape(-1)
         self.obs, self.obs2 = flat["observation"], flat["next", "observation"]
         self.goal, self.ag2 = flat["desired_goal"], flat["next", "achieved_goal"]
@@ -63,8 +67,9 @@ class Plain:
         for p in list(self.t_actor.parameters()) + list(self.t_critic.parameters()):
             p.requires_grad_(False)
         self.norm = norm
-        self.opt_a = torch.optim.Adam(actor.parameters(), 1e-3)
-        self.opt_c = torch.optim.Adam(critic.parameters(), 1e-3)
+        kw = {"fused": True} if fused else {}
+        self.opt_a = torch.optim.Adam(actor.parameters(), 1e-3, **kw)
+        self.opt_c = torch.optim.Adam(critic.parameters(), 1e-3, **kw)
         self.k = 0
 
     def sample(self):
@@ -145,6 +150,9 @@ def main() -> None:
 
     # plain torch: same architecture, fresh copies
     plain = Plain(data, copy.deepcopy(actor.module), copy.deepcopy(critic.module), copy.deepcopy(norm.norm))
+    # the same with torch's fused Adam (what bbhgg's make_optimizers uses), so the gain of the kernel is visible
+    plain_fused = Plain(data, copy.deepcopy(actor.module), copy.deepcopy(critic.module), copy.deepcopy(norm.norm),
+                        fused=True)
 
     def block(fn):
         def run():
@@ -152,10 +160,11 @@ def main() -> None:
                 fn()
         return run
 
-    for fn in (bbhgg_update, plain.update, stock_update):  # warm up
+    for fn in (bbhgg_update, plain.update, plain_fused.update, stock_update):  # warm up
         for _ in range(10):
             fn()
-    t = interleaved({"bbhgg": block(bbhgg_update), "plain": block(plain.update), "torchrl_stock": block(stock_update)},
+    t = interleaved({"bbhgg": block(bbhgg_update), "plain": block(plain.update),
+                     "plain_fused_adam": block(plain_fused.update), "torchrl_stock": block(stock_update)},
                     repeat=1, rounds=args.rounds)
     ups = {k: args.updates / v for k, v in t.items()}
     for k, v in ups.items():
@@ -163,7 +172,9 @@ def main() -> None:
     emit({"benchmark": "learner_throughput", "threads": args.threads, "batch": B,
           "bbhgg_updates_per_s": ups["bbhgg"], "plain_updates_per_s": ups["plain"],
           "torchrl_stock_updates_per_s": ups["torchrl_stock"],
+          "plain_fused_adam_updates_per_s": ups["plain_fused_adam"],
           "ratio_vs_plain_torch": ups["bbhgg"] / ups["plain"],
+          "ratio_vs_plain_torch_fused_adam": ups["bbhgg"] / ups["plain_fused_adam"],
           "stock_ratio_vs_plain_torch": ups["torchrl_stock"] / ups["plain"], "machine": machine()})
 
 

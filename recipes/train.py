@@ -173,14 +173,13 @@ def main(dcfg: DictConfig) -> float:
         t_update = time.perf_counter() - t1
 
         t2 = time.perf_counter()
-        test = evaluate(eval_env, policy)
+        tested = (cycle + 1) % cfg.eval_every == 0 or cycle + 1 == total_cycles
+        test = evaluate(eval_env, policy) if tested else None
         t_eval = time.perf_counter() - t2
         counters["cycle"] += 1
         counters["wall_clock"] = time.perf_counter() - t_start
         train_success = batch["next", "is_success"][:, -1].float().mean().item()
         metrics = {
-            "test/success": test["success"], "test/success_N0": test["success_N0"],
-            "test/contact_steps": test["contact_steps"], "test/final_distance": test["final_distance"],
             "train/success": train_success, "train/hgg_active": float(method.hgg and sampler.active),
             "train/pool": float(len(pool)), "time/collect": t_collect, "time/update": t_update,
             "train/hgg_goal_to_target": (float((hgg_goals.last_goals - hgg_goals.last_targets).norm(dim=-1).mean())
@@ -188,12 +187,15 @@ def main(dcfg: DictConfig) -> float:
             "time/eval": t_eval, "time/wall_clock": counters["wall_clock"],
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
         }
+        if tested:
+            metrics.update({"test/success": test["success"], "test/success_N0": test["success_N0"],
+                            "test/contact_steps": test["contact_steps"], "test/final_distance": test["final_distance"]})
         if stats:
             s = torch.stack(stats).mean()
             metrics.update({f"loss/{k}": float(s[k]) for k in ("loss_actor", "loss_value", "q_pi", "target_value")})
         for k, v in metrics.items():
             logger.log_scalar(k, v, step=counters["cycle"])
-        improved = test["success"] > counters["best_success"]
+        improved = tested and test["success"] > counters["best_success"]
         if improved:
             counters["best_success"] = test["success"]
         state = {
@@ -207,10 +209,10 @@ def main(dcfg: DictConfig) -> float:
         if improved:
             save_checkpoint(run_dir, counters["cycle"], {k: v for k, v in state.items() if k != "rng"}, tag="best",
                             keep=1)
+        test_msg = f"test {test['success']:.2f} (N0 {test['success_N0']:.2f})" if tested else "test -"
         print(f"[{cfg.task.name} {method.name} s{cfg.seed}] epoch {cycle // cfg.cycles} cycle "
               f"{cycle % cfg.cycles + 1}/{cfg.cycles} | steps {counters['env_steps']} updates {counters['updates']} | "
-              f"train {train_success:.2f} test {test['success']:.2f} (N0 {test['success_N0']:.2f}) best "
-              f"{counters['best_success']:.2f} | hgg {'on' if method.hgg and sampler.active else 'off'} pool "
+              f"train {train_success:.2f} {test_msg} best {counters['best_success']:.2f} | hgg {'on' if method.hgg and sampler.active else 'off'} pool "
               f"{len(pool)} | collect {t_collect:.1f}s update {t_update:.1f}s eval {t_eval:.1f}s | "
               f"{counters['wall_clock'] / 60:.1f} min", flush=True)
     result = {"task": cfg.task.name, "method": method.name, "seed": cfg.seed, **counters}

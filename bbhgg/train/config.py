@@ -73,6 +73,7 @@ class ExperimentConfig:
     explore_eps: float = 0.3
     explore_sigma: float = 0.2
     eval_episodes: int = 100
+    eval_every: int = 1               # test every this many cycles (and after the last one)
     threads: int = 2
     run_dir: str = "runs/default"
     resume: bool = True
@@ -84,7 +85,7 @@ class ExperimentConfig:
     def fingerprint(self) -> dict:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
-        for k in ("run_dir", "resume", "threads", "eval_episodes", "save_replay"):
+        for k in ("run_dir", "resume", "threads", "eval_episodes", "eval_every", "save_replay"):
             d.pop(k)
         d["task"].pop("epochs")
         return d
@@ -130,7 +131,7 @@ def parse_config(cfg: Any) -> ExperimentConfig:
     if method.eta > -1:
         raise ValueError(f"eta must be <= -1 (a penalty at least as bad as a step away from the goal), got {method.eta}")
     for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",
-                 "eval_episodes", "threads"):
+                 "eval_episodes", "eval_every", "threads"):
         if getattr(exp, name) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(exp, name)}")
     if task.epochs <= 0:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
@@ -71,10 +72,10 @@ def _corner_signs(like: torch.Tensor) -> torch.Tensor:
     return _CORNER_SIGNS[key]
 
 
-def _features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: torch.Tensor,
+def _features_torch(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: torch.Tensor,
               angle: str) -> torch.Tensor:
-    # The ops of bbhgg.geometry (box_distance, corner_distances, bearing), fused into a few tensor ops: this
-    # runs on every env step (the tests check it against the geometry helpers).
+    # The ops of bbhgg.geometry (box_distance, corner_distances, bearing), fused into a few tensor ops (the
+    # tests check it against the geometry helpers). Used off the CPU or with autograd; see _features.
     pos, half = obstacle_boxes.split(2, dim=-1)                           # [*B, k, 2] each
     centre, puck_half = object_box.unsqueeze(-2).split(2, dim=-1)         # [*B, 1, 2] each
     rel = pos - centre                                                    # puck centre -> obstacle centre
@@ -90,6 +91,40 @@ def _features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: 
         deg = torch.rad2deg(a).remainder(360.0)
         ang = torch.where(deg >= 360.0, deg - 360.0, deg)[..., None]  # -tiny rounds to 360.0 in float
     return torch.cat([pos, velocity, dists, ang], dim=-1).flatten(-2)
+
+
+_CORNER_SIGNS_NP = np.array([[-1.0, 1.0], [-1.0, -1.0], [1.0, 1.0], [1.0, -1.0]])
+
+
+def _features_numpy(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: torch.Tensor,
+                    angle: str) -> torch.Tensor:
+    # The same ops as _features_torch on numpy views of the (CPU) tensors: on the env's small per-step
+    # arrays ([32, k, 4]) numpy's per-op cost is a fraction of torch's, and this runs on every env step.
+    o, b, v = object_box.numpy(), obstacle_boxes.numpy(), velocity.numpy()
+    pos, half = b[..., :2], b[..., 2:4]
+    rel = pos - o[..., None, :2]
+    gap = np.maximum(np.abs(rel) - (half + o[..., None, 2:4]), 0.0)
+    corners = rel[..., None, :] + _CORNER_SIGNS_NP.astype(rel.dtype) * half[..., None, :]
+    vecs = np.concatenate([gap[..., None, :], corners], axis=-2)
+    dists = np.hypot(vecs[..., 0], vecs[..., 1])
+    a = np.arctan2(rel[..., 1], rel[..., 0])
+    if angle == "sincos":
+        ang = np.stack([np.sin(a), np.cos(a)], axis=-1)
+    else:
+        deg = np.remainder(np.rad2deg(a), 360.0).astype(a.dtype)
+        ang = np.where(deg >= 360.0, deg - 360.0, deg)[..., None]
+    out = np.concatenate([pos, v.astype(pos.dtype, copy=False), dists, ang], axis=-1)
+    return torch.from_numpy(np.ascontiguousarray(out.reshape(*out.shape[:-2], -1)))
+
+
+def _features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: torch.Tensor,
+              angle: str) -> torch.Tensor:
+    """eq. 13's features: the numpy path for plain CPU tensors (the env's), else the torch ops."""
+    tensors = (object_box, obstacle_boxes, velocity)
+    if all(t.device.type == "cpu" and not t.requires_grad and t.dtype in (torch.float32, torch.float64)
+           for t in tensors) and len({t.dtype for t in tensors}) == 1:
+        return _features_numpy(object_box, obstacle_boxes, velocity, angle)
+    return _features_torch(object_box, obstacle_boxes, velocity, angle)
 
 
 def obstacle_features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor,

@@ -20,6 +20,7 @@ energy: true
 her_ratio: 0.8
 explore_eps: 0.3
 explore_sigma: 0.2
+eval_every: 1    # test every this many cycles (and after the last)
 threads: 2
 resume: true
 save_replay: true

@@ -71,3 +71,13 @@ def test_real_method_evaluate_and_plot(tmp_path):
     assert (out / "bars-FetchMovingObstacle.png").stat().st_size > 1000
     summary = json.loads((out / "summary.json").read_text())
     assert summary["FetchMovingObstacle"]["real"]["seeds"] == 1
+
+
+def test_eval_every_tests_only_on_its_cycles(tmp_path):
+    """``eval_every=2`` over 3 cycles tests after cycles 2 and 3 (the last one always), and trains every cycle."""
+    run = tmp_path / "run"
+    train(run, "method=her", "cycles=3", "eval_every=2")
+    scalars = run / "log" / "scalars"
+    tested = [int(line.split(",")[0]) for line in (scalars / "test" / "success.csv").read_text().splitlines()]
+    trained = (scalars / "train" / "success.csv").read_text().splitlines()
+    assert tested == [2, 3] and len(trained) == 3

@@ -368,3 +368,23 @@ class TestObstacleStateExtension:
         s = rb[torch.arange(10)]
         torch.testing.assert_close(s["obstacle_features"], data["obstacle_features"])
         torch.testing.assert_close(s["next", "obstacle_features"], data["next", "obstacle_features"])
+
+
+@pytest.mark.parametrize("angle", ["sincos", "degrees"])
+@pytest.mark.parametrize("shape", [(), (7,), (3, 5)])
+@pytest.mark.parametrize("k", [0, 1, 3])
+def test_numpy_path_equals_torch_ops(angle, shape, k):
+    """The CPU fast path (numpy views) gives the torch ops' features, for any batch shape and obstacle count."""
+    from bbhgg.transforms.state import _features, _features_numpy, _features_torch
+
+    g = torch.Generator().manual_seed(k + len(shape))
+    puck = torch.rand(*shape, 4, generator=g)
+    obst = torch.rand(*shape, k, 4, generator=g)
+    vel = torch.randn(*shape, k, 2, generator=g)
+    a, b = _features_numpy(puck, obst, vel, angle), _features_torch(puck, obst, vel, angle)
+    assert a.shape == b.shape and a.dtype == b.dtype
+    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-4 if angle == "degrees" else 1e-6)
+    # autograd inputs take the torch ops, so gradients flow
+    p = puck.clone().requires_grad_(True)
+    _features(p, obst, vel, angle).sum().backward()
+    assert p.grad is not None

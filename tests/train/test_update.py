@@ -1,0 +1,55 @@
+"""The DDPG update step: fused Adam is the same maths as torch's default Adam, and an update moves only what it must."""
+from __future__ import annotations
+
+import copy
+
+import torch
+from tensordict import TensorDict
+
+from bbhgg.modules import InputNormalizer, make_actor_critic
+from bbhgg.objectives import HERDDPGLoss
+from bbhgg.train.update import ddpg_update, make_optimizers
+
+
+def _batch(n: int = 64) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+    return TensorDict({
+        "observation": torch.randn(n, 25, generator=g), "desired_goal": torch.randn(n, 3, generator=g),
+        "action": torch.rand(n, 4, generator=g) * 2 - 1,
+        "next": {"observation": torch.randn(n, 25, generator=g), "desired_goal": torch.randn(n, 3, generator=g),
+                 "reward": -torch.ones(n, 1), "terminated": torch.zeros(n, 1, dtype=torch.bool),
+                 "done": torch.zeros(n, 1, dtype=torch.bool)}}, [n])
+
+
+def _loss(seed: int = 0) -> HERDDPGLoss:
+    torch.manual_seed(seed)
+    norm = InputNormalizer(["observation", "desired_goal"], [25, 3])
+    _, actor, critic = make_actor_critic(norm, 4, hidden=32)
+    return HERDDPGLoss(actor, critic, norm)
+
+
+def test_fused_adam_matches_default_adam():
+    a, b = _loss(), _loss()
+    opts_a, opts_b = make_optimizers(a, fused=True), make_optimizers(b, fused=False)
+    assert opts_a[0].defaults["fused"] and not opts_b[0].defaults.get("fused")
+    batch = _batch()
+    for _ in range(5):
+        ddpg_update(a, batch, *opts_a)
+        ddpg_update(b, batch, *opts_b)
+    for (k, pa), pb in zip(a.actor_network_params.items(True, True), b.actor_network_params.values(True, True)):
+        torch.testing.assert_close(pa, pb, rtol=1e-4, atol=1e-6, msg=f"actor {k}")
+    for pa, pb in zip(a.value_network_params.values(True, True), b.value_network_params.values(True, True)):
+        torch.testing.assert_close(pa, pb, rtol=1e-4, atol=1e-6)
+
+
+def test_update_moves_live_networks_not_targets():
+    loss = _loss()
+    opts = make_optimizers(loss)
+    live = copy.deepcopy(loss.actor_network_params.clone())
+    target = loss.target_actor_network_params.clone()
+    out = ddpg_update(loss, _batch(), *opts)
+    assert torch.isfinite(out["loss_value"]) and torch.isfinite(out["loss_actor"])
+    moved = [not torch.equal(x, y) for x, y in zip(live.values(True, True), loss.actor_network_params.values(True, True))]
+    assert all(moved)
+    for x, y in zip(target.values(True, True), loss.target_actor_network_params.values(True, True)):
+        assert torch.equal(x, y)
