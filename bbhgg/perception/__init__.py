@@ -1,4 +1,9 @@
-"""Perception (SPEC §6): the object dataset; MONet, the BboxEncoder and index inference follow (issue 5)."""
+"""Perception (SPEC §6): the object dataset, MONet, the BboxEncoder and index inference (Alg. 1)."""
+from bbhgg.perception.bbox_encoder import (AUTHORS_BBOX, SMALL_BBOX, BboxEncoder, BboxEncoderConfig, crop,
+                                           load_bbox_encoder, paste)
 from bbhgg.perception.dataset import ObjectDataset, ObjectSceneRenderer, generate_dataset
+from bbhgg.perception.monet import AUTHORS, SMALL, MONet, MONetConfig, load_monet
 
-__all__ = ["ObjectSceneRenderer", "ObjectDataset", "generate_dataset"]
+__all__ = ["ObjectSceneRenderer", "ObjectDataset", "generate_dataset", "MONet", "MONetConfig", "SMALL", "AUTHORS",
+           "load_monet", "BboxEncoder", "BboxEncoderConfig", "SMALL_BBOX", "AUTHORS_BBOX", "crop", "paste",
+           "load_bbox_encoder"]

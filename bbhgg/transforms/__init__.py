@@ -4,3 +4,6 @@ from bbhgg.transforms.reward import CollisionPenaltyReward
 from bbhgg.transforms.state import ObstacleStateExtension
 
 __all__ = ["HGGGoalTransform", "ObstacleStateExtension", "CollisionPenaltyReward"]
+from bbhgg.transforms.perception import BboxEncoderTransform, SlotsToBoxes  # noqa: E402
+
+__all__ += ["BboxEncoderTransform", "SlotsToBoxes"]

@@ -1,0 +1,286 @@
+"""Perception transforms (SPEC §1, §6): ``pixels`` -> per-slot boxes -> ``object_box``/``obstacle_boxes`` in metres.
+
+* :class:`BboxEncoderTransform` runs a trained :class:`~bbhgg.perception.BboxEncoder` on the env's ``pixels``
+  (one batched forward for all envs, no gradient) and writes ``slot_boxes`` ``[..., K, 4]`` (``(cx, cy, hx,
+  hy)``, normalised image units, x right, y down) and ``slot_presence`` ``[..., K]``.
+* :class:`SlotsToBoxes` picks the slots that index inference (Algorithm 1, :mod:`bbhgg.perception.index_inference`)
+  found for the puck and the obstacles and maps them to table metres through the task's
+  :class:`~bbhgg.envs.TopDownCamera`, writing the same keys as the simulator (overwriting them), plus
+  ``collision`` from the encoder's boxes, so :class:`~bbhgg.transforms.ObstacleStateExtension` and
+  :class:`~bbhgg.transforms.CollisionPenaltyReward` downstream cannot tell the difference.
+
+A typical Bbox-HGG stack::
+
+    TransformedEnv(make_env(task, n, from_pixels=True),
+                   Compose(BboxEncoderTransform(".cache/perception/bbox/bbox_encoder.pt"),
+                           SlotsToBoxes.from_index_file(".cache/perception/index/<task>.json"),
+                           ObstacleStateExtension(), CollisionPenaltyReward(eta=-3.0)))
+"""
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import Bounded, Categorical, Composite, TensorSpec, Unbounded
+from torchrl.envs import Transform
+
+from bbhgg.envs.camera import TopDownCamera
+from bbhgg.geometry import boxes_overlap
+from bbhgg.perception.bbox_encoder import BboxEncoder, load_bbox_encoder, pixels_to_input
+
+__all__ = ["BboxEncoderTransform", "SlotsToBoxes", "NOT_VISIBLE_BOX"]
+
+#: ``object_box`` written when the puck's slot is not present (presence <= threshold): far away, size 0, as the
+#: authors' ``(100, 100, 0, 0)`` (reference ``original-envs-perception.md`` §4.1), here in metres.
+NOT_VISIBLE_BOX = (100.0, 100.0, 0.0, 0.0)
+
+
+class BboxEncoderTransform(Transform):
+    """Encodes ``pixels`` (uint8 ``[..., H, W, 3]``) into per-slot boxes and presence with a BboxEncoder.
+
+    Works on reset and step (env path), and on any tensordict through ``forward`` (root and ``"next"``, e.g.
+    as a replay-buffer transform). The encoder runs in eval mode under ``torch.no_grad``, once per call over
+    all envs of the batch. ``pixels`` stay in the tensordict.
+
+    Args:
+        encoder: a :class:`~bbhgg.perception.BboxEncoder`, or the path of a ``bbox_encoder.pt`` written by
+            ``recipes/train_bbox_encoder.py``.
+
+    Keyword Args:
+        in_keys (list of NestedKey): the pixels key. Defaults to ``["pixels"]``.
+        out_keys (list of NestedKey): boxes and presence keys. Defaults to ``["slot_boxes", "slot_presence"]``.
+
+    Raises:
+        FileNotFoundError / ValueError: a missing or unreadable checkpoint.
+        ValueError: (when called) pixels that are not uint8 ``[..., S, S, 3]`` with the encoder's size ``S``.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from bbhgg.envs import make_env
+        >>> from bbhgg.perception import BboxEncoder
+        >>> env = TransformedEnv(make_env("FetchMovingObstacle", 2, from_pixels=True, seed=0),
+        ...                      BboxEncoderTransform(BboxEncoder()))
+        >>> td = env.reset()
+        >>> td["slot_boxes"].shape, td["slot_presence"].shape
+        (torch.Size([2, 5, 4]), torch.Size([2, 5]))
+    """
+
+    def __init__(self, encoder: BboxEncoder | str | Path, *, in_keys: Sequence[NestedKey] | None = None,
+                 out_keys: Sequence[NestedKey] | None = None) -> None:
+        in_keys = ["pixels"] if in_keys is None else list(in_keys)
+        out_keys = ["slot_boxes", "slot_presence"] if out_keys is None else list(out_keys)
+        if len(in_keys) != 1 or len(out_keys) != 2:
+            raise ValueError(f"in_keys must be one pixels key and out_keys [boxes, presence], got {in_keys}, {out_keys}")
+        super().__init__(in_keys=in_keys, out_keys=out_keys)
+        if not isinstance(encoder, BboxEncoder):
+            encoder = load_bbox_encoder(encoder)
+        self.encoder = encoder.eval()
+        for p in self.encoder.parameters():
+            p.requires_grad_(False)
+
+    @property
+    def slots(self) -> int:
+        return self.encoder.cfg.slots
+
+    def encode(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Boxes ``[..., K, 4]`` and presence ``[..., K]`` of uint8 pixels ``[..., H, W, 3]``."""
+        self.encoder.eval()
+        with torch.no_grad():
+            x = pixels_to_input(pixels, self.encoder.cfg.image_size)
+            dev = next(self.encoder.parameters()).device
+            boxes, pres = self.encoder.encode(x.to(dev))
+        lead = pixels.shape[:-3]
+        return (boxes.to(pixels.device).reshape(*lead, self.slots, 4),
+                pres.to(pixels.device).reshape(*lead, self.slots))
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        boxes, pres = self.encode(next_tensordict[self.in_keys[0]])
+        next_tensordict.set(self.out_keys[0], boxes)
+        next_tensordict.set(self.out_keys[1], pres)
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        key = self.in_keys[0]
+        nxt = ("next", key) if isinstance(key, str) else ("next", *key)
+        keys = tensordict.keys(True)
+        if key not in keys and nxt not in keys:
+            raise KeyError(f"{type(self).__name__}: {key!r} found neither at the root nor under 'next'")
+        if key in keys:
+            self._call(tensordict)
+        if nxt in keys:
+            self._call(tensordict["next"])
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: TensorSpec) -> TensorSpec:
+        pix = observation_spec[self.in_keys[0]]
+        s = self.encoder.cfg.image_size
+        if pix.dtype != torch.uint8 or len(pix.shape) < 3 or tuple(pix.shape[-3:]) != (s, s, 3):
+            raise ValueError(f"{type(self).__name__}: the env's {self.in_keys[0]!r} are {pix.dtype} "
+                             f"{tuple(pix.shape)}; the encoder needs uint8 [..., {s}, {s}, 3]")
+        lead = tuple(pix.shape[:-3])
+        observation_spec[self.out_keys[0]] = Unbounded((*lead, self.slots, 4), dtype=torch.float32, device=pix.device)
+        observation_spec[self.out_keys[1]] = Bounded(0.0, 1.0, (*lead, self.slots), dtype=torch.float32,
+                                                     device=pix.device)
+        return observation_spec
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(slots={self.slots}, in_keys={self.in_keys}, out_keys={self.out_keys})"
+
+
+class SlotsToBoxes(Transform):
+    """Maps the puck's and the obstacles' slots to ``object_box`` and ``obstacle_boxes`` in table metres.
+
+    ``object_box`` is slot ``object_slot``'s box, or :data:`NOT_VISIBLE_BOX` where its presence is at most
+    ``threshold`` (0.8, SPEC §6); ``obstacle_boxes`` are the boxes of ``obstacle_slots`` in that order, with no
+    presence check (as the authors). Normalised image units become metres through the camera on the plane
+    ``plane_z`` (default: the camera's own, the table top). Existing keys (the simulator's boxes and
+    ``collision``) are overwritten, so the agent sees the encoder's boxes; ``collision`` becomes the 2-D overlap
+    of the encoder's puck box with any obstacle box (touching counts; never when the puck is not visible).
+
+    Args:
+        object_slot: the puck's slot (index inference's ``object_slot``).
+        obstacle_slots: the obstacles' slots, in the order the boxes are written.
+        camera: the scene's camera; defaults to the parent env's ``camera`` (looked up at the first call).
+
+    Keyword Args:
+        threshold (float): presence threshold of the puck. Defaults to 0.8.
+        plane_z (float, optional): height of the plane the boxes are mapped onto. Defaults to the camera's.
+        collision_key (NestedKey, optional): where the encoder-box collision is written; None keeps the env's.
+            Defaults to ``"collision"``.
+        in_keys (list of NestedKey): defaults to ``["slot_boxes", "slot_presence"]``.
+        out_keys (list of NestedKey): defaults to ``["object_box", "obstacle_boxes"]``.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> cam = TopDownCamera(pos=(1.3, 0.75, 2.5), fovy=15.0, width=64, height=64, plane_z=0.4)
+        >>> t = SlotsToBoxes(object_slot=2, obstacle_slots=[0], camera=cam)
+        >>> boxes = torch.zeros(1, 5, 4); boxes[0, 2] = torch.tensor([0.0, 0.0, 0.1, 0.1])
+        >>> td = t(TensorDict({"slot_boxes": boxes, "slot_presence": torch.ones(1, 5)}, [1]))
+        >>> td["object_box"].round(decimals=3), td["obstacle_boxes"].shape
+        (tensor([[1.3000, 0.7500, 0.0270, 0.0270]]), torch.Size([1, 1, 4]))
+        >>> td = t(TensorDict({"slot_boxes": boxes, "slot_presence": torch.zeros(1, 5)}, [1]))
+        >>> td["object_box"]   # not visible
+        tensor([[100., 100.,   0.,   0.]])
+    """
+
+    def __init__(self, object_slot: int, obstacle_slots: Sequence[int], camera: TopDownCamera | None = None, *,
+                 threshold: float = 0.8, plane_z: float | None = None, collision_key: NestedKey | None = "collision",
+                 in_keys: Sequence[NestedKey] | None = None, out_keys: Sequence[NestedKey] | None = None) -> None:
+        in_keys = ["slot_boxes", "slot_presence"] if in_keys is None else list(in_keys)
+        out_keys = ["object_box", "obstacle_boxes"] if out_keys is None else list(out_keys)
+        if len(in_keys) != 2 or len(out_keys) != 2:
+            raise ValueError(f"in_keys must be [boxes, presence] and out_keys [object_box, obstacle_boxes], got "
+                             f"{in_keys}, {out_keys}")
+        super().__init__(in_keys=in_keys, out_keys=out_keys)
+        slots = [int(object_slot), *[int(s) for s in obstacle_slots]]
+        if any(s < 0 for s in slots) or len(set(slots)) != len(slots):
+            raise ValueError(f"slots must be distinct non-negative indices, got object {object_slot}, obstacles "
+                             f"{list(obstacle_slots)}")
+        self.object_slot = int(object_slot)
+        self.obstacle_slots = [int(s) for s in obstacle_slots]
+        self.threshold = float(threshold)
+        self.plane_z = plane_z
+        self.collision_key = collision_key
+        self._camera = camera
+
+    @classmethod
+    def from_index_file(cls, path: str | Path, camera: TopDownCamera | None = None, **kwargs) -> SlotsToBoxes:
+        """Build from the JSON written by ``recipes/index_inference.py`` (``object_slot``, ``obstacle_slots``).
+
+        Args:
+            path: the JSON file.
+            camera: the scene's camera; defaults to the parent env's.
+            **kwargs: other keyword arguments of :class:`SlotsToBoxes`.
+
+        Raises:
+            FileNotFoundError: no such file.
+            ValueError: a file without the two fields.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no index-inference result at {path}; run recipes/index_inference.py")
+        try:
+            d = json.loads(path.read_text())
+            return cls(d["object_slot"], d["obstacle_slots"], camera, **kwargs)
+        except (json.JSONDecodeError, KeyError, TypeError) as e:
+            raise ValueError(f"{path} is not an index-inference result: {type(e).__name__}: {e}") from None
+
+    @property
+    def camera(self) -> TopDownCamera:
+        if self._camera is None:
+            try:
+                parent = self.parent
+            except AttributeError:
+                parent = None
+            base = getattr(parent, "base_env", parent)
+            cam = getattr(base, "camera", None)
+            if not isinstance(cam, TopDownCamera):
+                raise RuntimeError(f"{type(self).__name__} needs a camera: pass camera=..., or attach it to an env "
+                                   "whose base env has a TopDownCamera `camera`")
+            self._camera = cam
+        return self._camera
+
+    def to_metres(self, slot_boxes: torch.Tensor, slot_presence: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(object_box [..., 4], obstacle_boxes [..., k, 4])`` in metres from per-slot boxes and presence."""
+        k = slot_boxes.shape[-2]
+        if slot_boxes.shape[-1] != 4 or slot_presence.shape != slot_boxes.shape[:-1]:
+            raise ValueError(f"expected slot boxes [..., K, 4] and presence [..., K], got {tuple(slot_boxes.shape)} "
+                             f"and {tuple(slot_presence.shape)}")
+        if max(self.object_slot, *self.obstacle_slots, 0) >= k:
+            raise ValueError(f"slot indices {self.object_slot}, {self.obstacle_slots} out of range for {k} slots")
+        metres = self.camera.normalized_box_to_world(slot_boxes, self.plane_z)
+        obj = metres[..., self.object_slot, :]
+        visible = slot_presence[..., self.object_slot] > self.threshold
+        far = torch.tensor(NOT_VISIBLE_BOX, dtype=obj.dtype, device=obj.device)
+        obj = torch.where(visible[..., None], obj, far)
+        obstacles = metres[..., self.obstacle_slots, :]
+        return obj, obstacles
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        obj, obstacles = self.to_metres(next_tensordict[self.in_keys[0]], next_tensordict[self.in_keys[1]])
+        next_tensordict.set(self.out_keys[0], obj)
+        next_tensordict.set(self.out_keys[1], obstacles)
+        if self.collision_key is not None:
+            visible = next_tensordict[self.in_keys[1]][..., self.object_slot] > self.threshold
+            if obstacles.shape[-2]:
+                hit = boxes_overlap(obj.unsqueeze(-2), obstacles).any(-1)
+            else:
+                hit = torch.zeros_like(visible)
+            next_tensordict.set(self.collision_key, (hit & visible).unsqueeze(-1))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        key = self.in_keys[0]
+        nxt = ("next", key) if isinstance(key, str) else ("next", *key)
+        keys = tensordict.keys(True)
+        if key not in keys and nxt not in keys:
+            raise KeyError(f"{type(self).__name__}: {key!r} found neither at the root nor under 'next'")
+        if key in keys:
+            self._call(tensordict)
+        if nxt in keys:
+            self._call(tensordict["next"])
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: TensorSpec) -> TensorSpec:
+        boxes = observation_spec[self.in_keys[0]]
+        lead, dev = tuple(boxes.shape[:-2]), boxes.device
+        observation_spec[self.out_keys[0]] = Unbounded((*lead, 4), dtype=torch.float32, device=dev)
+        observation_spec[self.out_keys[1]] = Unbounded((*lead, len(self.obstacle_slots), 4), dtype=torch.float32,
+                                                       device=dev)
+        if self.collision_key is not None:
+            observation_spec[self.collision_key] = Categorical(2, (*lead, 1), dtype=torch.bool, device=dev)
+        return observation_spec
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(object_slot={self.object_slot}, obstacle_slots={self.obstacle_slots}, "
+                f"threshold={self.threshold}, plane_z={self.plane_z})")

@@ -1,0 +1,171 @@
+"""Train the BboxEncoder (paper eq. 7-10, SPEC §6) against a trained MONet's masks. Reads top to bottom.
+
+    python recipes/train_bbox_encoder.py                        # after recipes/train_monet.py; ~35 min, one thread
+    python recipes/train_bbox_encoder.py steps=100 out=/tmp/b   # a quick one
+    python recipes/train_bbox_encoder.py pc_start=null          # any field of recipes/conf/perception/bbox_encoder.yaml
+
+First MONet runs once over the dataset's first ``n_images`` images and its masks are stored as uint8 in
+``<out>/masks.npy`` (resumable; rejected if the MONet weights changed). Then the encoder trains with the
+background term from ``bg_start`` and the perceptual cycle-consistency loss from ``pc_start``. Progress lines
+and the loss terms go to TorchRL's CSV logger (``<out>/log/scalars/*.csv``); every ``eval_every`` steps the box
+quality on held-out images (the dataset's saved boxes: evaluation only, never a training signal); every
+``ckpt_every`` steps an atomic ``<out>/checkpoint.pt``, so rerunning the same command resumes after a kill.
+At the end ``<out>/bbox_encoder.pt`` (``{"config", "model"}``, read by
+:func:`bbhgg.perception.load_bbox_encoder` and :class:`bbhgg.transforms.BboxEncoderTransform`) and
+``<out>/summary.json``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.record.loggers.csv import CSVLogger
+
+from bbhgg.perception import ObjectDataset, load_monet
+from bbhgg.perception._io import load_weights, save_atomic, write_json_atomic
+from bbhgg.perception.bbox_encoder import BboxEncoder, BboxEncoderConfig
+from bbhgg.perception.masks import file_sha256, prepare_masks
+from bbhgg.perception.metrics import box_quality
+from bbhgg.perception.monet import images_to_float
+
+
+def held_out_quality(enc: BboxEncoder, images: torch.Tensor, boxes: np.ndarray, present: np.ndarray) -> dict:
+    """Box quality of the encoder on ``images`` against the dataset's saved boxes (evaluation only)."""
+    enc.eval()
+    with torch.no_grad():
+        out = [enc.encode(images_to_float(images[i:i + 128])) for i in range(0, len(images), 128)]
+    enc.train()
+    pb, pp = torch.cat([o[0] for o in out]).numpy(), torch.cat([o[1] for o in out]).numpy()
+    return box_quality(pb, pp, boxes, present, image_size=enc.cfg.image_size)
+
+
+@hydra.main(config_path="conf/perception", config_name="bbox_encoder", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(cfg.threads)
+    out = Path(hydra.utils.to_absolute_path(cfg.out))
+    out.mkdir(parents=True, exist_ok=True)
+    model_cfg = BboxEncoderConfig.from_dict(OmegaConf.to_container(cfg.model, resolve=True))
+
+    # --- data: the dataset's first n_images images and MONet's masks of them (computed once) ----------------
+    ds = ObjectDataset(hydra.utils.to_absolute_path(cfg.dataset))
+    if cfg.n_images + cfg.holdout > len(ds):
+        raise SystemExit(f"n_images + holdout = {cfg.n_images + cfg.holdout} exceeds the dataset's {len(ds)} images")
+    monet_path = Path(hydra.utils.to_absolute_path(cfg.monet))
+    try:
+        monet = load_monet(monet_path)
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(str(e)) from None
+    monet_sha = file_sha256(monet_path)
+    t0 = time.perf_counter()
+    store = prepare_masks(monet, ds.images[:cfg.n_images], out, monet_sha=monet_sha, batch=cfg.mask_batch)
+    t_masks = time.perf_counter() - t0
+    del monet
+    images = torch.from_numpy(np.ascontiguousarray(ds.images[:cfg.n_images]))
+    masks = torch.from_numpy(np.ascontiguousarray(store.masks))                    # uint8, [N, K + 1, H, W]
+    tail = slice(len(ds) - cfg.holdout, len(ds) - cfg.holdout + cfg.eval_images)
+    eval_images = torch.from_numpy(np.ascontiguousarray(ds.images[tail]))
+    eval_boxes, eval_present = np.asarray(ds.boxes[tail]), np.asarray(ds.present[tail])
+    # the background colour for the PC edit: mean colour under MONet's background mask
+    w = masks[:256, 0].float().div(255.0).unsqueeze(1)
+    background = (images_to_float(images[:256]) * w).sum((0, 2, 3)) / w.sum((0, 2, 3))
+
+    # --- model, optimiser, random streams ------------------------------------------------------------------
+    torch.manual_seed(cfg.seed)
+    enc = BboxEncoder(model_cfg)
+    opt = torch.optim.Adam(enc.parameters(), lr=cfg.lr)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    fingerprint = {"model": model_cfg.to_dict(), "monet_sha": monet_sha, "n_images": cfg.n_images,
+                   "seed": cfg.seed, "batch_size": cfg.batch_size, "lr": cfg.lr, "bg_start": cfg.bg_start,
+                   "pc_start": cfg.pc_start}
+    counters = {"step": 0, "wall_clock": 0.0, "images": 0, "mask_seconds": 0.0}
+    counters["mask_seconds"] = t_masks
+
+    # --- resume --------------------------------------------------------------------------------------------
+    ckpt = out / "checkpoint.pt"
+    if cfg.resume and ckpt.exists():
+        try:
+            state = load_weights(ckpt, "BboxEncoder")
+        except ValueError as e:
+            raise SystemExit(f"cannot resume: {e}; delete it or pass resume=false") from None
+        if state["fingerprint"] != fingerprint:
+            raise SystemExit(f"{ckpt} is a checkpoint of another config; use another out= or resume=false.\n"
+                             f"checkpoint: {state['fingerprint']}\nthis run:   {fingerprint}")
+        enc.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["rng"])
+        gen.set_state(state["gen"])
+        mask_seconds = counters["mask_seconds"]
+        counters.update(state["counters"])
+        counters["mask_seconds"] = max(counters["mask_seconds"], mask_seconds)
+        print(f"resumed from {ckpt} at step {counters['step']}", flush=True)
+    logger = CSVLogger(exp_name="log", log_dir=str(out))
+    write_json_atomic({"config": OmegaConf.to_container(cfg, resolve=True), "fingerprint": fingerprint},
+                      out / "config.json")
+
+    # --- training ------------------------------------------------------------------------------------------
+    t_start = time.perf_counter() - counters["wall_clock"]
+    t_log, running, quality = time.perf_counter(), [], {}
+    names = ("loss", "fg", "bg", "kl", "pc")
+    while counters["step"] < cfg.steps:
+        step = counters["step"]
+        idx = torch.randint(len(images), (cfg.batch_size,), generator=gen)
+        terms = enc.loss(images_to_float(images[idx]), masks[idx].float().div_(255.0), step,
+                         bg_start=cfg.bg_start, pc_start=cfg.pc_start, background=background)
+        for group in opt.param_groups:                                        # cosine decay to lr * lr_final
+            group["lr"] = cfg.lr * (cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * step / cfg.steps)))
+        opt.zero_grad(set_to_none=True)
+        if not torch.isfinite(terms["loss"]):                                  # skip a non-finite step, count it
+            counters["skipped"] = counters.get("skipped", 0) + 1
+            if counters["skipped"] > 100:
+                raise SystemExit("more than 100 non-finite losses; lower lr")
+            continue
+        terms["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(enc.parameters(), cfg.grad_clip if cfg.grad_clip else float("inf"))
+        opt.step()
+        counters["step"] = step = step + 1
+        counters["images"] += cfg.batch_size
+        running.append([float(terms[k].detach()) for k in names])
+
+        if step % cfg.log_every == 0 or step == cfg.steps:
+            mean = np.mean(running, axis=0)
+            running = []
+            rate = cfg.log_every * cfg.batch_size / max(time.perf_counter() - t_log, 1e-9)
+            t_log = time.perf_counter()
+            counters["wall_clock"] = time.perf_counter() - t_start
+            for k, v in zip(names, mean):
+                logger.log_scalar(f"train/{k}", float(v), step=step)
+            logger.log_scalar("time/wall_clock", counters["wall_clock"], step=step)
+            if step % cfg.eval_every == 0 or step == cfg.steps:
+                quality = held_out_quality(enc, eval_images, eval_boxes, eval_present)
+                for k in ("center_error_px", "half_size_error_px", "iou", "presence_f1"):
+                    logger.log_scalar(f"eval/{k}", quality[k], step=step)
+            q = (f"centre {quality['center_error_px']:.2f} px IoU {quality['iou']:.3f} F1 {quality['presence_f1']:.3f}"
+                 if quality else "eval -")
+            left = (cfg.steps - step) * cfg.batch_size / rate
+            print(f"[bbox] step {step}/{cfg.steps} | loss {mean[0]:.0f} (fg {mean[1]:.0f} bg {mean[2]:.0f} "
+                  f"kl {mean[3]:.1f} pc {mean[4]:.2f}) | {q} | {rate:.0f} img/s | "
+                  f"{counters['wall_clock'] / 60:.1f} min, ~{left / 60:.0f} min left", flush=True)
+
+        if step % cfg.ckpt_every == 0 or step == cfg.steps:
+            counters["wall_clock"] = time.perf_counter() - t_start
+            save_atomic({"fingerprint": fingerprint, "model": enc.state_dict(), "optimizer": opt.state_dict(),
+                         "rng": torch.get_rng_state(), "gen": gen.get_state(), "counters": dict(counters)}, ckpt)
+
+    # --- result --------------------------------------------------------------------------------------------
+    save_atomic({"config": model_cfg.to_dict(), "model": enc.state_dict()}, out / "bbox_encoder.pt")
+    if not quality:
+        quality = held_out_quality(enc, eval_images, eval_boxes, eval_present)
+    summary = {"steps": counters["step"], "images": counters["images"], "wall_clock_s": counters["wall_clock"],
+               "mask_seconds": counters["mask_seconds"], "threads": cfg.threads, "heldout": quality}
+    write_json_atomic(summary, out / "summary.json")
+    print(json.dumps(summary), flush=True)
+
+
+if __name__ == "__main__":
+    main()

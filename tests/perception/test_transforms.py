@@ -1,0 +1,139 @@
+"""BboxEncoderTransform and SlotsToBoxes: keys and specs on a pixel env, reset and step, offline use, bad input."""
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from bbhgg.envs import TopDownCamera, make_env
+from bbhgg.perception import BboxEncoder, BboxEncoderConfig
+from bbhgg.perception._io import save_atomic
+from bbhgg.transforms import BboxEncoderTransform, CollisionPenaltyReward, ObstacleStateExtension, SlotsToBoxes
+from bbhgg.transforms.perception import NOT_VISIBLE_BOX
+
+SMALL = BboxEncoderConfig(channels=(8, 8, 8), hidden=16)
+
+
+@pytest.fixture(scope="module")
+def encoder():
+    torch.manual_seed(0)
+    return BboxEncoder(SMALL)
+
+
+def stack(encoder, task="FetchMovingCom", n=2, **kw):
+    base = make_env(task, n, from_pixels=True, seed=0, **kw)
+    k = base.n_obstacles
+    return TransformedEnv(base, Compose(BboxEncoderTransform(encoder), SlotsToBoxes(4, list(range(k))),
+                                        ObstacleStateExtension(), CollisionPenaltyReward(eta=-3.0)))
+
+
+def test_check_env_specs_with_the_full_stack(encoder):
+    env = stack(encoder)
+    check_env_specs(env, seed=0)
+    spec = env.observation_spec
+    assert spec["slot_boxes"].shape == (2, 5, 4) and spec["slot_presence"].shape == (2, 5)
+    assert spec["obstacle_boxes"].shape == (2, 3, 4) and spec["obstacle_features"].shape == (2, 33)
+    env.close()
+
+
+def test_reset_and_step_write_the_encoders_boxes(encoder):
+    env = stack(encoder)
+    td = env.reset()
+    base = env.base_env
+    cam = base.camera
+    boxes, pres = encoder.eval().encode_pixels(td["pixels"])
+    assert torch.allclose(td["slot_boxes"], boxes) and torch.allclose(td["slot_presence"], pres)
+    metres = cam.normalized_box_to_world(boxes)
+    assert torch.allclose(td["obstacle_boxes"], metres[:, :3])
+    visible = pres[:, 4] > 0.8
+    expect_obj = torch.where(visible[:, None], metres[:, 4], torch.tensor(NOT_VISIBLE_BOX))
+    assert torch.allclose(td["object_box"], expect_obj)
+    # the simulator's boxes are overwritten (they differ from the random encoder's)
+    sim = base.reset()
+    assert not torch.allclose(td["obstacle_boxes"], sim["obstacle_boxes"])
+    td = env.rand_step(td)
+    nxt = td["next"]
+    boxes, _ = encoder.encode_pixels(nxt["pixels"])
+    assert torch.allclose(nxt["slot_boxes"], boxes)
+    assert torch.allclose(nxt["obstacle_boxes"], cam.normalized_box_to_world(boxes)[:, :3])
+    env.close()
+
+
+def test_partial_reset_keeps_shapes(encoder):
+    env = stack(encoder, n=3)
+    td = env.reset()
+    td = env.rand_step(td)
+    reset = TensorDict({"_reset": torch.tensor([[True], [False], [True]])}, [3])
+    out = env.reset(reset)
+    assert out["slot_boxes"].shape == (3, 5, 4) and out["obstacle_features"].shape == (3, 33)
+    env.close()
+
+
+def test_offline_forward_on_root_and_next(encoder):
+    t = BboxEncoderTransform(encoder)
+    pix = torch.randint(0, 256, (4, 6, 64, 64, 3), dtype=torch.uint8)
+    td = TensorDict({"pixels": pix, "next": TensorDict({"pixels": pix.flip(0)}, [4, 6])}, [4, 6])
+    t(td)
+    assert td["slot_boxes"].shape == (4, 6, 5, 4) and td["next", "slot_presence"].shape == (4, 6, 5)
+    assert torch.allclose(td["next", "slot_boxes"], td["slot_boxes"].flip(0))
+    with pytest.raises(KeyError):
+        t(TensorDict({}, []))
+
+
+def test_slots_to_boxes_by_hand():
+    cam = TopDownCamera(pos=(1.3, 0.75, 2.5), fovy=15.0, width=64, height=64, plane_z=0.4)
+    t = SlotsToBoxes(object_slot=1, obstacle_slots=[3, 0], camera=cam, collision_key="collision")
+    boxes = torch.zeros(2, 5, 4)
+    boxes[:, 1] = torch.tensor([0.0, 0.0, 0.1, 0.1])           # puck at the image centre
+    boxes[:, 3] = torch.tensor([0.15, 0.0, 0.05, 0.05])        # overlaps it (gap 0.15 < 0.1 + 0.05)
+    boxes[:, 0] = torch.tensor([-0.9, 0.9, 0.05, 0.05])        # far: bottom left of the image = low x, low y
+    pres = torch.tensor([[1.0, 0.9, 0.0, 1.0, 0.0], [1.0, 0.8, 0.0, 1.0, 0.0]])
+    td = t(TensorDict({"slot_boxes": boxes, "slot_presence": pres}, [2]))
+    assert torch.allclose(td["object_box"][0, :2], torch.tensor([1.3, 0.75]), atol=1e-5)
+    assert td["object_box"][1].tolist() == list(NOT_VISIBLE_BOX)          # presence 0.8 is not > 0.8
+    assert torch.allclose(td["obstacle_boxes"], cam.normalized_box_to_world(boxes[:, [3, 0]]))
+    far = td["obstacle_boxes"][0, 1]
+    assert far[0] < 1.3 and far[1] < 0.75                       # image right = +x, image down = -y
+    assert td["collision"].tolist() == [[True], [False]]       # no collision when the puck is not visible
+    with pytest.raises(ValueError, match="out of range"):
+        SlotsToBoxes(7, [0], camera=cam)(TensorDict({"slot_boxes": boxes, "slot_presence": pres}, [2]))
+    with pytest.raises(ValueError, match="distinct"):
+        SlotsToBoxes(1, [1, 2], camera=cam)
+
+
+def test_from_index_file(tmp_path):
+    path = tmp_path / "idx.json"
+    path.write_text(json.dumps({"object_slot": 2, "obstacle_slots": [0, 4]}))
+    t = SlotsToBoxes.from_index_file(path)
+    assert t.object_slot == 2 and t.obstacle_slots == [0, 4]
+    with pytest.raises(FileNotFoundError, match="index_inference"):
+        SlotsToBoxes.from_index_file(tmp_path / "none.json")
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(ValueError, match="not an index-inference result"):
+        SlotsToBoxes.from_index_file(tmp_path / "bad.json")
+    with pytest.raises(RuntimeError, match="needs a camera"):
+        t(TensorDict({"slot_boxes": torch.zeros(5, 4), "slot_presence": torch.ones(5)}, []))
+
+
+def test_bad_inputs(encoder, tmp_path):
+    # an env whose pixels are not the encoder's size: caught when the specs are built
+    env = TransformedEnv(make_env("FetchMovingObstacle", 1, from_pixels=True, pixel_size=32, seed=0),
+                         BboxEncoderTransform(encoder))
+    with pytest.raises(ValueError, match="encoder needs uint8"):
+        env.observation_spec
+    t = BboxEncoderTransform(encoder)
+    for bad, match in ((torch.zeros(2, 64, 64, 3), "uint8"), (torch.zeros(2, 64, 64, 4, dtype=torch.uint8), "H, W, 3"),
+                       (torch.zeros(2, 32, 32, 3, dtype=torch.uint8), "64 x 64")):
+        with pytest.raises(ValueError, match=match):
+            t(TensorDict({"pixels": bad}, [2]))
+    with pytest.raises(FileNotFoundError):
+        BboxEncoderTransform(tmp_path / "missing.pt")
+    (tmp_path / "corrupt.pt").write_bytes(b"\x00" * 10)
+    with pytest.raises(ValueError, match="not a readable"):
+        BboxEncoderTransform(tmp_path / "corrupt.pt")
+    path = save_atomic({"config": SMALL.to_dict(), "model": encoder.state_dict()}, tmp_path / "ok.pt")
+    assert BboxEncoderTransform(path).slots == 5
