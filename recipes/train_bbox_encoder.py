@@ -68,6 +68,15 @@ def main(cfg: DictConfig) -> None:
     del monet
     images = torch.from_numpy(np.ascontiguousarray(ds.images[:cfg.n_images]))
     masks = torch.from_numpy(np.ascontiguousarray(store.masks))                    # uint8, [N, K + 1, H, W]
+    # MONet's background is the slot of sigma_bg (slot 0) when it trained as meant; if another slot took the
+    # background (the largest mean mask), swap it to 0 and say so
+    area = masks[:1024].float().mean((0, 2, 3)) / 255.0
+    bg_slot = int(area.argmax())
+    print(f"MONet mean mask area per slot: {[round(float(a), 3) for a in area]}", flush=True)
+    if bg_slot != 0:
+        order = [bg_slot] + [k for k in range(masks.shape[1]) if k != bg_slot]
+        print(f"warning: MONet's background is slot {bg_slot}; masks reordered to {order}", flush=True)
+        masks = masks[:, order].contiguous()
     tail = slice(len(ds) - cfg.holdout, len(ds) - cfg.holdout + cfg.eval_images)
     eval_images = torch.from_numpy(np.ascontiguousarray(ds.images[tail]))
     eval_boxes, eval_present = np.asarray(ds.boxes[tail]), np.asarray(ds.present[tail])
@@ -162,7 +171,8 @@ def main(cfg: DictConfig) -> None:
     if not quality:
         quality = held_out_quality(enc, eval_images, eval_boxes, eval_present)
     summary = {"steps": counters["step"], "images": counters["images"], "wall_clock_s": counters["wall_clock"],
-               "mask_seconds": counters["mask_seconds"], "threads": cfg.threads, "heldout": quality}
+               "mask_seconds": counters["mask_seconds"], "threads": cfg.threads, "monet_background_slot": bg_slot,
+               "monet_mask_area": [float(a) for a in area], "heldout": quality}
     write_json_atomic(summary, out / "summary.json")
     print(json.dumps(summary), flush=True)
 

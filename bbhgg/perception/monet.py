@@ -16,7 +16,7 @@ their code sums the mask-weighted log-likelihoods instead of taking the log of t
 
 **Size chosen, and why.** The authors' attention U-Net has 5 levels of 64..1024 channels (one conv-BN-ReLU per
 level) and a full-resolution 32-channel decoder: several GFLOP per image (the U-Net runs K times per image), far
-beyond one CPU thread in half an hour. This module keeps the authors' *structure* (one conv3x3-BN-ReLU per level,
+beyond one CPU thread in half an hour. This module keeps the authors' *structure* (one conv3x3-norm-ReLU per level,
 2x2 max-pool down, 2x2 transposed conv up with skip concatenation, a 1x1 conv to 2 logits; encoder of 3 stride-2
 valid convs + one hidden FC layer; broadcast decoder of two 3x3 valid convs + 1x1; latent 6) and shrinks it,
 :data:`SMALL`:
@@ -34,8 +34,10 @@ colour, which a narrow network separates; the figures reached are in ``docs/perc
 holds the original sizes for a machine that can afford them.
 
 Other deliberate differences from the authors' code: scopes and masks are computed in log space (numerically
-safer, as in the reference implementation by Burgess et al.); the optimiser is the recipe's choice
-(``recipes/train_monet.py``).
+safer); the U-Net normalises with affine instance norm (as the public MONet implementation the authors built
+on), which behaves the same in training and eval mode, where BatchNorm's running statistics would average over
+the K differently-scoped passes (``norm="batch"`` gives the authors' choice); the optimiser is the recipe's
+choice (``recipes/train_monet.py``).
 """
 from __future__ import annotations
 
@@ -61,6 +63,8 @@ class MONetConfig:
         decoder_channels: channels of the broadcast decoder's two 3x3 convs.
         attention_stride: the U-Net works on ``pixel_unshuffle``-d inputs of ``image_size / attention_stride`` and
             its logits are ``pixel_shuffle``-d back, so the masks keep the full resolution (1: the authors' net).
+        norm: normalisation in the U-Net's conv blocks: ``"instance"`` (affine instance norm, as the reference
+            implementation the authors built on; the same in training and eval mode) or ``"batch"`` (the authors).
         vae_stride: the component VAE works at ``image_size / vae_stride``: its encoder reads the image and mask
             average-pooled by this factor and its decoder's output is upsampled bilinearly (1: the authors'
             full resolution).
@@ -87,10 +91,13 @@ class MONetConfig:
     image_size: int = 64
     vae_stride: int = 2
     attention_stride: int = 2
+    norm: str = "instance"
 
     def __post_init__(self) -> None:
         if self.slots < 2:
             raise ValueError(f"slots must be at least 2 (background + one object), got {self.slots}")
+        if self.norm not in ("instance", "batch"):
+            raise ValueError(f"norm must be 'instance' or 'batch', got {self.norm!r}")
         if self.recon not in ("mixture", "weighted"):
             raise ValueError(f"recon must be 'mixture' or 'weighted', got {self.recon!r}")
         if self.attention_stride < 1 or self.image_size % (self.attention_stride * 2 ** (len(self.attention_channels) - 1)):
@@ -125,7 +132,7 @@ class MONetConfig:
 SMALL = MONetConfig()
 #: The authors' sizes (U-Net 64..1024 over 5 levels, encoder 32/64/64 + FC 256, decoder 32).
 AUTHORS = MONetConfig(attention_channels=(64, 128, 256, 512, 1024), encoder_channels=(32, 64, 64),
-                      encoder_hidden=256, decoder_channels=32, vae_stride=1, attention_stride=1)
+                      encoder_hidden=256, decoder_channels=32, vae_stride=1, attention_stride=1, norm="batch")
 
 
 def images_to_float(images: torch.Tensor) -> torch.Tensor:
@@ -136,8 +143,9 @@ def images_to_float(images: torch.Tensor) -> torch.Tensor:
     return x.float()
 
 
-def _conv_bn_relu(cin: int, cout: int) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+def _conv_bn_relu(cin: int, cout: int, norm: str = "instance") -> nn.Sequential:
+    layer = nn.InstanceNorm2d(cout, affine=True) if norm == "instance" else nn.BatchNorm2d(cout)
+    return nn.Sequential(nn.Conv2d(cin, cout, 3, padding=1, bias=False), layer, nn.ReLU(inplace=True))
 
 
 class AttentionUNet(nn.Module):
@@ -153,15 +161,15 @@ class AttentionUNet(nn.Module):
         (torch.Size([2, 1, 16, 16]), True)
     """
 
-    def __init__(self, channels: tuple[int, ...] = (16, 32, 32, 64), stride: int = 1) -> None:
+    def __init__(self, channels: tuple[int, ...] = (16, 32, 32, 64), stride: int = 1, norm: str = "instance") -> None:
         super().__init__()
         chans = list(channels)
         self.stride = int(stride)
         cin = 4 * self.stride ** 2
-        self.down = nn.ModuleList([_conv_bn_relu(cin if i == 0 else chans[i - 1], c) for i, c in enumerate(chans)])
+        self.down = nn.ModuleList([_conv_bn_relu(cin if i == 0 else chans[i - 1], c, norm) for i, c in enumerate(chans)])
         self.up = nn.ModuleList([nn.ConvTranspose2d(chans[i + 1], chans[i], 2, stride=2)
                                  for i in range(len(chans) - 1)])
-        self.merge = nn.ModuleList([_conv_bn_relu(2 * chans[i], chans[i]) for i in range(len(chans) - 1)])
+        self.merge = nn.ModuleList([_conv_bn_relu(2 * chans[i], chans[i], norm) for i in range(len(chans) - 1)])
         self.head = nn.Conv2d(chans[0], 2 * self.stride ** 2, 1)
 
     def forward(self, x: torch.Tensor, log_scope: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -260,7 +268,7 @@ class MONet(nn.Module):
     def __init__(self, cfg: MONetConfig = SMALL) -> None:
         super().__init__()
         self.cfg = cfg
-        self.attention = AttentionUNet(cfg.attention_channels, cfg.attention_stride)
+        self.attention = AttentionUNet(cfg.attention_channels, cfg.attention_stride, cfg.norm)
         self.vae = ComponentVAE(cfg)
         sig = torch.full((cfg.slots,), cfg.sigma_fg)
         sig[0] = cfg.sigma_bg

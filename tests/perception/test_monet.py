@@ -22,9 +22,11 @@ def tiny_images(tmp_path_factory):
     return torch.from_numpy(np.ascontiguousarray(ds.images)), np.asarray(ds.masks)
 
 
-def test_masks_partition_the_image():
+@pytest.mark.parametrize("norm", ["instance", "batch"])
+def test_masks_partition_the_image(norm):
     torch.manual_seed(0)
-    net = MONet(TINY).eval()
+    net = MONet(MONetConfig(**{**TINY.to_dict(), "attention_channels": (8, 16), "encoder_channels": (8, 8, 8),
+                               "norm": norm})).eval()
     m = net.masks(torch.rand(3, 3, 32, 32))
     assert m.shape == (3, 6, 32, 32)
     assert torch.allclose(m.sum(1), torch.ones(3, 32, 32), atol=1e-5)

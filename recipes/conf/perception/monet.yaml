@@ -4,7 +4,7 @@ holdout: 1280          # the dataset's last images: never trained on (evaluation
 out: .cache/perception/monet         # git-ignored; checkpoint.pt (resume), monet.pt (final weights), log/ (CSV)
 seed: 1
 threads: 1
-steps: 7000
+steps: 6500
 batch_size: 16
 lr: 0.0006             # Adam (the authors: RMSprop 1e-4, batch 32, 16 000 steps on a GPU)
 lr_final: 0.1          # cosine decay of the learning rate to lr * lr_final at the last step
@@ -22,6 +22,7 @@ model:                 # bbhgg.perception.monet.MONetConfig (SMALL); see its doc
   encoder_hidden: 128
   decoder_channels: 16
   vae_stride: 2
+  norm: instance       # the authors: batch (BatchNorm); instance behaves the same in training and eval
   latent: 6
   beta: 8.0
   gamma: 5.0

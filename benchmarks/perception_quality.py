@@ -1,0 +1,221 @@
+"""How good the perception is, against the simulator's and the dataset's ground truth (issue 5).
+
+Ground truth is used here only, never in training:
+
+* **dataset** (its held-out tail, never trained on by MONet or the BboxEncoder): MONet's foreground ARI against the
+  saved segmentation; the BboxEncoder's boxes against the saved boxes (the box of each object's visible pixel
+  centres, normalised image units);
+* **tasks** (the four paper tasks, ``make_env(task, n_envs, from_pixels=True)`` with uniform random actions,
+  every frame of ``--episodes`` episodes of ``--steps`` steps): the encoder's boxes against the simulator's
+  ``object_box``/``obstacle_boxes`` mapped to normalised image units through the task camera (on the table
+  plane; the objects' tops stand 2-20 cm above it, so perspective alone makes the seen box a little larger);
+* slots are matched to objects per image by ``linear_sum_assignment`` on centre distance
+  (:func:`bbhgg.perception.metrics.box_quality`; a match counts if the predicted centre lies within the true
+  box dilated by 2 px); centre error = Euclidean distance of the centres, half-size error = mean absolute
+  error of the two half extents, in pixels and (tasks) metres; median IoU; presence precision, recall, F1 at
+  presence > 0.8;
+* **index inference** (Algorithm 1, 10 + 10 episodes, 50 steps) on each task for ``--seeds`` seeds, checked
+  against the simulator: the puck's slot must be the slot nearest the simulator's puck, the obstacle slots
+  the slots nearest the simulator's obstacles;
+* **wall-clock**: dataset generation (re-measured on ``--gen-images`` images into a temporary folder and scaled
+  to 38 400), MONet and BboxEncoder training (their ``summary.json``: training loop plus, for the BboxEncoder,
+  the MONet mask pass);
+* **encoder cost**: :class:`~bbhgg.transforms.BboxEncoderTransform` on a batch of 32 frames, one thread, ms per
+  frame (median of rounds).
+
+A table, then, last, one JSON line; its ``center_error_px``, ``half_size_error_px``, ``iou`` and ``presence_f1``
+are the worst of the four tasks, ``dataset_*`` the dataset's, ``ari`` MONet's on the dataset.
+
+    MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/perception_quality.py [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("LP_NUM_THREADS", "0")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import emit, machine  # noqa: E402
+
+from bbhgg.envs import make_env  # noqa: E402
+from bbhgg.perception import ObjectDataset, generate_dataset, load_bbox_encoder, load_monet  # noqa: E402
+from bbhgg.perception.index_inference import infer_indices, slot_rollouts  # noqa: E402
+from bbhgg.perception.metrics import box_quality, foreground_ari  # noqa: E402
+from bbhgg.perception.monet import images_to_float  # noqa: E402
+from bbhgg.transforms import BboxEncoderTransform  # noqa: E402
+
+TASKS = ["FetchMovingObstacle", "FetchMovingCom", "FetchDoubleObstacle", "FetchSlideObstacle"]
+
+
+def dataset_quality(monet, encoder, ds: ObjectDataset, holdout: int, n: int) -> dict:
+    lo = len(ds) - holdout
+    images = torch.from_numpy(np.array(ds.images[lo:lo + n]))
+    gt_masks, gt_boxes, gt_present = np.asarray(ds.masks[lo:lo + n]), np.asarray(ds.boxes[lo:lo + n]), \
+        np.asarray(ds.present[lo:lo + n])
+    aris, boxes, pres = [], [], []
+    with torch.no_grad():
+        for i in range(0, n, 64):
+            x = images_to_float(images[i:i + 64])
+            if monet is not None:
+                m = monet.masks(x).numpy()
+                aris += [foreground_ari(gt_masks[i + j], m[j]) for j in range(len(m))]
+            b, p = encoder.encode(x)
+            boxes.append(b.numpy())
+            pres.append(p.numpy())
+    q = box_quality(np.concatenate(boxes), np.concatenate(pres), gt_boxes, gt_present, image_size=ds.images.shape[1])
+    q["ari"] = float(np.nanmean(aris)) if aris else float("nan")
+    q["images"] = n
+    return q
+
+
+def task_quality(task: str, encoder, episodes: int, steps: int, seed: int) -> dict:
+    roll = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed,
+                         keys=("object_box", "obstacle_boxes"))
+    cam = make_env(task, 1).camera
+    gt = torch.cat([roll["object_box"].unsqueeze(-2), roll["obstacle_boxes"]], dim=-2)     # [E, T+1, 1+k, 4]
+    gt_norm = cam.world_box_to_normalized(gt.double()).reshape(-1, gt.shape[-2], 4).numpy()
+    pred = roll["slot_boxes"].reshape(-1, roll["slot_boxes"].shape[-2], 4).numpy()
+    pres = roll["slot_presence"].reshape(-1, roll["slot_presence"].shape[-1]).numpy()
+    mx = 2 * cam.half_extent_x() / cam.width * (cam.width - 1) / 2                          # metres per unit
+    q = box_quality(pred, pres, gt_norm, np.ones(gt_norm.shape[:2], bool), image_size=cam.width, metres_per_unit=mx)
+    q["frames"] = len(pred)
+    return q
+
+
+def index_check(task: str, encoder, seed: int, episodes: int = 10, steps: int = 50) -> dict:
+    keys = ("object_box", "obstacle_boxes")
+    a = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=False, seed=seed, keys=keys)
+    b = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed, keys=keys)
+    r = infer_indices(a["slot_boxes"][..., :2], a["slot_presence"], b["slot_boxes"][..., :2])
+    cam = make_env(task, 1).camera
+    # truth: the slot nearest each simulator object on average over both phases' frames
+    slots = torch.cat([a["slot_boxes"], b["slot_boxes"]]).reshape(-1, a["slot_boxes"].shape[-2], 4)[..., :2]
+    objs = torch.cat([torch.cat([a["object_box"].unsqueeze(-2), a["obstacle_boxes"]], -2),
+                      torch.cat([b["object_box"].unsqueeze(-2), b["obstacle_boxes"]], -2)])
+    objs = cam.world_box_to_normalized(objs.double()).reshape(-1, objs.shape[-2], 4)[..., :2].float()
+    dist = (slots[:, :, None] - objs[:, None]).norm(dim=-1).mean(0)                      # [K, 1 + k]
+    from scipy.optimize import linear_sum_assignment
+
+    rows, cols = linear_sum_assignment(dist.numpy())
+    truth = {int(c): int(s) for s, c in zip(rows, cols)}
+    true_obj, true_obst = truth.get(0), sorted(truth[c] for c in range(1, objs.shape[-2]) if c in truth)
+    correct = r.object_slot == true_obj and r.obstacle_slots == true_obst
+    return {"task": task, "seed": seed, "object_slot": r.object_slot, "obstacle_slots": r.obstacle_slots,
+            "true_object_slot": true_obj, "true_obstacle_slots": true_obst, "correct": bool(correct),
+            "shift": [round(s, 4) for s in r.shift], "presence": [round(p, 3) for p in r.mean_presence]}
+
+
+def encoder_cost(encoder, n_envs: int, rounds: int) -> float:
+    t = BboxEncoderTransform(encoder)
+    env = make_env("FetchMovingCom", n_envs, from_pixels=True, seed=0)
+    pixels = env.reset()["pixels"]
+    env.close()
+    td = TensorDict({"pixels": pixels}, [n_envs])
+    for _ in range(3):
+        t._call(td)
+    times = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(10):
+            t._call(td)
+        times.append((time.perf_counter() - t0) / 10)
+    return statistics.median(times) * 1000 / n_envs
+
+
+def generation_seconds(n: int) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        generate_dataset(Path(tmp) / "g", n, seed=123, progress=False)
+        return (time.perf_counter() - t0) * 38_400 / n
+
+
+def read_summary(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cache", default=".cache/perception", help="the perception cache folder")
+    ap.add_argument("--dataset", default=".cache/datasets/objects64")
+    ap.add_argument("--holdout", type=int, default=1280, help="the dataset tail neither model trained on")
+    ap.add_argument("--dataset-images", type=int, default=1280)
+    ap.add_argument("--episodes", type=int, default=16, help="task episodes (batched envs) for the box quality")
+    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--seeds", type=int, default=5, help="index-inference seeds per task")
+    ap.add_argument("--gen-images", type=int, default=1024)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--quick", action="store_true", help="small numbers, for a smoke test")
+    args = ap.parse_args()
+    if args.quick:
+        args.dataset_images, args.episodes, args.steps, args.seeds, args.gen_images = 128, 2, 10, 1, 64
+    torch.set_num_threads(args.threads)
+    cache = Path(args.cache)
+    encoder = load_bbox_encoder(cache / "bbox" / "bbox_encoder.pt")
+    monet = load_monet(cache / "monet" / "monet.pt")
+    ds = ObjectDataset(args.dataset)
+
+    t0 = time.perf_counter()
+    dq = dataset_quality(monet, encoder, ds, args.holdout, args.dataset_images)
+    tq = {task: task_quality(task, encoder, args.episodes, args.steps, seed=2000 + i) for i, task in enumerate(TASKS)}
+    idx = [index_check(task, encoder, seed=100 + s, steps=args.steps) for task in TASKS for s in range(args.seeds)]
+    cost = encoder_cost(encoder, 32, rounds=15)
+    gen_s = generation_seconds(args.gen_images)
+    monet_s = read_summary(cache / "monet" / "summary.json").get("wall_clock_s", float("nan"))
+    bbox_sum = read_summary(cache / "bbox" / "summary.json")
+    bbox_s = bbox_sum.get("wall_clock_s", float("nan")) + bbox_sum.get("mask_seconds", 0.0)
+
+    print(f"# perception quality — {machine()} — threads {args.threads}")
+    print(f"{'set':22s} {'centre px':>9s} {'centre mm':>9s} {'half px':>8s} {'half mm':>8s} {'IoU':>6s} "
+          f"{'prec':>6s} {'recall':>6s} {'F1':>6s} {'n':>6s}")
+
+    def row(name, q):
+        mm = lambda k: f"{q[k] * 1000:9.1f}" if k in q else f"{'-':>9s}"  # noqa: E731
+        print(f"{name:22s} {q['center_error_px']:9.2f} {mm('center_error_m')} {q['half_size_error_px']:8.2f} "
+              f"{mm('half_size_error_m')[1:]} {q['iou']:6.3f} {q['precision']:6.3f} {q['recall']:6.3f} "
+              f"{q['presence_f1']:6.3f} {q['tp'] + q['fn']:6d}")
+
+    row("dataset (held out)", dq)
+    for task, q in tq.items():
+        row(task, q)
+    print(f"MONet foreground ARI (dataset, held out, {dq['images']} images): {dq['ari']:.3f}")
+    for r in idx:
+        print(f"index inference {r['task']:20s} seed {r['seed']}: object {r['object_slot']} obstacles "
+              f"{r['obstacle_slots']} (truth {r['true_object_slot']} {r['true_obstacle_slots']}) "
+              f"{'ok' if r['correct'] else 'WRONG'}")
+    print(f"encoder cost: {cost:.3f} ms per frame at n_envs = 32 (one thread)")
+    print(f"wall-clock: generation {gen_s:.0f} s (from {args.gen_images} images), MONet {monet_s:.0f} s, "
+          f"BboxEncoder {bbox_s:.0f} s; total {(gen_s + monet_s + bbox_s) / 60:.1f} min")
+    print(f"(benchmark itself: {time.perf_counter() - t0:.0f} s)")
+
+    all_tasks = [tq[t] for t in TASKS]
+    figures = {
+        "center_error_px": max(q["center_error_px"] for q in all_tasks),         # the worst task
+        "center_error_m": max(q["center_error_m"] for q in all_tasks),
+        "half_size_error_px": max(q["half_size_error_px"] for q in all_tasks),
+        "iou": min(q["iou"] for q in all_tasks),
+        "presence_f1": min(q["presence_f1"] for q in all_tasks),
+        "dataset_center_error_px": dq["center_error_px"], "dataset_iou": dq["iou"],
+        "dataset_presence_f1": dq["presence_f1"], "ari": dq["ari"],
+        "tasks": {t: {k: round(v, 4) if isinstance(v, float) else v for k, v in q.items()} for t, q in tq.items()},
+        "index_inference_correct": all(r["correct"] for r in idx),
+        "index_inference_runs": f"{sum(r['correct'] for r in idx)}/{len(idx)}",
+        "encoder_ms_per_frame": cost, "generation_s": gen_s, "monet_train_s": monet_s, "bbox_train_s": bbox_s,
+        "total_train_min": (gen_s + monet_s + bbox_s) / 60, "quick": args.quick,
+    }
+    emit(figures)
+
+
+if __name__ == "__main__":
+    main()
