@@ -9,6 +9,7 @@ Ground truth is used here only, never in training:
   every frame of ``--episodes`` episodes of ``--steps`` steps): the encoder's boxes against the simulator's
   ``object_box``/``obstacle_boxes`` mapped to normalised image units through the task camera (on the table
   plane; the objects' tops stand 2-20 cm above it, so perspective alone makes the seen box a little larger);
+  frames where random actions pushed the puck off the table or out of the picture count it as absent;
 * slots are matched to objects per image by ``linear_sum_assignment`` on centre distance
   (:func:`bbhgg.perception.metrics.box_quality`; a match counts if the predicted centre lies within the true
   box dilated by 2 px); centre error = Euclidean distance of the centres, half-size error = mean absolute
@@ -82,15 +83,20 @@ def dataset_quality(monet, encoder, ds: ObjectDataset, holdout: int, n: int) -> 
 
 def task_quality(task: str, encoder, episodes: int, steps: int, seed: int) -> dict:
     roll = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed,
-                         keys=("object_box", "obstacle_boxes"))
+                         keys=("object_box", "obstacle_boxes", "achieved_goal"))
     cam = make_env(task, 1).camera
     gt = torch.cat([roll["object_box"].unsqueeze(-2), roll["obstacle_boxes"]], dim=-2)     # [E, T+1, 1+k, 4]
     gt_norm = cam.world_box_to_normalized(gt.double()).reshape(-1, gt.shape[-2], 4).numpy()
+    present = np.ones(gt_norm.shape[:2], bool)
+    # a puck pushed off the table or out of the picture is not in the image
+    on_table = roll["achieved_goal"][..., 2].reshape(-1).numpy() > cam.plane_z
+    present[:, 0] = on_table & np.all(np.abs(gt_norm[:, 0, :2]) <= 1.0, axis=-1)
     pred = roll["slot_boxes"].reshape(-1, roll["slot_boxes"].shape[-2], 4).numpy()
     pres = roll["slot_presence"].reshape(-1, roll["slot_presence"].shape[-1]).numpy()
     mx = 2 * cam.half_extent_x() / cam.width * (cam.width - 1) / 2                          # metres per unit
-    q = box_quality(pred, pres, gt_norm, np.ones(gt_norm.shape[:2], bool), image_size=cam.width, metres_per_unit=mx)
+    q = box_quality(pred, pres, gt_norm, present, image_size=cam.width, metres_per_unit=mx)
     q["frames"] = len(pred)
+    q["puck_not_in_view"] = int((~present[:, 0]).sum())
     return q
 
 
@@ -119,7 +125,7 @@ def index_check(task: str, encoder, seed: int, episodes: int = 10, steps: int = 
 
 def encoder_cost(encoder, n_envs: int, rounds: int) -> float:
     t = BboxEncoderTransform(encoder)
-    env = make_env("FetchMovingCom", n_envs, from_pixels=True, seed=0)
+    env = make_env("FetchMovingCom", n_envs, from_pixels=True, seed=0, nthread=1)
     pixels = env.reset()["pixels"]
     env.close()
     td = TensorDict({"pixels": pixels}, [n_envs])

@@ -94,7 +94,7 @@ def infer_indices(no_action_pos, no_action_presence, random_pos, threshold: floa
 
 
 def slot_rollouts(task: str, encoder, *, episodes: int = 10, steps: int = 50, random_actions: bool, seed: int = 0,
-                  keys: tuple[str, ...] = ()) -> dict[str, torch.Tensor]:
+                  keys: tuple[str, ...] = (), nthread: int | None = 1) -> dict[str, torch.Tensor]:
     """Roll out ``episodes`` envs (batched) for ``steps`` steps through the encoder; reset frame included.
 
     Args:
@@ -107,6 +107,7 @@ def slot_rollouts(task: str, encoder, *, episodes: int = 10, steps: int = 50, ra
         random_actions (bool): uniform random actions, else zeros.
         seed (int): env seed. Defaults to 0.
         keys (tuple of str): env keys to return besides the slots (e.g. the simulator's boxes, for evaluation).
+        nthread (int, optional): physics threads of the batched env (None: one per core). Defaults to 1.
 
     Returns:
         ``{"slot_boxes": [E, T+1, K, 4], "slot_presence": [E, T+1, K], **keys}``.
@@ -116,7 +117,7 @@ def slot_rollouts(task: str, encoder, *, episodes: int = 10, steps: int = 50, ra
     from bbhgg.envs import make_env
     from bbhgg.transforms.perception import BboxEncoderTransform
 
-    base = make_env(task, episodes, from_pixels=True, seed=seed)
+    base = make_env(task, episodes, from_pixels=True, seed=seed, nthread=nthread)
     env = TransformedEnv(base, BboxEncoderTransform(encoder))
     gen = torch.Generator().manual_seed(seed + 1)
 

@@ -10,7 +10,7 @@ steps: 6000
 batch_size: 32
 lr: 0.001              # Adam (the authors: RMSprop 1e-4, batch 16)
 lr_final: 0.05         # cosine decay of the learning rate to lr * lr_final at the last step
-bg_start: 500          # alpha of eq. 7 switches on here (the authors: step 8000 of ~600 000)
+bg_start: 300          # alpha of eq. 7 switches on here (the authors: step 8000 of ~600 000)
 pc_start: 3000         # beta (the PC loss, eq. 8-10) switches on here (the authors: step 18 000); null: never
 grad_clip: 100000.0
 ckpt_every: 250
