@@ -6,6 +6,7 @@ always meets the networks and inputs it was trained with.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 from torchrl.envs import Compose, EnvBase, TransformedEnv
@@ -16,7 +17,7 @@ from bbhgg.objectives import HERDDPGLoss
 from bbhgg.replay import goal_reward
 from bbhgg.train.config import ExperimentConfig
 
-__all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn"]
+__all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files"]
 
 
 @dataclass
@@ -49,10 +50,44 @@ def _extensions(cfg: ExperimentConfig, base: FetchObstacleEnv) -> list:
     return out
 
 
+def perception_files(cfg: ExperimentConfig) -> tuple[Path, Path]:
+    """The trained BboxEncoder and the task's index-inference result a ``boxes=encoder`` method reads.
+
+    Raises:
+        FileNotFoundError: either is missing, with the commands that make them.
+    """
+    encoder = Path(cfg.method.encoder)
+    index = Path(cfg.method.index_dir) / f"{cfg.task.name}.json"
+    if not encoder.is_file():
+        raise FileNotFoundError(f"{cfg.method.name} reads the BboxEncoder {encoder}, which does not exist: train it with "
+                                f"`python recipes/train_monet.py && python recipes/train_bbox_encoder.py` (or set "
+                                f"method.encoder=...)")
+    if not index.is_file():
+        raise FileNotFoundError(f"{cfg.method.name} reads the slot indices {index}, which do not exist: run "
+                                f"`python recipes/index_inference.py task={cfg.task.name} encoder={encoder}` (or set "
+                                f"method.index_dir=...)")
+    return encoder, index
+
+
+def _perception(cfg: ExperimentConfig) -> list:
+    """``pixels -> slot boxes -> object_box / obstacle_boxes / collision`` when the method's boxes come from images."""
+    if cfg.method.boxes != "encoder":
+        return []
+    from bbhgg.transforms import BboxEncoderTransform, SlotsToBoxes
+
+    encoder, index = perception_files(cfg)
+    return [BboxEncoderTransform(encoder), SlotsToBoxes.from_index_file(index)]
+
+
 def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=()) -> EnvBase:
-    """The task env with the method's transforms (state extension, collision reward) and ``extra`` ones after."""
-    base = make_env(cfg.task.name, n_envs, seed=seed)
-    transforms = _extensions(cfg, base) + list(extra)
+    """The task env with the method's transforms and ``extra`` ones after.
+
+    In order: the perception (``boxes=encoder``: the BboxEncoder on the env's ``pixels``, then the slots mapped to
+    the simulator's box keys, which it overwrites, and ``collision`` from the encoder's boxes), the state
+    extension, the collision reward, then ``extra``.
+    """
+    base = make_env(cfg.task.name, n_envs, seed=seed, from_pixels=cfg.method.boxes == "encoder")
+    transforms = _perception(cfg) + _extensions(cfg, base) + list(extra)
     if not transforms:
         return TransformedEnv(base)
     return TransformedEnv(base, Compose(*transforms))
@@ -83,7 +118,8 @@ def make_distance(cfg: ExperimentConfig, env: EnvBase, *, seed: int = 0):
     ``graph_obstacles="reset"`` (G-HGG): the obstacles where they are at a reset, assumed static.
     ``graph_obstacles="regions"`` (Real / Bbox-HGG): the region each obstacle always occupies over
     ``regions_episodes`` random-action rollouts (eq. 11-12); an obstacle that travels farther than its width
-    leaves no region.
+    leaves no region. The boxes are the simulator's, or (``boxes=encoder``, Bbox-HGG) the encoder's obstacle
+    slots mapped to metres.
     """
     from bbhgg.graph import EuclideanDistance, GridDistance, always_occupied_regions
 
@@ -94,6 +130,13 @@ def make_distance(cfg: ExperimentConfig, env: EnvBase, *, seed: int = 0):
     task = base.task
     if m.graph_obstacles == "reset":
         boxes, present = base.reset()["obstacle_boxes"][0], None
+    elif m.boxes == "encoder":
+        from bbhgg.perception.index_inference import encoder_obstacle_regions
+
+        encoder, index = perception_files(cfg)
+        regions = encoder_obstacle_regions(task.name, encoder, index, episodes=m.regions_episodes, steps=m.regions_steps,
+                                           seed=seed + 777)
+        boxes, present = regions.boxes, regions.present
     else:
         probe = make_env(task.name, m.regions_episodes, seed=seed + 777)
         td = probe.rollout(m.regions_steps, auto_reset=True, break_when_any_done=False)

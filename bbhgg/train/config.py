@@ -13,9 +13,10 @@ from bbhgg.envs.tasks import TASKS
 
 __all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "METHODS", "DISTANCES"]
 
-METHODS = ("her", "hgg", "ghgg", "real")
+METHODS = ("her", "hgg", "ghgg", "real", "bbox_hgg")
 DISTANCES = ("euclidean", "graph")
 GRAPH_OBSTACLES = ("reset", "regions")
+BOX_SOURCES = ("simulator", "encoder")
 
 
 @dataclass
@@ -45,6 +46,9 @@ class MethodConfig:
     hgg_noise: float = 0.05
     hgg_stop: float = 0.3
     eta: float = -1.0                 # collision penalty of eq. 14; -1 = no reward extension
+    boxes: str = "simulator"          # where object_box / obstacle_boxes come from: simulator | encoder (pixels)
+    encoder: str = ".cache/perception/bbox/bbox_encoder.pt"   # boxes=encoder: recipes/train_bbox_encoder.py's
+    index_dir: str = ".cache/perception/index"                # boxes=encoder: recipes/index_inference.py's <task>.json
 
 
 @dataclass
@@ -126,6 +130,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"unknown method {method.name!r}; known methods: {', '.join(METHODS)}")
     if method.distance not in DISTANCES:
         raise ValueError(f"unknown distance {method.distance!r}; known: {', '.join(DISTANCES)}")
+    if method.boxes not in BOX_SOURCES:
+        raise ValueError(f"unknown boxes source {method.boxes!r}; known: {', '.join(BOX_SOURCES)}")
     if method.graph_obstacles not in GRAPH_OBSTACLES:
         raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta > -1:

@@ -81,3 +81,30 @@ def test_eval_every_tests_only_on_its_cycles(tmp_path):
     tested = [int(line.split(",")[0]) for line in (scalars / "test" / "success.csv").read_text().splitlines()]
     trained = (scalars / "train" / "success.csv").read_text().splitlines()
     assert tested == [2, 3] and len(trained) == 3
+
+
+def test_bbox_hgg_trains_on_encoder_boxes(tmp_path):
+    """bbox_hgg builds pixels -> encoder -> slots -> boxes -> extensions, trains, evaluates; missing files are named."""
+    import torch
+
+    from bbhgg.perception import BboxEncoder
+
+    enc = BboxEncoder()
+    torch.save({"config": enc.cfg.to_dict(), "model": enc.state_dict()}, tmp_path / "enc.pt")
+    (tmp_path / "index").mkdir()
+    (tmp_path / "index" / "FetchMovingObstacle.json").write_text(json.dumps(
+        {"object_slot": 0, "obstacle_slots": [1], "active_slots": [0, 1], "mean_presence": [1.0] * 5,
+         "shift": [0.0] * 5, "threshold": 0.8}))
+    files = [f"method.encoder={tmp_path / 'enc.pt'}", f"method.index_dir={tmp_path / 'index'}"]
+    m = ["method=bbox_hgg", "task=FetchMovingObstacle", "method.graph_grid=30", "method.regions_episodes=2",
+         "method.regions_steps=5"]
+    run = tmp_path / "run"
+    train(run, *m, *files, "cycles=1")
+    assert json.loads((run / "result.json").read_text())["cycle"] == 1
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["method"]["boxes"] == "encoder"
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), f"run_dir={run}", "episodes=2"],
+                       capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"}, timeout=300)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    p = train(tmp_path / "run2", *m, f"method.encoder={tmp_path / 'missing.pt'}", files[1], check=False)
+    assert p.returncode != 0 and "recipes/train_bbox_encoder.py" in (p.stdout + p.stderr)

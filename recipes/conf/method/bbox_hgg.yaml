@@ -1,0 +1,25 @@
+# Bbox-HGG (SPEC §4): the Real method on boxes the BboxEncoder finds in the env's 64 x 64 top views:
+# pixels -> BboxEncoderTransform -> SlotsToBoxes (index inference's slots, camera to metres; overwrites the
+# simulator's boxes and collision flag) -> state extension (eq. 13) + collision penalty (eq. 14); the graph from
+# the regions the encoder's obstacle slots always occupy over random-action rollouts (eq. 11-12).
+# Needs the trained encoder and the task's slot indices (recipes/train_monet.py, recipes/train_bbox_encoder.py,
+# recipes/index_inference.py task=...). Ablations as overrides: method.eta=-1|-3|-5|-10,
+# method.state_extension=false, method.eta=-1 (no reward extension).
+name: bbox_hgg
+hgg: true
+distance: graph
+graph_grid: 100
+graph_obstacles: regions
+regions_episodes: 5
+regions_steps: 50
+state_extension: true
+eta: -2.0          # the authors' README for the vision variant (-3 for simulator boxes)
+boxes: encoder
+encoder: .cache/perception/bbox/bbox_encoder.pt
+index_dir: .cache/perception/index
+hgg_c: 3.0
+hgg_lipschitz: 5.0
+hgg_value_weight: null
+hgg_pool: 1000
+hgg_noise: 0.05
+hgg_stop: 0.3
