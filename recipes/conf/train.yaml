@@ -29,6 +29,9 @@ run_dir: runs/${task.name}/${method.name}/seed${seed}
 hydra:
   run:
     dir: ${run_dir}/.hydra
+  sweep:                 # --multirun: hydra's own files; every run still writes to its own run_dir
+    dir: runs/.multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   output_subdir: null
   job:
     chdir: false
