@@ -36,9 +36,10 @@ from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
+from bbhgg.train.config import fingerprints_match  # noqa: E402
 from bbhgg.train.builder import make_agent, make_distance, make_task_env, policy_keys, reward_fn  # noqa: E402
 from bbhgg.train.update import ddpg_update, make_optimizers  # noqa: E402
-from bbhgg.transforms import HGGGoalTransform  # noqa: E402
+from bbhgg.transforms import CollisionPenaltyReward, HGGGoalTransform  # noqa: E402
 
 
 def seed_everything(seed: int) -> None:
@@ -110,7 +111,13 @@ def main(dcfg: DictConfig) -> float:
     stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
     rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
                                capacity_episodes=cfg.buffer_episodes, energy=cfg.energy, her_ratio=cfg.her_ratio,
-                               batch_size=cfg.batch_size)
+                               batch_size=cfg.batch_size,
+                               recompute="all" if method.eta_warmup_cycles else "relabelled")
+    # the collision penalty's holders (the env's reward transform, HER's reward callable): an eta warm-up
+    # runs the first cycles with eta = -1 and switches them to method.eta after (every sampled reward follows)
+    her_penalty = getattr(rb.reward_fn, "__self__", None)
+    penalties = [t for t in env.transform.modules() if isinstance(t, CollisionPenaltyReward)]
+    penalties += [her_penalty] if isinstance(her_penalty, CollisionPenaltyReward) else []
 
     # --- resume --------------------------------------------------------------------------------------------
     counters = {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0}
@@ -119,7 +126,7 @@ def main(dcfg: DictConfig) -> float:
             state, folder = load_checkpoint(run_dir)
         except CheckpointError as e:
             raise SystemExit(f"cannot resume {run_dir}: {e}") from None
-        if state["config"] != cfg.fingerprint():
+        if not fingerprints_match(state["config"], cfg.fingerprint()):
             raise SystemExit(f"{run_dir} holds a checkpoint of another config; use another run_dir or resume=false.\n"
                              f"checkpoint: {state['config']}\nthis run:   {cfg.fingerprint()}")
         loss.load_state_dict(state["loss"])
@@ -143,6 +150,8 @@ def main(dcfg: DictConfig) -> float:
     while counters["cycle"] < total_cycles:
         t0 = time.perf_counter()
         cycle = counters["cycle"]
+        for p in penalties:
+            p.eta = -1.0 if cycle < method.eta_warmup_cycles else method.eta
         warm = counters["env_steps"] < cfg.warmup_steps
         with torch.no_grad():
             batch = env.rollout(horizon, random_policy if warm else explore, auto_reset=True,

@@ -64,6 +64,10 @@ class HindsightReplayBuffer(HERReplayBuffer):
         her_ratio (float): share of relabelled rows. Defaults to 0.8.
         batch_size (int): default sample size. Defaults to 256.
         device: storage device. Defaults to "cpu".
+        recompute (str): whose reward ``reward_fn`` recomputes: ``"relabelled"`` rows only (TorchRL's
+            behaviour; the others keep the stored reward) or ``"all"`` rows of a batch, so a change of the
+            reward (e.g. a collision penalty switched on during training) reaches every sampled transition.
+            Defaults to ``"relabelled"``.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -84,9 +88,13 @@ class HindsightReplayBuffer(HERReplayBuffer):
 
     def __init__(self, reward_fn: Callable[[TensorDictBase], torch.Tensor], *, horizon: int,
                  capacity_episodes: int = 10_000, energy: bool = True, energy_delta_t: float = 0.04,
-                 her_ratio: float = 0.8, batch_size: int = 256, device: str | torch.device = "cpu") -> None:
+                 her_ratio: float = 0.8, batch_size: int = 256, device: str | torch.device = "cpu",
+                 recompute: str = "relabelled") -> None:
         if horizon <= 0 or capacity_episodes <= 0:
             raise ValueError("horizon and capacity_episodes must be positive")
+        if recompute not in ("relabelled", "all"):
+            raise ValueError(f"recompute must be 'relabelled' or 'all', got {recompute!r}")
+        self.recompute = recompute
         capacity = capacity_episodes * horizon
         sampler = EnergySampler(horizon, capacity_episodes) if energy else RandomSampler()
         super().__init__(reward_fn, her_ratio=her_ratio, strategy="future", goal_key="desired_goal",
@@ -111,6 +119,9 @@ class HindsightReplayBuffer(HERReplayBuffer):
         episode_ends = self._get_episode_ends(self._storage)
         n_her = int(idx.shape[0] * self.her_ratio)
         if len(episode_ends) == 0 or n_her == 0:
+            if self.recompute == "all" and len(episode_ends):
+                with data.unlock_():
+                    data.set_(self.reward_key, self.reward_fn(data))
             return data, info
         storage_idx = idx[:n_her]
         ep_starts, ep_ends = self._get_episode_range(storage_idx, episode_ends)
@@ -121,7 +132,10 @@ class HindsightReplayBuffer(HERReplayBuffer):
             her.set_(self.goal_key, goals)
             if her.get(self._next_key(self.goal_key), None) is not None:
                 her.set_(self._next_key(self.goal_key), goals)
-            her.set_(self.reward_key, self.reward_fn(her))
+            if self.recompute == "all":
+                data.set_(self.reward_key, self.reward_fn(data))
+            else:
+                her.set_(self.reward_key, self.reward_fn(her))
         return data, info
 
     @property

@@ -11,7 +11,8 @@ from typing import Any
 
 from bbhgg.envs.tasks import TASKS
 
-__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "METHODS", "DISTANCES"]
+__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "METHODS",
+           "DISTANCES"]
 
 METHODS = ("her", "hgg", "ghgg", "real", "bbox_hgg")
 DISTANCES = ("euclidean", "graph")
@@ -46,6 +47,7 @@ class MethodConfig:
     hgg_noise: float = 0.05
     hgg_stop: float = 0.3
     eta: float = -1.0                 # collision penalty of eq. 14; -1 = no reward extension
+    eta_warmup_cycles: int = 0        # the penalty is -1 (none) for this many cycles, then eta (not in the paper)
     boxes: str = "simulator"          # where object_box / obstacle_boxes come from: simulator | encoder (pixels)
     encoder: str = ".cache/perception/bbox/bbox_encoder.pt"   # boxes=encoder: recipes/train_bbox_encoder.py's
     index_dir: str = ".cache/perception/index"                # boxes=encoder: recipes/index_inference.py's <task>.json
@@ -95,6 +97,33 @@ class ExperimentConfig:
         return d
 
 
+def fingerprints_match(saved: dict, current: dict) -> bool:
+    """Does a checkpoint's fingerprint agree with this run's? Fields added to the configs after the checkpoint
+    was written count as agreeing when this run leaves them at their defaults (older runs stay resumable).
+
+    Examples:
+        >>> cfg = parse_config({"method": {"name": "real"}})
+        >>> old = cfg.fingerprint(); del old["method"]["eta_warmup_cycles"]
+        >>> fingerprints_match(old, cfg.fingerprint())
+        True
+    """
+    defaults = ExperimentConfig().fingerprint()
+    defaults["method"] = asdict(MethodConfig())
+    if set(saved) - set(current):
+        return False
+    for key, value in current.items():
+        if isinstance(value, dict):
+            old = saved.get(key, {})
+            if not isinstance(old, dict) or set(old) - set(value):
+                return False
+            for k, v in value.items():
+                if (old[k] if k in old else defaults.get(key, {}).get(k, object())) != v:
+                    return False
+        elif (saved[key] if key in saved else defaults.get(key, object())) != value:
+            return False
+    return True
+
+
 def _build(cls, values: dict[str, Any]):
     known = {f.name for f in fields(cls)}
     unknown = set(values) - known
@@ -134,6 +163,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"unknown boxes source {method.boxes!r}; known: {', '.join(BOX_SOURCES)}")
     if method.graph_obstacles not in GRAPH_OBSTACLES:
         raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
+    if method.eta_warmup_cycles < 0:
+        raise ValueError(f"method.eta_warmup_cycles must be >= 0, got {method.eta_warmup_cycles}")
     if method.eta > -1:
         raise ValueError(f"eta must be <= -1 (a penalty at least as bad as a step away from the goal), got {method.eta}")
     for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",

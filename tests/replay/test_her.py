@@ -145,3 +145,28 @@ def test_replay_dumps_and_loads(tmp_path):
     assert rb2.n_episodes == 3
     torch.testing.assert_close(rb2._sampler.episode_energy, rb._sampler.episode_energy)
     assert (rb2.sample(64)["episode"] != 1).all()
+
+
+def test_recompute_all_reaches_rows_that_are_not_relabelled():
+    """``recompute="all"``: every row's reward comes from the callable, so changing it (eta) changes them all."""
+    state = {"eta": -1.0}
+
+    def reward_fn(td):
+        r = goal_reward(0.05)(td)
+        return torch.where(td["next", "collision"], torch.full_like(r, state["eta"]), r)
+
+    for recompute in ("all", "relabelled"):
+        rb = HindsightReplayBuffer(reward_fn, horizon=T, capacity_episodes=4, energy=False, batch_size=400,
+                                   recompute=recompute)
+        rb.extend_episodes(episodes(3))
+        state["eta"] = -7.0                       # the penalty switched on after the data was stored
+        s = rb.sample()
+        rest = s[320:]
+        if recompute == "all":
+            torch.testing.assert_close(s["next", "reward"], reward_fn(s))
+            assert rest["next", "collision"].any() and (rest["next", "reward"][rest["next", "collision"]] == -7.0).all()
+        else:
+            assert (rest["next", "reward"] == -1).all()
+        state["eta"] = -1.0
+    with pytest.raises(ValueError, match="recompute"):
+        HindsightReplayBuffer(reward_fn, horizon=T, recompute="some")

@@ -65,3 +65,19 @@ def test_killed_write_keeps_previous(tmp_path, monkeypatch):
         save_checkpoint(tmp_path, 2, {"step": 2}, extra_dirs={"replay": boom})
     state, used = load_checkpoint(tmp_path)
     assert state["step"] == 1 and (tmp_path / "latest").read_text().strip() == "latest-000001"
+
+
+def test_fingerprints_of_older_checkpoints_still_match():
+    """A field added later (absent from an old checkpoint) matches only while this run keeps its default."""
+    from bbhgg.train.config import fingerprints_match
+
+    cfg = parse_config({"task": {"name": "FetchMovingObstacle"}, "method": {"name": "real", "hgg": True}})
+    old = cfg.fingerprint()
+    del old["method"]["eta_warmup_cycles"], old["method"]["boxes"]
+    assert fingerprints_match(old, cfg.fingerprint())
+    changed = parse_config({"task": {"name": "FetchMovingObstacle"},
+                            "method": {"name": "real", "hgg": True, "eta_warmup_cycles": 5}})
+    assert not fingerprints_match(old, changed.fingerprint())
+    other = parse_config({"task": {"name": "FetchMovingObstacle"}, "method": {"name": "real", "hgg": True}, "seed": 3})
+    assert not fingerprints_match(cfg.fingerprint(), other.fingerprint())
+    assert fingerprints_match(cfg.fingerprint(), cfg.fingerprint())

@@ -108,3 +108,22 @@ def test_bbox_hgg_trains_on_encoder_boxes(tmp_path):
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
     p = train(tmp_path / "run2", *m, f"method.encoder={tmp_path / 'missing.pt'}", files[1], check=False)
     assert p.returncode != 0 and "recipes/train_bbox_encoder.py" in (p.stdout + p.stderr)
+
+
+def test_eta_warmup_switches_the_penalty(tmp_path):
+    """method.eta_warmup_cycles=1: cycle 1 stores collision rewards of -1, cycle 2 of eta; HER sees eta everywhere."""
+    import torch
+    from tensordict import TensorDict
+
+    run = tmp_path / "run"
+    train(run, "method=real", "task=FetchMovingObstacle", "method.graph_grid=30", "method.regions_episodes=2",
+          "method.regions_steps=5", "method.eta=-5", "method.eta_warmup_cycles=1", "episodes=50",
+          "buffer_episodes=100")
+    folder = run / (run / "latest").read_text().strip()
+    td = TensorDict.load_memmap(folder / "replay" / "storage")
+    n = 2 * 50 * 100
+    reward = td["next", "reward"][:n].reshape(2, -1)
+    hit = td["next", "collision"][:n].reshape(2, -1)
+    assert hit[0].any() and hit[1].any(), "no collision in the random-action episodes"
+    assert (reward[0][hit[0]] == -1).all() and (reward[1][hit[1]] == -5).all()
+    assert json.loads((run / "config.json").read_text())["method"]["eta_warmup_cycles"] == 1

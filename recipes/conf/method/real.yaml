@@ -10,6 +10,7 @@ regions_episodes: 5
 regions_steps: 50
 state_extension: true
 eta: -3.0
+eta_warmup_cycles: 0   # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off)
 hgg_c: 3.0
 hgg_lipschitz: 5.0
 hgg_value_weight: null
