@@ -12,6 +12,7 @@ atomic checkpoints; rerunning the same command resumes after a kill.
 """
 from __future__ import annotations
 
+import copy
 import json
 import os
 import random
@@ -36,9 +37,9 @@ from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
-from bbhgg.train.config import fingerprints_match  # noqa: E402
+from bbhgg.train.config import fingerprints_match, resolve_device  # noqa: E402
 from bbhgg.train.builder import make_agent, make_distance, make_task_env, policy_keys, reward_fn  # noqa: E402
-from bbhgg.train.update import ddpg_update, make_optimizers  # noqa: E402
+from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
 from bbhgg.transforms import CollisionPenaltyReward, HGGGoalTransform  # noqa: E402
 
 
@@ -70,8 +71,9 @@ def main(dcfg: DictConfig) -> float:
     method, epochs = cfg.method, cfg.task.epochs
 
     # --- envs: training envs (one per episode of a cycle) with HGG's goals at reset; separate test envs ------
+    device = resolve_device(cfg.device)     # the learner's device; the envs and the acting policy stay on the CPU
     pool = TrajectoryPool(method.hgg_pool)
-    sampler = HGGSampler(pool, lambda td: agent.loss.value(agent.normalizer.normalize(td)).squeeze(-1),
+    sampler = HGGSampler(pool, lambda td: agent.loss.value(agent.normalizer.normalize(td.to(device))).squeeze(-1).cpu(),
                          c=method.hgg_c, noise=method.hgg_noise, stop_threshold=method.hgg_stop,
                          generator=torch.Generator().manual_seed(cfg.seed))
     hgg_goals = HGGGoalTransform(sampler, enabled=method.hgg)
@@ -83,7 +85,10 @@ def main(dcfg: DictConfig) -> float:
 
     # --- networks, normaliser, loss, target updates, optimisers, exploration -------------------------------
     agent = make_agent(cfg, env)
-    loss, normalizer, policy = agent.loss, agent.normalizer, agent.policy
+    agent.loss.to(device)                   # actor, critic, their targets and the normaliser
+    loss, normalizer = agent.loss, agent.normalizer
+    # the policy that acts in the envs: the learner's own on the CPU, else a CPU copy synced after every cycle
+    policy = agent.policy if device.type == "cpu" else copy.deepcopy(agent.policy).to("cpu")
     target_update = SoftUpdate(loss, tau=cfg.tau)
     opt_actor, opt_critic = make_optimizers(loss, cfg.lr_actor, cfg.lr_critic)
     explore = TensorDictSequential(
@@ -111,7 +116,7 @@ def main(dcfg: DictConfig) -> float:
     stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
     rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
                                capacity_episodes=cfg.buffer_episodes, energy=cfg.energy, her_ratio=cfg.her_ratio,
-                               batch_size=cfg.batch_size,
+                               batch_size=cfg.batch_size, device=device,
                                recompute="all" if method.eta_warmup_cycles else "relabelled")
     # the collision penalty's holders (the env's reward transform, HER's reward callable): an eta warm-up
     # runs the first cycles with eta = -1 and switches them to method.eta after (every sampled reward follows)
@@ -130,6 +135,8 @@ def main(dcfg: DictConfig) -> float:
             raise SystemExit(f"{run_dir} holds a checkpoint of another config; use another run_dir or resume=false.\n"
                              f"checkpoint: {state['config']}\nthis run:   {cfg.fingerprint()}")
         loss.load_state_dict(state["loss"])
+        if policy is not agent.policy:
+            sync_module(agent.policy, policy)
         opt_actor.load_state_dict(state["opt_actor"])
         opt_critic.load_state_dict(state["opt_critic"])
         sampler.load_state_dict(state["sampler"])
@@ -179,6 +186,8 @@ def main(dcfg: DictConfig) -> float:
                     counters["updates"] += 1
                 stats.append(out)
                 target_update.step()
+        if policy is not agent.policy:
+            sync_module(agent.policy, policy)
         t_update = time.perf_counter() - t1
 
         t2 = time.perf_counter()

@@ -11,7 +11,8 @@ from typing import Any
 
 from bbhgg.envs.tasks import TASKS
 
-__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "METHODS",
+__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "resolve_device",
+           "METHODS",
            "DISTANCES"]
 
 METHODS = ("her", "hgg", "ghgg", "real", "bbox_hgg")
@@ -81,6 +82,7 @@ class ExperimentConfig:
     eval_episodes: int = 100
     eval_every: int = 1               # test every this many cycles (and after the last one)
     threads: int = 2
+    device: str = "cpu"               # networks, replay storage and updates: cpu | cuda[:k] | auto; envs stay on the CPU
     run_dir: str = "runs/default"
     resume: bool = True
     save_replay: bool = True
@@ -91,10 +93,26 @@ class ExperimentConfig:
     def fingerprint(self) -> dict:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
-        for k in ("run_dir", "resume", "threads", "eval_episodes", "eval_every", "save_replay"):
+        for k in ("run_dir", "resume", "threads", "device", "eval_episodes", "eval_every", "save_replay"):
             d.pop(k)
         d["task"].pop("epochs")
         return d
+
+
+def resolve_device(device: str):
+    """``"auto"`` -> CUDA when it is there, else the CPU; ``"cuda"`` without CUDA is an error, not a fallback.
+
+    Examples:
+        >>> resolve_device("cpu")
+        device(type='cpu')
+    """
+    import torch
+
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device={device!r} but torch sees no CUDA device (use device=auto or cpu)")
+    return torch.device(device)
 
 
 def fingerprints_match(saved: dict, current: dict) -> bool:
@@ -175,6 +193,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"task.epochs must be positive, got {task.epochs}")
     if exp.q_min is not None and not exp.q_min < 0:
         raise ValueError(f"q_min must be negative (the target-Q clip is [q_min, 0]), got {exp.q_min}")
+    if not (exp.device in ("cpu", "cuda", "auto") or exp.device.startswith("cuda:")):
+        raise ValueError(f"device must be cpu, cuda, cuda:<k> or auto, got {exp.device!r}")
     if not 0.0 <= exp.her_ratio <= 1.0:
         raise ValueError("her_ratio must be in [0, 1]")
     return exp

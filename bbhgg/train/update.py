@@ -6,7 +6,24 @@ from tensordict import TensorDictBase
 
 from bbhgg.objectives import HERDDPGLoss
 
-__all__ = ["ddpg_update", "make_optimizers"]
+__all__ = ["ddpg_update", "make_optimizers", "sync_module"]
+
+
+def sync_module(src: torch.nn.Module, dst: torch.nn.Module) -> torch.nn.Module:
+    """Copy ``src``'s parameters and buffers into ``dst`` in place (any devices), e.g. the learner's policy on
+    CUDA into the CPU copy that acts in the envs. Returns ``dst``.
+
+    Examples:
+        >>> a, b = torch.nn.Linear(2, 2), torch.nn.Linear(2, 2)
+        >>> torch.equal(sync_module(a, b).weight, a.weight)
+        True
+    """
+    with torch.no_grad():
+        for (name, s), (_, d) in zip(src.state_dict(keep_vars=True).items(), dst.state_dict(keep_vars=True).items()):
+            if s.shape != d.shape:
+                raise ValueError(f"{name}: {tuple(s.shape)} vs {tuple(d.shape)}")
+            d.copy_(s)
+    return dst
 
 
 def make_optimizers(loss: HERDDPGLoss, lr_actor: float = 1e-3, lr_critic: float = 1e-3, fused: bool = True):

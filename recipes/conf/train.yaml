@@ -22,6 +22,7 @@ explore_eps: 0.3
 explore_sigma: 0.2
 eval_every: 1    # test every this many cycles (and after the last)
 threads: 2
+device: cpu      # networks, replay storage and updates: cpu | cuda | cuda:<k> | auto (envs stay on the CPU)
 resume: true
 save_replay: true
 run_dir: runs/${task.name}/${method.name}/seed${seed}

@@ -76,7 +76,7 @@ def test_real_method_evaluate_and_plot(tmp_path):
 def test_eval_every_tests_only_on_its_cycles(tmp_path):
     """``eval_every=2`` over 3 cycles tests after cycles 2 and 3 (the last one always), and trains every cycle."""
     run = tmp_path / "run"
-    train(run, "method=her", "cycles=3", "eval_every=2")
+    train(run, "method=her", "cycles=3", "eval_every=2", "device=auto")   # auto: CUDA when there, here the CPU
     scalars = run / "log" / "scalars"
     tested = [int(line.split(",")[0]) for line in (scalars / "test" / "success.csv").read_text().splitlines()]
     trained = (scalars / "train" / "success.csv").read_text().splitlines()

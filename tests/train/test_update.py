@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import copy
 
+import pytest
 import torch
 from tensordict import TensorDict
 
@@ -53,3 +54,29 @@ def test_update_moves_live_networks_not_targets():
     assert all(moved)
     for x, y in zip(target.values(True, True), loss.target_actor_network_params.values(True, True)):
         assert torch.equal(x, y)
+
+
+def test_sync_module_copies_parameters_and_normaliser_buffers():
+    """The acting copy of the policy (CPU) follows the learner's policy, normaliser statistics included."""
+    from bbhgg.train.update import sync_module
+
+    loss = _loss()
+    policy = loss.normalizer  # a module with float64 running sums and float32 mean/std buffers
+    copy_ = copy.deepcopy(policy)
+    policy.update(_batch())
+    assert not torch.equal(copy_.norm.mean, policy.norm.mean)
+    sync_module(policy, copy_)
+    for (k, a), b in zip(policy.state_dict().items(), copy_.state_dict().values()):
+        assert torch.equal(a, b), k
+    with pytest.raises(ValueError):
+        sync_module(torch.nn.Linear(2, 3), torch.nn.Linear(2, 2))
+
+
+def test_resolve_device():
+    from bbhgg.train.config import resolve_device
+
+    assert resolve_device("cpu").type == "cpu"
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA"):
+            resolve_device("cuda")
