@@ -5,14 +5,17 @@ The attention network splits the image into ``K + 1 = 6`` soft masks by recursiv
 ``s_{k+1} = s_k (1 - alpha_k)``, and the last slot takes the final scope. Slot 0 is the background
 (``sigma_bg = 0.09``), slots 1..K the foreground (``sigma_fg = 0.11``). The component VAE encodes each
 ``(image, m_k)`` into a latent ``z_k`` and decodes an RGB image and a mask logit per slot (spatial broadcast
-decoder). The loss of eq. 1, per image::
+decoder). The loss, per image::
 
-    -sum_pix log sum_k m_k N(x; mu_k, sigma_k)            (recon="mixture", eq. 1)
-    + beta * sum_k KL(q(z_k | x, m_k) || N(0, I))          (beta = 8)
-    + gamma * sum_pix KL(m || softmax_k(mask logits))      (gamma = 5)
+    recon + beta * sum_k KL(q(z_k | x, m_k) || N(0, I))      (beta = 8)
+          + gamma * sum_pix KL(m || softmax_k(mask logits))  (gamma = 5)
 
-``recon="weighted"`` gives the authors' variant, ``-sum_pix sum_k m_k log N(x; mu_k, sigma_k)`` (reference §6.2:
-their code sums the mask-weighted log-likelihoods instead of taking the log of the mixture).
+with ``recon`` either ``-sum_pix sum_k m_k log N(x; mu_k, sigma_k)`` (``recon="weighted"``, the default: the
+authors' code, reference §6.2, and the public implementation they built on) or eq. 1 as the paper writes it,
+``-sum_pix log sum_k m_k N(x; mu_k, sigma_k)`` (``recon="mixture"``). The weighted form is the one trained here:
+under the mixture a soft mask costs only ``-log m_k`` per pixel, and a mixture run of this size collapsed
+(slot 0 took 86 % of every image, held-out foreground ARI 0.14 after 1 500 steps), while the weighted form
+charges every slot's share of a pixel its full reconstruction error, which drives the masks to a hard split.
 
 **Size chosen, and why.** The authors' attention U-Net has 5 levels of 64..1024 channels (one conv-BN-ReLU per
 level) and a full-resolution 32-channel decoder: several GFLOP per image (the U-Net runs K times per image), far
@@ -73,7 +76,7 @@ class MONetConfig:
         gamma: KL weight of the mask reconstruction (eq. 1).
         sigma_bg: likelihood std of the background slot.
         sigma_fg: likelihood std of the foreground slots.
-        recon: ``"mixture"`` (eq. 1) or ``"weighted"`` (the authors' code).
+        recon: ``"weighted"`` (the authors' code, the default) or ``"mixture"`` (eq. 1 as written).
         image_size: height and width of the images.
     """
 
@@ -87,7 +90,7 @@ class MONetConfig:
     gamma: float = 5.0
     sigma_bg: float = 0.09
     sigma_fg: float = 0.11
-    recon: str = "mixture"
+    recon: str = "weighted"
     image_size: int = 64
     vae_stride: int = 2
     attention_stride: int = 2

@@ -4,7 +4,7 @@ holdout: 1280          # the dataset's last images: never trained on (evaluation
 out: .cache/perception/monet         # git-ignored; checkpoint.pt (resume), monet.pt (final weights), log/ (CSV)
 seed: 1
 threads: 1
-steps: 6500
+steps: 5500
 batch_size: 16
 lr: 0.0006             # Adam (the authors: RMSprop 1e-4, batch 32, 16 000 steps on a GPU)
 lr_final: 0.1          # cosine decay of the learning rate to lr * lr_final at the last step
@@ -28,7 +28,7 @@ model:                 # bbhgg.perception.monet.MONetConfig (SMALL); see its doc
   gamma: 5.0
   sigma_bg: 0.09
   sigma_fg: 0.11
-  recon: mixture
+  recon: weighted       # the authors: -sum_k m_k log N (eq. 1 as written, "mixture", collapsed to slot 0 here)
   image_size: 64
 hydra:
   run:
