@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 from tensordict.nn import TensorDictSequential  # noqa: E402
+from torchrl.collectors import MultiSyncCollector  # noqa: E402
 from torchrl.envs import TransformedEnv  # noqa: E402
 from torchrl.envs.utils import RandomPolicy  # noqa: E402
 from torchrl.modules import AdditiveGaussianModule, EGreedyModule  # noqa: E402
@@ -38,9 +39,21 @@ from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
 from bbhgg.train.config import fingerprints_match, resolve_device  # noqa: E402
-from bbhgg.train.builder import make_agent, make_distance, make_task_env, policy_keys, reward_fn  # noqa: E402
+from bbhgg.train.builder import (WorkerEnvFactory, make_agent, make_distance, make_task_env, policy_keys,  # noqa: E402
+                                 reward_fn)
 from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
-from bbhgg.transforms import CollisionPenaltyReward, HGGGoalTransform  # noqa: E402
+from bbhgg.transforms import AssignmentTable, CollisionPenaltyReward, HGGGoalTransform  # noqa: E402
+
+
+class TargetRNG:
+    """The generator of the target pairs drawn in this process, checkpointed like the envs' (``_rng``)."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self._rng = rng
+
+    @property
+    def rng(self) -> np.random.Generator:
+        return self._rng
 
 
 def seed_everything(seed: int) -> None:
@@ -91,10 +104,11 @@ def main(dcfg: DictConfig) -> float:
     policy = agent.policy if device.type == "cpu" else copy.deepcopy(agent.policy).to("cpu")
     target_update = SoftUpdate(loss, tau=cfg.tau)
     opt_actor, opt_critic = make_optimizers(loss, cfg.lr_actor, cfg.lr_critic)
+    act_spec = env.action_spec_unbatched    # per env, so the same modules act in envs of any batch size
     explore = TensorDictSequential(
         policy,
-        AdditiveGaussianModule(env.action_spec, sigma_init=cfg.explore_sigma, sigma_end=cfg.explore_sigma),
-        EGreedyModule(env.action_spec, eps_init=cfg.explore_eps, eps_end=cfg.explore_eps),
+        AdditiveGaussianModule(act_spec, sigma_init=cfg.explore_sigma, sigma_end=cfg.explore_sigma),
+        EGreedyModule(act_spec, eps_init=cfg.explore_eps, eps_end=cfg.explore_eps),
     )
     random_policy = RandomPolicy(env.action_spec)
 
@@ -111,6 +125,7 @@ def main(dcfg: DictConfig) -> float:
     else:
         sampler.value_weight = method.hgg_value_weight
     init_keys = [k for k in policy_keys(cfg) if k != "desired_goal"]   # s_0 of the pool's trajectories
+    target_rng = TargetRNG(np.random.default_rng([cfg.seed, 7]))     # target pairs drawn here (collector_workers > 1)
 
     # --- replay: whole episodes, HER "future" on ag_{t+1..T}, energy-based prioritisation -------------------
     stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
@@ -142,11 +157,24 @@ def main(dcfg: DictConfig) -> float:
         sampler.load_state_dict(state["sampler"])
         sampler.value_weight = state["value_weight"]
         counters.update(state["counters"])
-        set_rng_state(state["rng"], [base_env, eval_env.base_env])
+        set_rng_state(state["rng"], [base_env, eval_env.base_env, target_rng])
         if (folder / "replay").exists():
             rb.loads(folder / "replay")
         print(f"resumed from {folder} at cycle {counters['cycle']} ({counters['env_steps']} env steps, "
               f"replay {rb.n_episodes} episodes)", flush=True)
+    # --- collection: the batched env here, or TorchRL's MultiSyncCollector over worker processes, whose envs get
+    # their starts and HGG's goals from a shared table this process fills before every batch ------------------
+    workers = cfg.collector_workers
+    if workers > 1:
+        table = AssignmentTable(cfg.episodes)
+        n_local = cfg.episodes // workers
+        factories = [WorkerEnvFactory(cfg, n_local, cfg.seed + 1000 * (i + 1), table.path, cfg.episodes, i * n_local)
+                     for i in range(workers)]
+        collector = MultiSyncCollector(factories, explore, frames_per_batch=cfg.episodes * horizon, total_frames=-1,
+                                       reset_at_each_iter=True, cat_results="stack",
+                                       init_random_frames=max(0, cfg.warmup_steps - counters["env_steps"]))
+        batches = iter(collector)
+
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
     logger = CSVLogger(exp_name="log", log_dir=str(run_dir))
@@ -160,9 +188,23 @@ def main(dcfg: DictConfig) -> float:
         for p in penalties:
             p.eta = -1.0 if cycle < method.eta_warmup_cycles else method.eta
         warm = counters["env_steps"] < cfg.warmup_steps
-        with torch.no_grad():
-            batch = env.rollout(horizon, random_policy if warm else explore, auto_reset=True,
-                                break_when_any_done=False)                   # [episodes, T]
+        if workers > 1:
+            # this process draws the target pairs, matches them (HGG) and hands starts and goals to the workers
+            xy, targets = base_env.sample_start_goal(cfg.episodes, target_rng.rng)
+            ag0 = torch.as_tensor(np.c_[xy, np.full(len(xy), task.puck_z)], dtype=torch.float32)
+            targets = torch.as_tensor(targets, dtype=torch.float32)
+            if method.hgg and sampler.active:
+                goals = sampler.sample(ag0, targets).to(torch.float32)
+                hgg_goals.last_targets, hgg_goals.last_goals = targets, goals
+            else:
+                goals = targets
+                hgg_goals.last_targets = hgg_goals.last_goals = None
+            table.write(xy, goals)
+            batch = next(batches).reshape(cfg.episodes, horizon)               # [workers, n_local, T] -> [episodes, T]
+        else:
+            with torch.no_grad():
+                batch = env.rollout(horizon, random_policy if warm else explore, auto_reset=True,
+                                    break_when_any_done=False)               # [episodes, T]
         t_collect = time.perf_counter() - t0
         rb.extend_episodes(batch.select(*stored, ("next", "reward"), ("next", "done"), ("next", "terminated"),
                                         *[("next", k) for k in stored if k != "action"], strict=False))
@@ -188,6 +230,8 @@ def main(dcfg: DictConfig) -> float:
                 target_update.step()
         if policy is not agent.policy:
             sync_module(agent.policy, policy)
+        if workers > 1:
+            collector.update_policy_weights_()                                 # the workers act with the new policy
         t_update = time.perf_counter() - t1
 
         t2 = time.perf_counter()
@@ -219,7 +263,7 @@ def main(dcfg: DictConfig) -> float:
         state = {
             "config": cfg.fingerprint(), "loss": loss.state_dict(), "opt_actor": opt_actor.state_dict(),
             "opt_critic": opt_critic.state_dict(), "sampler": sampler.state_dict(),
-            "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_env.base_env]),
+            "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_env.base_env, target_rng]),
             "test": test,
         }
         extra = {"replay": rb.dumps} if cfg.save_replay else None
@@ -233,6 +277,9 @@ def main(dcfg: DictConfig) -> float:
               f"train {train_success:.2f} {test_msg} best {counters['best_success']:.2f} | hgg {'on' if method.hgg and sampler.active else 'off'} pool "
               f"{len(pool)} | collect {t_collect:.1f}s update {t_update:.1f}s eval {t_eval:.1f}s | "
               f"{counters['wall_clock'] / 60:.1f} min", flush=True)
+    if workers > 1:
+        collector.shutdown()
+        table.close()
     result = {"task": cfg.task.name, "method": method.name, "seed": cfg.seed, **counters}
     (run_dir / "result.json").write_text(json.dumps(result, indent=2))
     print(json.dumps(result), flush=True)

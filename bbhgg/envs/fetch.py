@@ -194,9 +194,19 @@ class FetchObstacleEnv(EnvBase):
             arr[rows] = self._start[name]
         self._time[rows] = 0.0
 
-    def _sample_episode(self, rows: np.ndarray) -> None:
-        t, rng, m = self.task, self._rng, len(rows)
-        # puck start
+    def sample_start_goal(self, m: int, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``m`` puck starts ``[m, 2]`` and desired goals ``[m, 3]`` from the task's distributions, as a reset
+        draws them (with the env's generator by default). A learner that assigns starts and goals to envs in
+        other processes (:class:`bbhgg.transforms.AssignedStartGoal`) draws its target pairs here.
+
+        Examples:
+            >>> env = FetchObstacleEnv("FetchMovingObstacle", 1, seed=0)
+            >>> xy, goal = env.sample_start_goal(4, np.random.default_rng(0))
+            >>> xy.shape, goal.shape, bool((abs(xy - (1.30, 0.93)) <= 0.02).all())
+            ((4, 2), (4, 3), True)
+        """
+        t = self.task
+        rng = self._rng if rng is None else rng
         centre, rng_ = np.asarray(t.start_centre), np.asarray(t.start_range)
         xy = centre + rng.uniform(-rng_, rng_, size=(m, 2))
         if t.start_min_gripper_dist > 0:
@@ -205,15 +215,21 @@ class FetchObstacleEnv(EnvBase):
             while bad.any():
                 xy[bad] = centre + rng.uniform(-rng_, rng_, size=(int(bad.sum()), 2))
                 bad = np.linalg.norm(xy - grip, axis=-1) < t.start_min_gripper_dist
+        centres = np.asarray(t.goal_centres)
+        pick = rng.integers(len(centres), size=m)
+        goal = np.empty((m, 3))
+        goal[:, :2] = centres[pick] + rng.uniform(-1, 1, size=(m, 2)) * np.asarray(t.goal_range)
+        goal[:, 2] = t.puck_z
+        return xy, goal
+
+    def _sample_episode(self, rows: np.ndarray) -> None:
+        t, rng, m = self.task, self._rng, len(rows)
+        xy, goal = self.sample_start_goal(m, rng)
         a = self.ids.puck_qpos
         self._qpos[rows, a:a + 2] = xy
         self._qpos[rows, a + 2] = t.puck_z
         self._qpos[rows, a + 3:a + 7] = [1.0, 0.0, 0.0, 0.0]
-        # goal
-        centres = np.asarray(t.goal_centres)
-        pick = rng.integers(len(centres), size=m)
-        self._goal[rows, :2] = centres[pick] + rng.uniform(-1, 1, size=(m, 2)) * np.asarray(t.goal_range)
-        self._goal[rows, 2] = t.puck_z
+        self._goal[rows] = goal
         # obstacles: a fresh speed and direction every episode, starting from the middle of the travel
         self._k[rows] = 0
         if len(self._mov_idx):

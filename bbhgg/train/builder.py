@@ -17,7 +17,8 @@ from bbhgg.objectives import HERDDPGLoss
 from bbhgg.replay import goal_reward
 from bbhgg.train.config import ExperimentConfig
 
-__all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files"]
+__all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files",
+           "WorkerEnvFactory"]
 
 
 @dataclass
@@ -79,18 +80,45 @@ def _perception(cfg: ExperimentConfig) -> list:
     return [BboxEncoderTransform(encoder), SlotsToBoxes.from_index_file(index)]
 
 
-def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=()) -> EnvBase:
-    """The task env with the method's transforms and ``extra`` ones after.
+def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=(), first=(),
+                  nthread: int | None = None) -> EnvBase:
+    """The task env with the method's transforms, ``first`` ones before them and ``extra`` ones after.
 
-    In order: the perception (``boxes=encoder``: the BboxEncoder on the env's ``pixels``, then the slots mapped to
+    In order: ``first`` (e.g. :class:`~bbhgg.transforms.AssignedStartGoal`), the perception (``boxes=encoder``: the BboxEncoder on the env's ``pixels``, then the slots mapped to
     the simulator's box keys, which it overwrites, and ``collision`` from the encoder's boxes), the state
     extension, the collision reward, then ``extra``.
     """
-    base = make_env(cfg.task.name, n_envs, seed=seed, from_pixels=cfg.method.boxes == "encoder")
-    transforms = _perception(cfg) + _extensions(cfg, base) + list(extra)
+    base = make_env(cfg.task.name, n_envs, seed=seed, from_pixels=cfg.method.boxes == "encoder", nthread=nthread)
+    transforms = list(first) + _perception(cfg) + _extensions(cfg, base) + list(extra)
     if not transforms:
         return TransformedEnv(base)
     return TransformedEnv(base, Compose(*transforms))
+
+
+class WorkerEnvFactory:
+    """Builds one collector worker's envs (in the worker process): ``n_envs`` simulations with the method's
+    transforms, after an :class:`~bbhgg.transforms.AssignedStartGoal` that reads rows ``offset ..`` of the
+    learner's :class:`~bbhgg.transforms.AssignmentTable` (how HGG's goals reach the worker). One MuJoCo thread per worker.
+
+    Args:
+        cfg: the run's config.
+        n_envs: simulations in this worker.
+        seed: this worker's env seed.
+        table_path: the :class:`~bbhgg.transforms.AssignmentTable` file.
+        n_total: the table's rows (all workers' envs).
+        offset: this worker's first row.
+    """
+
+    def __init__(self, cfg: ExperimentConfig, n_envs: int, seed: int, table_path: str, n_total: int,
+                 offset: int) -> None:
+        self.cfg, self.n_envs, self.seed = cfg, int(n_envs), int(seed)
+        self.table_path, self.n_total, self.offset = str(table_path), int(n_total), int(offset)
+
+    def __call__(self) -> EnvBase:
+        from bbhgg.transforms import AssignedStartGoal
+
+        return make_task_env(self.cfg, self.n_envs, self.seed, nthread=1,
+                             first=[AssignedStartGoal(self.table_path, self.n_total, self.offset)])
 
 
 def reward_fn(cfg: ExperimentConfig, distance_threshold: float):

@@ -82,6 +82,7 @@ class ExperimentConfig:
     eval_episodes: int = 100
     eval_every: int = 1               # test every this many cycles (and after the last one)
     threads: int = 2
+    collector_workers: int = 1        # 1: the batched env in this process; k > 1: TorchRL MultiSyncCollector, k processes
     device: str = "cpu"               # networks, replay storage and updates: cpu | cuda[:k] | auto; envs stay on the CPU
     run_dir: str = "runs/default"
     resume: bool = True
@@ -93,7 +94,8 @@ class ExperimentConfig:
     def fingerprint(self) -> dict:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
-        for k in ("run_dir", "resume", "threads", "device", "eval_episodes", "eval_every", "save_replay"):
+        for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
+                  "save_replay"):
             d.pop(k)
         d["task"].pop("epochs")
         return d
@@ -186,13 +188,15 @@ def parse_config(cfg: Any) -> ExperimentConfig:
     if method.eta > -1:
         raise ValueError(f"eta must be <= -1 (a penalty at least as bad as a step away from the goal), got {method.eta}")
     for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",
-                 "eval_episodes", "eval_every", "threads"):
+                 "eval_episodes", "eval_every", "threads", "collector_workers"):
         if getattr(exp, name) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(exp, name)}")
     if task.epochs <= 0:
         raise ValueError(f"task.epochs must be positive, got {task.epochs}")
     if exp.q_min is not None and not exp.q_min < 0:
         raise ValueError(f"q_min must be negative (the target-Q clip is [q_min, 0]), got {exp.q_min}")
+    if exp.episodes % exp.collector_workers:
+        raise ValueError(f"episodes ({exp.episodes}) must split evenly over collector_workers ({exp.collector_workers})")
     if not (exp.device in ("cpu", "cuda", "auto") or exp.device.startswith("cuda:")):
         raise ValueError(f"device must be cpu, cuda, cuda:<k> or auto, got {exp.device!r}")
     if not 0.0 <= exp.her_ratio <= 1.0:

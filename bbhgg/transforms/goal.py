@@ -1,13 +1,18 @@
 """Hands HGG's exploration goals to the envs at reset."""
 from __future__ import annotations
 
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import Transform
 
 from bbhgg.hgg.sampler import HGGSampler
 
-__all__ = ["HGGGoalTransform"]
+__all__ = ["HGGGoalTransform", "AssignedStartGoal", "AssignmentTable"]
 
 
 class HGGGoalTransform(Transform):
@@ -63,6 +68,125 @@ class HGGGoalTransform(Transform):
         goal[rows] = goals
         tensordict_reset.set("desired_goal", goal)
         self.last_targets, self.last_goals = targets, goals
+        return tensordict_reset
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict
+
+
+class AssignmentTable:
+    """Starts and goals a learner hands to envs in other processes: a small file-backed shared table.
+
+    Row ``i`` holds ``(active, start x, start y, goal x, goal y, goal z)`` for env ``i`` of the whole collection
+    (worker ``w``'s envs are rows ``offset_w ..``). The learner :meth:`write` s it before every collection batch;
+    :class:`AssignedStartGoal` in each worker reads its rows at reset. A file (not a torch shared tensor) because
+    TorchRL's collectors copy what they send to their workers, which would unshare a tensor.
+
+    Args:
+        n (int): rows (envs).
+        path (str or Path, optional): the file; a fresh temporary file by default (removed by :meth:`close`).
+
+    Examples:
+        >>> t = AssignmentTable(2)
+        >>> t.write(np.array([[1.2, 0.9], [1.3, 0.9]]), np.array([[1.3, 0.6, 0.42], [1.3, 0.5, 0.42]]))
+        >>> AssignmentTable.read(t.path, 2, rows=np.array([1]))
+        array([[1.  , 1.3 , 0.9 , 1.3 , 0.5 , 0.42]])
+        >>> t.close()
+    """
+
+    def __init__(self, n: int, path: str | Path | None = None) -> None:
+        if n <= 0:
+            raise ValueError(f"n must be positive, got {n}")
+        self.n = int(n)
+        self._owned = path is None
+        if path is None:
+            fd, path = tempfile.mkstemp(prefix="bbhgg-assign-", suffix=".f64")
+            os.close(fd)
+        self.path = str(path)
+        self._table = np.memmap(self.path, dtype=np.float64, mode="w+", shape=(self.n, 6))
+
+    def write(self, starts, goals) -> None:
+        """Assign ``starts`` ``[n, 2]`` and ``goals`` ``[n, 3]`` (numpy or torch) and mark every row active."""
+        starts = np.asarray(starts.detach().cpu() if isinstance(starts, torch.Tensor) else starts, dtype=np.float64)
+        goals = np.asarray(goals.detach().cpu() if isinstance(goals, torch.Tensor) else goals, dtype=np.float64)
+        if starts.shape != (self.n, 2) or goals.shape != (self.n, 3):
+            raise ValueError(f"expected starts [{self.n}, 2] and goals [{self.n}, 3], got {starts.shape}, {goals.shape}")
+        self._table[:, 1:3], self._table[:, 3:6] = starts, goals
+        self._table[:, 0] = 1.0
+        self._table.flush()
+
+    def deactivate(self) -> None:
+        """Let the envs keep their own draws."""
+        self._table[:, 0] = 0.0
+        self._table.flush()
+
+    @staticmethod
+    def read(path: str | Path, n: int, rows: np.ndarray) -> np.ndarray:
+        """Rows ``[len(rows), 6]`` of the table at ``path`` with ``n`` rows."""
+        return np.array(np.memmap(path, dtype=np.float64, mode="r", shape=(n, 6))[rows])
+
+    def close(self) -> None:
+        del self._table
+        if self._owned and os.path.exists(self.path):
+            os.remove(self.path)
+
+
+class AssignedStartGoal(Transform):
+    """At every reset, put each reset env's puck at an assigned start and give it an assigned goal.
+
+    The assignments come from an :class:`AssignmentTable` (its file ``path``) that a learner in another process
+    fills before each collection batch: this is how HGG's goals reach envs that TorchRL's multi-process
+    collectors run in worker processes. The learner draws the target pairs itself
+    (:meth:`bbhgg.envs.FetchObstacleEnv.sample_start_goal`), matches them, and writes starts and exploration
+    goals; this env's simulation ``i`` reads row ``offset + i``. Rows not marked active keep the env's own
+    draws. Put it first in a ``Compose``: the transforms after it (perception, state extension) see the placed
+    puck.
+
+    Args:
+        path (str or Path): the :class:`AssignmentTable` file.
+        n_total (int): the table's rows.
+        offset (int): the row of this env's first simulation.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from bbhgg.envs import make_env
+        >>> table = AssignmentTable(2)
+        >>> table.write(np.array([[1.25, 0.90], [1.35, 0.95]]), np.array([[1.30, 0.60, 0.42], [1.28, 0.55, 0.42]]))
+        >>> env = TransformedEnv(make_env("FetchMovingObstacle", 2, seed=0), AssignedStartGoal(table.path, 2))
+        >>> td = env.reset()
+        >>> td["achieved_goal"][:, :2], td["desired_goal"][:, :2]
+        (tensor([[1.2500, 0.9000],
+                [1.3500, 0.9500]]), tensor([[1.3000, 0.6000],
+                [1.2800, 0.5500]]))
+        >>> table.close()
+    """
+
+    def __init__(self, path: str | Path, n_total: int, offset: int = 0) -> None:
+        super().__init__(in_keys=[], out_keys=[])
+        self.path, self.n_total, self.offset = str(path), int(n_total), int(offset)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        n = tensordict_reset.shape[0]
+        if self.offset + n > self.n_total:
+            raise ValueError(f"rows {self.offset}..{self.offset + n - 1} are outside the {self.n_total} assignments")
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        rows = np.arange(n) if mask is None else mask.reshape(n).cpu().numpy().nonzero()[0]
+        if len(rows):
+            table = AssignmentTable.read(self.path, self.n_total, self.offset + rows)
+            rows = rows[table[:, 0] > 0]
+            table = table[table[:, 0] > 0]
+        if len(rows) == 0:
+            return tensordict_reset
+        base = self.parent.base_env
+        base.set_desired_goal(table[:, 3:6], rows)
+        placed = base.place(object_xy=table[:, 1:3], rows=rows)
+        if len(rows) == n:
+            return tensordict_reset.update(placed)
+        idx = torch.as_tensor(rows)
+        for key in placed.keys(True, True):
+            value = tensordict_reset.get(key).clone()
+            value[idx] = placed.get(key)[idx]
+            tensordict_reset.set(key, value)
         return tensordict_reset
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:

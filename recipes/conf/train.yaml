@@ -22,6 +22,7 @@ explore_eps: 0.3
 explore_sigma: 0.2
 eval_every: 1    # test every this many cycles (and after the last)
 threads: 2
+collector_workers: 1   # >1: TorchRL MultiSyncCollector over that many worker processes (HGG goals via a shared table)
 device: cpu      # networks, replay storage and updates: cpu | cuda | cuda:<k> | auto (envs stay on the CPU)
 resume: true
 save_replay: true
