@@ -20,7 +20,7 @@ Ground truth is used here only, never in training:
   the slots nearest the simulator's obstacles;
 * **wall-clock**: dataset generation (re-measured on ``--gen-images`` images into a temporary folder and scaled
   to 38 400), MONet and BboxEncoder training (their ``summary.json``: training loop plus, for the BboxEncoder,
-  the MONet mask pass);
+  the MONet mask pass, re-measured on ``--gen-images`` images and scaled to 19 200);
 * **encoder cost**: :class:`~bbhgg.transforms.BboxEncoderTransform` on a batch of 32 frames, one thread, ms per
   frame (median of rounds).
 
@@ -147,6 +147,16 @@ def generation_seconds(n: int) -> float:
         return (time.perf_counter() - t0) * 38_400 / n
 
 
+def mask_pass_seconds(monet, ds: ObjectDataset, n: int, total: int = 19_200) -> float:
+    """MONet's mask pass over the BboxEncoder's training images, re-measured on ``n`` images, scaled to ``total``."""
+    images = torch.from_numpy(np.array(ds.images[:n]))
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        for i in range(0, n, 64):
+            monet.masks(images_to_float(images[i:i + 64])).mul(255).round().to(torch.uint8)
+    return (time.perf_counter() - t0) * total / n
+
+
 def read_summary(path: Path) -> dict:
     return json.loads(path.read_text()) if path.exists() else {}
 
@@ -180,7 +190,8 @@ def main() -> None:
     gen_s = generation_seconds(args.gen_images)
     monet_s = read_summary(cache / "monet" / "summary.json").get("wall_clock_s", float("nan"))
     bbox_sum = read_summary(cache / "bbox" / "summary.json")
-    bbox_s = bbox_sum.get("wall_clock_s", float("nan")) + bbox_sum.get("mask_seconds", 0.0)
+    mask_s = mask_pass_seconds(monet, ds, args.gen_images)
+    bbox_s = bbox_sum.get("wall_clock_s", float("nan")) + mask_s
 
     print(f"# perception quality — {machine()} — threads {args.threads}")
     print(f"{'set':22s} {'centre px':>9s} {'centre mm':>9s} {'half px':>8s} {'half mm':>8s} {'IoU':>6s} "
@@ -202,7 +213,8 @@ def main() -> None:
               f"{'ok' if r['correct'] else 'WRONG'}")
     print(f"encoder cost: {cost:.3f} ms per frame at n_envs = 32 (one thread)")
     print(f"wall-clock: generation {gen_s:.0f} s (from {args.gen_images} images), MONet {monet_s:.0f} s, "
-          f"BboxEncoder {bbox_s:.0f} s; total {(gen_s + monet_s + bbox_s) / 60:.1f} min")
+          f"BboxEncoder {bbox_s:.0f} s (incl. the MONet mask pass, {mask_s:.0f} s from {args.gen_images} images); "
+          f"total {(gen_s + monet_s + bbox_s) / 60:.1f} min")
     print(f"(benchmark itself: {time.perf_counter() - t0:.0f} s)")
 
     all_tasks = [tq[t] for t in TASKS]
@@ -218,6 +230,7 @@ def main() -> None:
         "index_inference_correct": all(r["correct"] for r in idx),
         "index_inference_runs": f"{sum(r['correct'] for r in idx)}/{len(idx)}",
         "encoder_ms_per_frame": cost, "generation_s": gen_s, "monet_train_s": monet_s, "bbox_train_s": bbox_s,
+        "mask_pass_s": mask_s,
         "total_train_min": (gen_s + monet_s + bbox_s) / 60, "quick": args.quick,
     }
     emit(figures)

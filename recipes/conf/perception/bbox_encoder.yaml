@@ -6,12 +6,12 @@ holdout: 1280          # the dataset's last images: never trained on (the same t
 out: .cache/perception/bbox                  # git-ignored: masks.npy (uint8), checkpoint.pt, bbox_encoder.pt, log/
 seed: 1
 threads: 1
-steps: 5000
+steps: 9000
 batch_size: 32
 lr: 0.001              # Adam (the authors: RMSprop 1e-4, batch 16)
 lr_final: 0.05         # cosine decay of the learning rate to lr * lr_final at the last step
 bg_start: 300          # alpha of eq. 7 switches on here (the authors: step 8000 of ~600 000)
-pc_start: 2500         # beta (the PC loss, eq. 8-10) switches on here (the authors: step 18 000); null: never
+pc_start: 4500         # beta (the PC loss, eq. 8-10) switches on here (the authors: step 18 000); null: never
 grad_clip: 100000.0
 ckpt_every: 250
 log_every: 50
