@@ -55,7 +55,7 @@ def test_real_method_evaluate_and_plot(tmp_path):
     train(run, "task=FetchMovingObstacle", "method=real", "method.graph_grid=30", "method.regions_episodes=2",
           "cycles=1")
     cfg = json.loads((run / "config.json").read_text())
-    assert cfg["method"]["state_extension"] and cfg["method"]["eta"] == -3.0
+    assert cfg["method"]["state_extension"] and cfg["method"]["eta"] == -5.0 and cfg["method"]["eta_warmup_cycles"] == 30
     env = {**os.environ, "MUJOCO_GL": "egl"}
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), f"run_dir={run}", "episodes=3"],
                        capture_output=True, text=True, env=env, timeout=300)

@@ -14,7 +14,8 @@ regions_episodes: 5
 regions_steps: 50
 state_extension: true
 eta: -2.0          # the authors' README for the vision variant (-3 for simulator boxes)
-eta_warmup_cycles: 0   # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off)
+eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off):
+                       # without it the penalty stops the curriculum at the bar (docs/results.md)
 boxes: encoder
 encoder: .cache/perception/bbox/bbox_encoder.pt
 index_dir: .cache/perception/index

@@ -9,8 +9,9 @@ graph_obstacles: regions
 regions_episodes: 5
 regions_steps: 50
 state_extension: true
-eta: -3.0
-eta_warmup_cycles: 0   # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off)
+eta: -5.0          # the paper's ablation: -5 tests better than -3 (the authors' README used -3)
+eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off):
+                       # without it the penalty stops the curriculum at the bar (docs/results.md)
 hgg_c: 3.0
 hgg_lipschitz: 5.0
 hgg_value_weight: null
