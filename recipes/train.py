@@ -272,9 +272,11 @@ def main(dcfg: DictConfig) -> float:
             save_checkpoint(run_dir, counters["cycle"], {k: v for k, v in state.items() if k != "rng"}, tag="best",
                             keep=1)
         test_msg = f"test {test['success']:.2f} (N0 {test['success_N0']:.2f})" if tested else "test -"
+        best_msg = f"{counters['best_success']:.2f}" if counters["best_success"] >= 0 else "-"
         print(f"[{cfg.task.name} {method.name} s{cfg.seed}] epoch {cycle // cfg.cycles} cycle "
               f"{cycle % cfg.cycles + 1}/{cfg.cycles} | steps {counters['env_steps']} updates {counters['updates']} | "
-              f"train {train_success:.2f} {test_msg} best {counters['best_success']:.2f} | hgg {'on' if method.hgg and sampler.active else 'off'} pool "
+              f"train {train_success:.2f} {test_msg} best {best_msg} | "
+              f"hgg {'on' if method.hgg and sampler.active else 'off'} pool "
               f"{len(pool)} | collect {t_collect:.1f}s update {t_update:.1f}s eval {t_eval:.1f}s | "
               f"{counters['wall_clock'] / 60:.1f} min", flush=True)
     if workers > 1:
