@@ -15,9 +15,11 @@ Ground truth is used here only, never in training:
   box dilated by 2 px); centre error = Euclidean distance of the centres, half-size error = mean absolute
   error of the two half extents, in pixels and (tasks) metres; median IoU; presence precision, recall, F1 at
   presence > 0.8;
-* **index inference** (Algorithm 1, 10 + 10 episodes, 50 steps) on each task for ``--seeds`` seeds, checked
-  against the simulator: the puck's slot must be the slot nearest the simulator's puck, the obstacle slots
-  the slots nearest the simulator's obstacles;
+* **index inference** (Algorithm 1 with slot grouping, 10 + 10 episodes, 50 steps) on each task for ``--seeds``
+  seeds, checked against the simulator: the puck's group must hold the slot nearest the simulator's puck, and
+  each obstacle group exactly one of the slots nearest the simulator's obstacles (one group per obstacle);
+* **merged** rows: what :class:`~bbhgg.transforms.SlotsToBoxes` gives the agent (one union box per group of the
+  first seed's index inference, presence the group's largest), scored as above;
 * **wall-clock**: dataset generation (re-measured on ``--gen-images`` images into a temporary folder and scaled
   to 38 400), MONet and BboxEncoder training (their ``summary.json``: training loop plus, for the BboxEncoder,
   the MONet mask pass, re-measured on ``--gen-images`` images and scaled to 19 200);
@@ -100,11 +102,33 @@ def task_quality(task: str, encoder, episodes: int, steps: int, seed: int) -> di
     return q
 
 
+def merged_quality(task: str, encoder, index: dict, episodes: int, steps: int, seed: int) -> dict:
+    """Box quality of what SlotsToBoxes gives the agent: one (union) box per object group, against the simulator."""
+    from bbhgg.transforms.perception import SlotsToBoxes
+
+    roll = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed,
+                         keys=("object_box", "obstacle_boxes", "achieved_goal"))
+    cam = make_env(task, 1).camera
+    t = SlotsToBoxes(index["object_slots"], index["obstacle_groups"], cam)
+    groups = [index["object_slots"], *index["obstacle_groups"]]
+    boxes = torch.stack([t._union(roll["slot_boxes"], roll["slot_presence"], g)[0] for g in groups], -2)
+    pres = torch.stack([roll["slot_presence"][..., g].amax(-1) for g in groups], -1)
+    gt = torch.cat([roll["object_box"].unsqueeze(-2), roll["obstacle_boxes"]], dim=-2)
+    gt_norm = cam.world_box_to_normalized(gt.double()).reshape(-1, gt.shape[-2], 4).numpy()
+    present = np.ones(gt_norm.shape[:2], bool)
+    on_table = roll["achieved_goal"][..., 2].reshape(-1).numpy() > cam.plane_z
+    present[:, 0] = on_table & np.all(np.abs(gt_norm[:, 0, :2]) <= 1.0, axis=-1)
+    mx = 2 * cam.half_extent_x() / cam.width * (cam.width - 1) / 2
+    return box_quality(boxes.reshape(-1, len(groups), 4).numpy(), pres.reshape(-1, len(groups)).numpy(), gt_norm,
+                       present, image_size=cam.width, metres_per_unit=mx)
+
+
 def index_check(task: str, encoder, seed: int, episodes: int = 10, steps: int = 50) -> dict:
     keys = ("object_box", "obstacle_boxes")
     a = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=False, seed=seed, keys=keys)
     b = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed, keys=keys)
-    r = infer_indices(a["slot_boxes"][..., :2], a["slot_presence"], b["slot_boxes"][..., :2])
+    r = infer_indices(a["slot_boxes"][..., :2], a["slot_presence"], b["slot_boxes"][..., :2],
+                      boxes=torch.cat([a["slot_boxes"], b["slot_boxes"]]))
     cam = make_env(task, 1).camera
     # truth: the slot nearest each simulator object on average over both phases' frames
     slots = torch.cat([a["slot_boxes"], b["slot_boxes"]]).reshape(-1, a["slot_boxes"].shape[-2], 4)[..., :2]
@@ -117,8 +141,12 @@ def index_check(task: str, encoder, seed: int, episodes: int = 10, steps: int = 
     rows, cols = linear_sum_assignment(dist.numpy())
     truth = {int(c): int(s) for s, c in zip(rows, cols)}
     true_obj, true_obst = truth.get(0), sorted(truth[c] for c in range(1, objs.shape[-2]) if c in truth)
-    correct = r.object_slot == true_obj and r.obstacle_slots == true_obst
-    return {"task": task, "seed": seed, "object_slot": r.object_slot, "obstacle_slots": r.obstacle_slots,
+    # correct: the puck's group holds the puck's slot, and each obstacle group holds exactly one true obstacle slot
+    hits = [sorted(set(g) & set(true_obst)) for g in r.obstacle_groups]
+    correct = (true_obj in r.object_slots and len(r.obstacle_groups) == len(true_obst)
+               and all(len(h) == 1 for h in hits) and sorted(h[0] for h in hits) == true_obst)
+    return {"task": task, "seed": seed, "object_slot": r.object_slot, "object_slots": r.object_slots,
+            "obstacle_groups": r.obstacle_groups, "obstacle_slots": r.obstacle_slots,
             "true_object_slot": true_obj, "true_obstacle_slots": true_obst, "correct": bool(correct),
             "shift": [round(s, 4) for s in r.shift], "presence": [round(p, 3) for p in r.mean_presence]}
 
@@ -186,6 +214,9 @@ def main() -> None:
     dq = dataset_quality(monet, encoder, ds, args.holdout, args.dataset_images)
     tq = {task: task_quality(task, encoder, args.episodes, args.steps, seed=2000 + i) for i, task in enumerate(TASKS)}
     idx = [index_check(task, encoder, seed=100 + s, steps=args.steps) for task in TASKS for s in range(args.seeds)]
+    first = {r["task"]: r for r in reversed(idx)}
+    mq = {task: merged_quality(task, encoder, first[task], args.episodes, args.steps, seed=2000 + i)
+          for i, task in enumerate(TASKS)}
     cost = encoder_cost(encoder, 32, rounds=15)
     gen_s = generation_seconds(args.gen_images)
     monet_s = read_summary(cache / "monet" / "summary.json").get("wall_clock_s", float("nan"))
@@ -206,10 +237,12 @@ def main() -> None:
     row("dataset (held out)", dq)
     for task, q in tq.items():
         row(task, q)
+    for task, q in mq.items():
+        row(f"{task[5:]} merged", q)
     print(f"MONet foreground ARI (dataset, held out, {dq['images']} images): {dq['ari']:.3f}")
     for r in idx:
-        print(f"index inference {r['task']:20s} seed {r['seed']}: object {r['object_slot']} obstacles "
-              f"{r['obstacle_slots']} (truth {r['true_object_slot']} {r['true_obstacle_slots']}) "
+        print(f"index inference {r['task']:20s} seed {r['seed']}: object {r['object_slots']} obstacles "
+              f"{r['obstacle_groups']} (truth {r['true_object_slot']} {r['true_obstacle_slots']}) "
               f"{'ok' if r['correct'] else 'WRONG'}")
     print(f"encoder cost: {cost:.3f} ms per frame at n_envs = 32 (one thread)")
     print(f"wall-clock: generation {gen_s:.0f} s (from {args.gen_images} images), MONet {monet_s:.0f} s, "
@@ -227,6 +260,10 @@ def main() -> None:
         "dataset_center_error_px": dq["center_error_px"], "dataset_iou": dq["iou"],
         "dataset_presence_f1": dq["presence_f1"], "ari": dq["ari"],
         "tasks": {t: {k: round(v, 4) if isinstance(v, float) else v for k, v in q.items()} for t, q in tq.items()},
+        "merged_center_error_px": max(q["center_error_px"] for q in mq.values()),
+        "merged_iou": min(q["iou"] for q in mq.values()),
+        "merged_presence_f1": min(q["presence_f1"] for q in mq.values()),
+        "merged": {t: {k: round(v, 4) if isinstance(v, float) else v for k, v in q.items()} for t, q in mq.items()},
         "index_inference_correct": all(r["correct"] for r in idx),
         "index_inference_runs": f"{sum(r['correct'] for r in idx)}/{len(idx)}",
         "encoder_ms_per_frame": cost, "generation_s": gen_s, "monet_train_s": monet_s, "bbox_train_s": bbox_s,

@@ -10,6 +10,14 @@ Present slots are those with mean presence over A above ``threshold`` (0.8, SPEC
 the puck is the present slot whose mean position shifts most between A and B
 (``d_i = ||mean_A pos_i - mean_B pos_i||_2``), the obstacles are the other present slots in ascending order.
 
+**Duplicate slots.** MONet at the size trained here sometimes gives one object two slots (the red puck, the halves
+of a long bar), and the BboxEncoder follows it. :func:`group_slots` therefore groups present slots whose boxes
+coincide (IoU >= 0.5) in at least 95 % of all frames of both phases: one group is one object (the halves of a
+split bar do not coincide and stay apart). The puck is
+the group of the largest-shift slot, the obstacles the other groups (ordered by their first slot), and
+:class:`~bbhgg.transforms.SlotsToBoxes` writes the union box of each group. Without duplicates every group has one
+slot and this is exactly Algorithm 1.
+
 Both phases run with the **same env seed**, so the obstacles draw the same speeds and directions and follow the
 same trajectories in A and B: only the agent's actions differ, which is the premise of Algorithm 1. (The
 authors' rollouts drew fresh obstacle motions in each phase, which is what made a slow obstacle able to win
@@ -27,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-__all__ = ["IndexResult", "infer_indices", "slot_rollouts", "index_inference", "encoder_obstacle_regions"]
+__all__ = ["IndexResult", "group_slots", "infer_indices", "slot_rollouts", "index_inference", "encoder_obstacle_regions"]
 
 
 @dataclass
@@ -35,9 +43,11 @@ class IndexResult:
     """Algorithm 1's result.
 
     Attributes:
-        object_slot: the puck's slot.
-        obstacle_slots: the obstacles' slots, ascending.
+        object_slot: the puck's slot (the largest shift).
+        obstacle_slots: the obstacles' slots, ascending (the first slot of each obstacle group).
         active_slots: all present slots, ascending.
+        object_slots: all slots of the puck's group (``object_slot`` first).
+        obstacle_groups: the slots of each obstacle, one list per obstacle.
         mean_presence: ``[K]`` mean presence over the no-action rollouts.
         shift: ``[K]`` ``||mean_A pos - mean_B pos||_2`` per slot (normalised image units).
         threshold: the presence threshold used.
@@ -49,12 +59,63 @@ class IndexResult:
     mean_presence: list[float]
     shift: list[float]
     threshold: float
+    object_slots: list[int] | None = None
+    obstacle_groups: list[list[int]] | None = None
+
+    def __post_init__(self) -> None:
+        if self.object_slots is None:
+            self.object_slots = [self.object_slot]
+        if self.obstacle_groups is None:
+            self.obstacle_groups = [[s] for s in self.obstacle_slots]
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def infer_indices(no_action_pos, no_action_presence, random_pos, threshold: float = 0.8) -> IndexResult:
+def group_slots(boxes, slots: list[int], *, same_object_fraction: float = 0.95, min_iou: float = 0.5) -> list[list[int]]:
+    """Group slots that show the same object: box IoU >= ``min_iou`` in >= ``same_object_fraction`` of the frames.
+
+    Args:
+        boxes: ``[..., K, 4]`` slot boxes ``(cx, cy, hx, hy)`` over frames (leading dims pooled).
+        slots: the slots to group (the present ones).
+
+    Keyword Args:
+        same_object_fraction (float): how often two slots must coincide to be one object. Defaults to 0.95.
+        min_iou (float): the IoU that counts as coinciding. Defaults to 0.5 (touching walls have IoU 0).
+
+    Returns:
+        Groups (connected components), each ascending, ordered by their first slot.
+
+    Examples:
+        >>> b = np.zeros((10, 3, 4)); b[..., 2:] = 0.1
+        >>> b[:, 0, 0] = np.linspace(-0.5, 0.5, 10); b[:, 1, 0] = b[:, 0, 0] + 0.02; b[:, 2, 0] = b[:, 0, 0] + 0.2
+        >>> group_slots(b, [0, 1, 2])      # slot 1 shows slot 0's object again; slot 2 only touches it
+        [[0, 1], [2]]
+    """
+    from bbhgg.perception.metrics import box_iou
+
+    b = np.asarray(boxes, dtype=np.float64)
+    k = b.shape[-2]
+    b = b.reshape(-1, k, 4)
+    parent = {s: s for s in slots}
+
+    def find(s):
+        while parent[s] != s:
+            s = parent[s]
+        return s
+
+    for i, si in enumerate(slots):
+        for sj in slots[i + 1:]:
+            if (box_iou(b[:, si], b[:, sj]) >= min_iou).mean() >= same_object_fraction:
+                parent[find(sj)] = find(si)
+    groups: dict[int, list[int]] = {}
+    for s in slots:
+        groups.setdefault(find(s), []).append(s)
+    return sorted((sorted(g) for g in groups.values()), key=lambda g: g[0])
+
+
+def infer_indices(no_action_pos, no_action_presence, random_pos, threshold: float = 0.8, *, boxes=None,
+                  same_object_fraction: float = 0.95) -> IndexResult:
     """Algorithm 1 on slot trajectories (any leading dims are pooled: episodes x frames).
 
     Args:
@@ -62,6 +123,11 @@ def infer_indices(no_action_pos, no_action_presence, random_pos, threshold: floa
         no_action_presence: ``[..., K]`` presence over the no-action rollouts (A^pres).
         random_pos: ``[..., K, 2]`` slot centres over the random-action rollouts (B^p).
         threshold: presence threshold delta. Defaults to 0.8.
+
+    Keyword Args:
+        boxes (array-like, optional): ``[..., K, 4]`` slot boxes over all frames of both phases; when given, present
+            slots on one object are grouped (:func:`group_slots`). Defaults to None (no grouping: Algorithm 1).
+        same_object_fraction (float): see :func:`group_slots`. Defaults to 0.95.
 
     Raises:
         ValueError: shapes that do not fit, or no slot present.
@@ -89,8 +155,13 @@ def infer_indices(no_action_pos, no_action_presence, random_pos, threshold: floa
                          "is the encoder trained, and are the images those of the task?")
     shift = np.linalg.norm(a.reshape(-1, k, 2).mean(0) - b.reshape(-1, k, 2).mean(0), axis=-1)
     m = max(active, key=lambda i: shift[i])
-    return IndexResult(object_slot=m, obstacle_slots=[i for i in active if i != m], active_slots=active,
-                       mean_presence=mu_pres.tolist(), shift=shift.tolist(), threshold=float(threshold))
+    groups = group_slots(boxes, active, same_object_fraction=same_object_fraction) if boxes is not None \
+        else [[i] for i in active]
+    obj = next(g for g in groups if m in g)
+    obstacles = [g for g in groups if g is not obj]
+    return IndexResult(object_slot=m, obstacle_slots=[g[0] for g in obstacles], active_slots=active,
+                       mean_presence=mu_pres.tolist(), shift=shift.tolist(), threshold=float(threshold),
+                       object_slots=[m] + [i for i in obj if i != m], obstacle_groups=obstacles)
 
 
 def slot_rollouts(task: str, encoder, *, episodes: int = 10, steps: int = 50, random_actions: bool, seed: int = 0,
@@ -138,7 +209,7 @@ def slot_rollouts(task: str, encoder, *, episodes: int = 10, steps: int = 50, ra
 
 
 def index_inference(task: str, encoder, *, episodes: int = 10, steps: int = 50, threshold: float = 0.8,
-                    seed: int = 0) -> IndexResult:
+                    seed: int = 0, group: bool = True) -> IndexResult:
     """Algorithm 1 for a task: no-action and random-action rollouts (same env seed) through the encoder.
 
     Args:
@@ -150,6 +221,7 @@ def index_inference(task: str, encoder, *, episodes: int = 10, steps: int = 50, 
         steps (int): steps per episode. Defaults to 50 (the authors: 51 frames per episode).
         threshold (float): presence threshold. Defaults to 0.8.
         seed (int): env seed of both phases. Defaults to 0.
+        group (bool): group slots on one object (:func:`group_slots`). Defaults to True.
     """
     from bbhgg.perception.bbox_encoder import BboxEncoder, load_bbox_encoder
 
@@ -157,7 +229,9 @@ def index_inference(task: str, encoder, *, episodes: int = 10, steps: int = 50, 
         encoder = load_bbox_encoder(encoder)
     a = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=False, seed=seed)
     b = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed)
-    return infer_indices(a["slot_boxes"][..., :2], a["slot_presence"], b["slot_boxes"][..., :2], threshold)
+    both = torch.cat([a["slot_boxes"], b["slot_boxes"]])
+    return infer_indices(a["slot_boxes"][..., :2], a["slot_presence"], b["slot_boxes"][..., :2], threshold,
+                         boxes=both if group else None)
 
 
 def encoder_obstacle_regions(task: str, encoder, index: IndexResult | dict | str | Path, *, episodes: int = 5,
@@ -191,10 +265,17 @@ def encoder_obstacle_regions(task: str, encoder, index: IndexResult | dict | str
         index = json.loads(Path(index).read_text())
     if isinstance(index, IndexResult):
         index = index.to_dict()
-    obstacle_slots = list(index["obstacle_slots"])
+    from bbhgg.transforms.perception import SlotsToBoxes
+
     roll = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed)
     probe = make_env(task, 1)
     camera = probe.camera
     probe.close()
-    metres = camera.normalized_box_to_world(roll["slot_boxes"][..., obstacle_slots, :], plane_z)  # [E, T+1, k, 4]
+    to_boxes = SlotsToBoxes(index.get("object_slots", index["object_slot"]),
+                            index.get("obstacle_groups", index["obstacle_slots"]), camera, plane_z=plane_z)
+    _, metres = to_boxes.to_metres(roll["slot_boxes"], roll["slot_presence"])                  # [E, T+1, k, 4]
+    if metres.shape[-2] == 0:                                                                 # no obstacle
+        from bbhgg.graph import ObstacleRegions
+
+        return ObstacleRegions(metres.new_zeros(0, 4), torch.zeros(0, dtype=torch.bool))
     return always_occupied_regions(metres)

@@ -22,6 +22,7 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
@@ -139,14 +140,17 @@ class SlotsToBoxes(Transform):
 
     ``object_box`` is slot ``object_slot``'s box, or :data:`NOT_VISIBLE_BOX` where its presence is at most
     ``threshold`` (0.8, SPEC §6); ``obstacle_boxes`` are the boxes of ``obstacle_slots`` in that order, with no
-    presence check (as the authors). Normalised image units become metres through the camera on the plane
+    presence check (as the authors). A slot argument may be a group of slots (index inference's
+    ``object_slots``/``obstacle_groups``: one object MONet split over several slots); the group's box is the union
+    of its present slots' boxes (of all its slots where none is present), and the puck is visible if any of its
+    slots is present. Normalised image units become metres through the camera on the plane
     ``plane_z`` (default: the camera's own, the table top). Existing keys (the simulator's boxes and
     ``collision``) are overwritten, so the agent sees the encoder's boxes; ``collision`` becomes the 2-D overlap
     of the encoder's puck box with any obstacle box (touching counts; never when the puck is not visible).
 
     Args:
-        object_slot: the puck's slot (index inference's ``object_slot``).
-        obstacle_slots: the obstacles' slots, in the order the boxes are written.
+        object_slot: the puck's slot, or its group of slots (index inference's ``object_slots``).
+        obstacle_slots: the obstacles' slots (or groups of slots), in the order the boxes are written.
         camera: the scene's camera; defaults to the parent env's ``camera`` (looked up at the first call).
 
     Keyword Args:
@@ -179,12 +183,16 @@ class SlotsToBoxes(Transform):
             raise ValueError(f"in_keys must be [boxes, presence] and out_keys [object_box, obstacle_boxes], got "
                              f"{in_keys}, {out_keys}")
         super().__init__(in_keys=in_keys, out_keys=out_keys)
-        slots = [int(object_slot), *[int(s) for s in obstacle_slots]]
-        if any(s < 0 for s in slots) or len(set(slots)) != len(slots):
+        as_group = lambda g: [int(g)] if isinstance(g, (int, np.integer)) else [int(x) for x in g]  # noqa: E731
+        self.object_slots = as_group(object_slot)
+        self.obstacle_groups = [as_group(g) for g in obstacle_slots]
+        slots = self.object_slots + [x for g in self.obstacle_groups for x in g]
+        if not self.object_slots or any(not g for g in self.obstacle_groups) or any(x < 0 for x in slots) \
+                or len(set(slots)) != len(slots):
             raise ValueError(f"slots must be distinct non-negative indices, got object {object_slot}, obstacles "
                              f"{list(obstacle_slots)}")
-        self.object_slot = int(object_slot)
-        self.obstacle_slots = [int(s) for s in obstacle_slots]
+        self.object_slot = self.object_slots[0]
+        self.obstacle_slots = [g[0] for g in self.obstacle_groups]
         self.threshold = float(threshold)
         self.plane_z = plane_z
         self.collision_key = collision_key
@@ -208,7 +216,8 @@ class SlotsToBoxes(Transform):
             raise FileNotFoundError(f"no index-inference result at {path}; run recipes/index_inference.py")
         try:
             d = json.loads(path.read_text())
-            return cls(d["object_slot"], d["obstacle_slots"], camera, **kwargs)
+            return cls(d.get("object_slots", d["object_slot"]), d.get("obstacle_groups", d["obstacle_slots"]), camera,
+                       **kwargs)
         except (json.JSONDecodeError, KeyError, TypeError) as e:
             raise ValueError(f"{path} is not an index-inference result: {type(e).__name__}: {e}") from None
 
@@ -233,22 +242,35 @@ class SlotsToBoxes(Transform):
         if slot_boxes.shape[-1] != 4 or slot_presence.shape != slot_boxes.shape[:-1]:
             raise ValueError(f"expected slot boxes [..., K, 4] and presence [..., K], got {tuple(slot_boxes.shape)} "
                              f"and {tuple(slot_presence.shape)}")
-        if max(self.object_slot, *self.obstacle_slots, 0) >= k:
-            raise ValueError(f"slot indices {self.object_slot}, {self.obstacle_slots} out of range for {k} slots")
+        if max(self.object_slots + [x for g in self.obstacle_groups for x in g]) >= k:
+            raise ValueError(f"slot indices {self.object_slots}, {self.obstacle_groups} out of range for {k} slots")
         metres = self.camera.normalized_box_to_world(slot_boxes, self.plane_z)
-        obj = metres[..., self.object_slot, :]
-        visible = slot_presence[..., self.object_slot] > self.threshold
+        obj, visible = self._union(metres, slot_presence, self.object_slots)
         far = torch.tensor(NOT_VISIBLE_BOX, dtype=obj.dtype, device=obj.device)
         obj = torch.where(visible[..., None], obj, far)
-        obstacles = metres[..., self.obstacle_slots, :]
+        if self.obstacle_groups:
+            obstacles = torch.stack([self._union(metres, slot_presence, g)[0] for g in self.obstacle_groups], -2)
+        else:
+            obstacles = metres[..., :0, :]
         return obj, obstacles
+
+    def _union(self, boxes: torch.Tensor, presence: torch.Tensor, group: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Union box of a group's present slots (of all its slots where none is present); is any slot present."""
+        b, p = boxes[..., group, :], presence[..., group] > self.threshold
+        if len(group) == 1:
+            return b[..., 0, :], p[..., 0]
+        use = torch.where(p.any(-1, keepdim=True), p, torch.ones_like(p))[..., None]
+        inf = torch.tensor(float("inf"), dtype=b.dtype, device=b.device)
+        lo = torch.where(use, b[..., :2] - b[..., 2:], inf).amin(-2)
+        hi = torch.where(use, b[..., :2] + b[..., 2:], -inf).amax(-2)
+        return torch.cat([(lo + hi) / 2, (hi - lo) / 2], -1), p.any(-1)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         obj, obstacles = self.to_metres(next_tensordict[self.in_keys[0]], next_tensordict[self.in_keys[1]])
         next_tensordict.set(self.out_keys[0], obj)
         next_tensordict.set(self.out_keys[1], obstacles)
         if self.collision_key is not None:
-            visible = next_tensordict[self.in_keys[1]][..., self.object_slot] > self.threshold
+            visible = (next_tensordict[self.in_keys[1]][..., self.object_slots] > self.threshold).any(-1)
             if obstacles.shape[-2]:
                 hit = boxes_overlap(obj.unsqueeze(-2), obstacles).any(-1)
             else:
@@ -275,12 +297,12 @@ class SlotsToBoxes(Transform):
         boxes = observation_spec[self.in_keys[0]]
         lead, dev = tuple(boxes.shape[:-2]), boxes.device
         observation_spec[self.out_keys[0]] = Unbounded((*lead, 4), dtype=torch.float32, device=dev)
-        observation_spec[self.out_keys[1]] = Unbounded((*lead, len(self.obstacle_slots), 4), dtype=torch.float32,
+        observation_spec[self.out_keys[1]] = Unbounded((*lead, len(self.obstacle_groups), 4), dtype=torch.float32,
                                                        device=dev)
         if self.collision_key is not None:
             observation_spec[self.collision_key] = Categorical(2, (*lead, 1), dtype=torch.bool, device=dev)
         return observation_spec
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(object_slot={self.object_slot}, obstacle_slots={self.obstacle_slots}, "
+        return (f"{type(self).__name__}(object_slots={self.object_slots}, obstacle_groups={self.obstacle_groups}, "
                 f"threshold={self.threshold}, plane_z={self.plane_z})")

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from bbhgg.perception import BboxEncoder, BboxEncoderConfig
-from bbhgg.perception.index_inference import encoder_obstacle_regions, infer_indices, slot_rollouts
+from bbhgg.perception.index_inference import encoder_obstacle_regions, group_slots, infer_indices, slot_rollouts
 
 
 def synthetic(rng, k=5, frames=51, episodes=10, puck=3, obstacles=(0, 4), empty_presence=0.1):
@@ -74,3 +74,27 @@ def test_rollouts_and_regions_through_an_encoder():
     assert regions.boxes.shape == (2, 4) and regions.present.shape == (2,)
     ok = regions.present
     assert torch.isfinite(regions.boxes[ok]).all() and torch.isnan(regions.boxes[~ok]).all()
+
+
+def test_a_puck_seen_in_two_slots_is_one_object():
+    """MONet can give one object two slots; grouping keeps the duplicate out of the obstacles."""
+    a, pres, b = synthetic(np.random.default_rng(1), puck=3, obstacles=(0, 1))
+    a[..., 4, :], b[..., 4, :] = a[..., 3, :] + 0.01, b[..., 3, :] + 0.01       # slot 4: the puck again
+    pres[..., 4] = 0.99
+    half = np.full((*a.shape[:-1], 2), 0.05)
+    boxes = np.concatenate([np.concatenate([a, half], -1), np.concatenate([b, half], -1)])
+    plain = infer_indices(a, pres, b)
+    assert plain.obstacle_slots == [0, 1, 4 if plain.object_slot == 3 else 3]     # Algorithm 1 alone: a fake obstacle
+    r = infer_indices(a, pres, b, boxes=boxes)
+    assert sorted(r.object_slots) == [3, 4] and r.object_slot in (3, 4)
+    assert r.obstacle_groups == [[0], [1]] and r.obstacle_slots == [0, 1]
+
+
+def test_group_slots_needs_coinciding_boxes_in_almost_every_frame():
+    b = np.zeros((100, 3, 4))
+    b[..., 2:] = 0.05
+    b[:, 1, 0] = 0.5                               # apart ...
+    b[:90, 1, 0] = 0.01                            # ... coinciding (IoU 0.82) in 90 % of the frames only
+    b[:, 2, 0] = -0.1                              # always touching slot 0, never overlapping: another object
+    assert group_slots(b, [0, 1, 2]) == [[0], [1], [2]]
+    assert group_slots(b, [0, 1, 2], same_object_fraction=0.9) == [[0, 1], [2]]

@@ -64,6 +64,7 @@ def test_monet_bbox_index_recipes(tiny):
     run("index_inference.py", "task=FetchMovingObstacle", f"encoder={b / 'bbox_encoder.pt'}", "episodes=2",
         "steps=3", "threshold=0.0", "regions_episodes=1", f"out={idx}")
     record = json.loads(idx.read_text())
-    assert record["object_slot"] not in record["obstacle_slots"]
-    assert sorted([record["object_slot"], *record["obstacle_slots"]]) == record["active_slots"] == [0, 1, 2, 3, 4]
-    assert len(record["regions"]) == len(record["obstacle_slots"])
+    assert record["object_slot"] in record["object_slots"] and record["object_slot"] not in record["obstacle_slots"]
+    grouped = sorted(record["object_slots"] + [s for g in record["obstacle_groups"] for s in g])
+    assert grouped == record["active_slots"] == [0, 1, 2, 3, 4]
+    assert len(record["regions"]) == len(record["obstacle_groups"])

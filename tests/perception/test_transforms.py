@@ -137,3 +137,28 @@ def test_bad_inputs(encoder, tmp_path):
         BboxEncoderTransform(tmp_path / "corrupt.pt")
     path = save_atomic({"config": SMALL.to_dict(), "model": encoder.state_dict()}, tmp_path / "ok.pt")
     assert BboxEncoderTransform(path).slots == 5
+
+
+def test_slot_groups_give_union_boxes():
+    cam = TopDownCamera(pos=(1.3, 0.75, 2.5), fovy=15.0, width=64, height=64, plane_z=0.4)
+    t = SlotsToBoxes([2, 4], [[0, 1], 3], camera=cam)
+    boxes = torch.zeros(1, 5, 4)
+    boxes[0, 2] = torch.tensor([0.0, -0.1, 0.1, 0.1])           # two halves of the puck ...
+    boxes[0, 4] = torch.tensor([0.0, 0.1, 0.1, 0.1])
+    boxes[0, 0] = torch.tensor([0.5, 0.5, 0.1, 0.05])           # ... and of a bar
+    boxes[0, 1] = torch.tensor([0.7, 0.5, 0.1, 0.05])
+    boxes[0, 3] = torch.tensor([-0.5, 0.5, 0.1, 0.1])
+    pres = torch.tensor([[1.0, 1.0, 0.9, 1.0, 0.3]])
+    td = t(TensorDict({"slot_boxes": boxes, "slot_presence": pres}, [1]))
+    # the puck: only slot 2 is present, so its box alone; the bar: the union of slots 0 and 1
+    assert torch.allclose(td["object_box"], cam.normalized_box_to_world(boxes[:, 2]))
+    bar = cam.normalized_box_to_world(torch.tensor([[0.6, 0.5, 0.2, 0.05]]))
+    assert torch.allclose(td["obstacle_boxes"][:, 0], bar, atol=1e-6)
+    assert td["obstacle_boxes"].shape == (1, 2, 4)
+    pres[0, 4] = 0.95                                         # both puck slots present: their union
+    td = t(TensorDict({"slot_boxes": boxes, "slot_presence": pres}, [1]))
+    assert torch.allclose(td["object_box"], cam.normalized_box_to_world(torch.tensor([[0.0, 0.0, 0.1, 0.2]])),
+                          atol=1e-6)
+    pres[0, [2, 4]] = 0.1                                     # none present: not visible
+    td = t(TensorDict({"slot_boxes": boxes, "slot_presence": pres}, [1]))
+    assert td["object_box"][0].tolist() == list(NOT_VISIBLE_BOX)
