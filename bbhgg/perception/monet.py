@@ -30,9 +30,9 @@ valid convs + one hidden FC layer; broadcast decoder of two 3x3 valid convs + 1x
 * component VAE at half resolution (``vae_stride=2``): encoder ``(32, 32, 64)`` + FC 128 on the 2x average-
   pooled image and mask, decoder of 16 channels at 32 x 32, upsampled bilinearly.
 
-Measured on this 2-core machine, one thread, beside two other jobs: the authors' layout ~13 img/s of training
-even with narrow channels at full resolution; :data:`SMALL` ~60 img/s, i.e. ~110 000 images (about 3 passes of
-the dataset) in 30 minutes. The scenes are flat-coloured objects on a flat background, each object in a distinct
+Measured on this 2-core machine, one thread, beside two other jobs: the authors' layout at full resolution, even
+narrowed to 16..64 channels, trained at ~13-22 img/s; :data:`SMALL` at 50-58 img/s: 5 500 steps of 16 images
+(88 000 images, 2.4 passes of the training part) took 29 minutes and reached a held-out foreground ARI of 0.79. The scenes are flat-coloured objects on a flat background, each object in a distinct
 colour, which a narrow network separates; the figures reached are in ``docs/perception.md``. :data:`AUTHORS`
 holds the original sizes for a machine that can afford them.
 
