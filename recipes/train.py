@@ -134,7 +134,9 @@ def main(dcfg: DictConfig) -> float:
                                batch_size=cfg.batch_size, device=device,
                                recompute="all" if method.eta_warmup_cycles else "relabelled")
     # the collision penalty's holders (the env's reward transform, HER's reward callable): an eta warm-up
-    # runs the first cycles with eta = -1 and switches them to method.eta after (every sampled reward follows)
+    # runs the first cycles with eta = -1 and switches them to method.eta after (every sampled reward follows).
+    # Collector workers keep their own reward transforms at method.eta; with a warm-up HER recomputes every
+    # sampled reward here, so what the workers stored is never learned from.
     her_penalty = getattr(rb.reward_fn, "__self__", None)
     penalties = [t for t in env.transform.modules() if isinstance(t, CollisionPenaltyReward)]
     penalties += [her_penalty] if isinstance(her_penalty, CollisionPenaltyReward) else []
