@@ -30,7 +30,7 @@ def make_optimizers(loss: HERDDPGLoss, lr_actor: float = 1e-3, lr_critic: float 
     """Adam on the actor's and on the critic's parameters (SPEC §5).
 
     ``fused=True`` uses torch's fused Adam kernel (same maths, one kernel for all tensors): on this project's
-    2-core CPU it halves the optimiser's share of a DDPG update (0.94 -> 0.42 ms for both steps).
+    2-core CPU it halves the optimiser's share of a DDPG update (0.94 -> 0.42 ms for both steps in a probe).
     """
     kw = {"fused": True} if fused else {}
     return (torch.optim.Adam(loss.actor_network_params.values(True, True), lr=lr_actor, **kw),
