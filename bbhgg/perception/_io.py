@@ -55,3 +55,20 @@ def load_weights(path: str | Path, what: str, map_location: str | torch.device =
     if not isinstance(state, dict):
         raise ValueError(f"{path} is not a {what} checkpoint (got a {type(state).__name__}, expected a dict)")
     return state
+
+
+def load_model(path: str | Path, what: str, model_cls, config_cls, map_location: str | torch.device = "cpu"):
+    """Rebuild a ``model_cls(config_cls.from_dict(state["config"]))`` saved as ``{"config", "model"}`` by a
+    perception recipe and load its weights, in eval mode.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: the file is unreadable or not a checkpoint of that model's layout.
+    """
+    state = load_weights(path, what, map_location)
+    try:
+        model = model_cls(config_cls.from_dict(state["config"]))
+        model.load_state_dict(state["model"])
+    except (KeyError, TypeError, RuntimeError) as e:
+        raise ValueError(f"{path} is not a {what} checkpoint of a known layout: {type(e).__name__}: {e}") from None
+    return model.eval()

@@ -344,13 +344,6 @@ def load_bbox_encoder(path, map_location: str | torch.device = "cpu") -> BboxEnc
         FileNotFoundError: no such file.
         ValueError: the file is not a readable BboxEncoder checkpoint.
     """
-    from bbhgg.perception._io import load_weights
+    from bbhgg.perception._io import load_model
 
-    state = load_weights(path, "BboxEncoder", map_location)
-    try:
-        enc = BboxEncoder(BboxEncoderConfig.from_dict(state["config"]))
-        enc.load_state_dict(state["model"])
-    except (KeyError, TypeError, RuntimeError) as e:
-        raise ValueError(f"{path} is not a BboxEncoder checkpoint of a known layout: {type(e).__name__}: {e}") \
-            from None
-    return enc.eval()
+    return load_model(path, "BboxEncoder", BboxEncoder, BboxEncoderConfig, map_location)

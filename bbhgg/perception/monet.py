@@ -336,15 +336,9 @@ def load_monet(path, map_location: str | torch.device = "cpu") -> MONet:
         FileNotFoundError: no such file.
         ValueError: the file is not a readable MONet checkpoint.
     """
-    from bbhgg.perception._io import load_weights
+    from bbhgg.perception._io import load_model
 
-    state = load_weights(path, "MONet", map_location)
-    try:
-        net = MONet(MONetConfig.from_dict(state["config"]))
-        net.load_state_dict(state["model"])
-    except (KeyError, TypeError, RuntimeError) as e:
-        raise ValueError(f"{path} is not a MONet checkpoint of a known layout: {type(e).__name__}: {e}") from None
-    return net.eval()
+    return load_model(path, "MONet", MONet, MONetConfig, map_location)
 
 
 __all__.append("load_monet")

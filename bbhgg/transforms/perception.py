@@ -40,6 +40,21 @@ __all__ = ["BboxEncoderTransform", "SlotsToBoxes", "NOT_VISIBLE_BOX"]
 NOT_VISIBLE_BOX = (100.0, 100.0, 0.0, 0.0)
 
 
+def _call_root_and_next(transform: Transform, tensordict: TensorDictBase) -> TensorDictBase:
+    """A stateless transform's ``forward`` on any tensordict: ``_call`` on the root and on ``"next"``, where the
+    first in-key is."""
+    key = transform.in_keys[0]
+    nxt = ("next", key) if isinstance(key, str) else ("next", *key)
+    keys = tensordict.keys(True)
+    if key not in keys and nxt not in keys:
+        raise KeyError(f"{type(transform).__name__}: {key!r} found neither at the root nor under 'next'")
+    if key in keys:
+        transform._call(tensordict)
+    if nxt in keys:
+        transform._call(tensordict["next"])
+    return tensordict
+
+
 class BboxEncoderTransform(Transform):
     """Encodes ``pixels`` (uint8 ``[..., H, W, 3]``) into per-slot boxes and presence with a BboxEncoder.
 
@@ -108,16 +123,7 @@ class BboxEncoderTransform(Transform):
         return self._call(tensordict_reset)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        key = self.in_keys[0]
-        nxt = ("next", key) if isinstance(key, str) else ("next", *key)
-        keys = tensordict.keys(True)
-        if key not in keys and nxt not in keys:
-            raise KeyError(f"{type(self).__name__}: {key!r} found neither at the root nor under 'next'")
-        if key in keys:
-            self._call(tensordict)
-        if nxt in keys:
-            self._call(tensordict["next"])
-        return tensordict
+        return _call_root_and_next(self, tensordict)
 
     def transform_observation_spec(self, observation_spec: TensorSpec) -> TensorSpec:
         pix = observation_spec[self.in_keys[0]]
@@ -282,16 +288,7 @@ class SlotsToBoxes(Transform):
         return self._call(tensordict_reset)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        key = self.in_keys[0]
-        nxt = ("next", key) if isinstance(key, str) else ("next", *key)
-        keys = tensordict.keys(True)
-        if key not in keys and nxt not in keys:
-            raise KeyError(f"{type(self).__name__}: {key!r} found neither at the root nor under 'next'")
-        if key in keys:
-            self._call(tensordict)
-        if nxt in keys:
-            self._call(tensordict["next"])
-        return tensordict
+        return _call_root_and_next(self, tensordict)
 
     def transform_observation_spec(self, observation_spec: TensorSpec) -> TensorSpec:
         boxes = observation_spec[self.in_keys[0]]
