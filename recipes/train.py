@@ -172,9 +172,12 @@ def main(dcfg: DictConfig) -> float:
         n_local = cfg.episodes // workers
         factories = [WorkerEnvFactory(cfg, n_local, cfg.seed + 1000 * (i + 1), table.path, cfg.episodes, i * n_local)
                      for i in range(workers)]
-        collector = MultiSyncCollector(factories, explore, frames_per_batch=cfg.episodes * horizon, total_frames=-1,
-                                       reset_at_each_iter=True, cat_results="stack",
-                                       init_random_frames=max(0, cfg.warmup_steps - counters["env_steps"]))
+        numpy_state = np.random.get_state()
+        with torch.random.fork_rng(devices=[]):      # starting the collector draws from this process's generators:
+            collector = MultiSyncCollector(factories, explore, frames_per_batch=cfg.episodes * horizon,  # a resumed
+                                           total_frames=-1, reset_at_each_iter=True, cat_results="stack",  # run must
+                                           init_random_frames=max(0, cfg.warmup_steps - counters["env_steps"]))
+        np.random.set_state(numpy_state)             # continue from the checkpoint's states, not after those draws
         batches = iter(collector)
 
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -201,7 +204,8 @@ def main(dcfg: DictConfig) -> float:
             else:
                 goals = targets
                 hgg_goals.last_targets = hgg_goals.last_goals = None
-            table.write(xy, goals)
+            # the batch seed: the workers reseed their envs and noise from it, so a resumed run repeats this one
+            table.write(xy, goals, seed=int(target_rng.rng.integers(2 ** 31)))
             batch = next(batches).reshape(cfg.episodes, horizon)               # [workers, n_local, T] -> [episodes, T]
         else:
             with torch.no_grad():

@@ -164,8 +164,14 @@ class HGGSampler:
         return self.active
 
     def state_dict(self) -> dict:
-        return {"pool": self.pool.state_dict(), "active": self.active}
+        """The pool, the stop state and the noise generator's state (a resumed run draws the same noise)."""
+        state = {"pool": self.pool.state_dict(), "active": self.active}
+        if self.generator is not None:
+            state["generator"] = self.generator.get_state()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         self.pool.load_state_dict(state["pool"])
         self.active = bool(state["active"])
+        if self.generator is not None and "generator" in state:     # older checkpoints did not save it
+            self.generator.set_state(state["generator"])

@@ -77,10 +77,13 @@ class HGGGoalTransform(Transform):
 class AssignmentTable:
     """Starts and goals a learner hands to envs in other processes: a small file-backed shared table.
 
-    Row ``i`` holds ``(active, start x, start y, goal x, goal y, goal z)`` for env ``i`` of the whole collection
-    (worker ``w``'s envs are rows ``offset_w ..``). The learner :meth:`write` s it before every collection batch;
-    :class:`AssignedStartGoal` in each worker reads its rows at reset. A file (not a torch shared tensor) because
-    TorchRL's collectors copy what they send to their workers, which would unshare a tensor.
+    Row ``i`` holds ``(active, start x, start y, goal x, goal y, goal z, batch seed)`` for env ``i`` of the whole
+    collection (worker ``w``'s envs are rows ``offset_w ..``). The learner :meth:`write` s it before every collection
+    batch; :class:`AssignedStartGoal` in each worker reads its rows at reset. The optional batch seed (-1: none)
+    lets the workers reseed their env and torch generators for each batch from a seed the learner draws from a
+    generator it checkpoints, so a resumed multi-process run draws what an uninterrupted one would. A file (not a
+    torch shared tensor) because TorchRL's collectors copy what they send to their workers, which would unshare a
+    tensor.
 
     Args:
         n (int): rows (envs).
@@ -90,9 +93,11 @@ class AssignmentTable:
         >>> t = AssignmentTable(2)
         >>> t.write(np.array([[1.2, 0.9], [1.3, 0.9]]), np.array([[1.3, 0.6, 0.42], [1.3, 0.5, 0.42]]))
         >>> AssignmentTable.read(t.path, 2, rows=np.array([1]))
-        array([[1.  , 1.3 , 0.9 , 1.3 , 0.5 , 0.42]])
+        array([[ 1.  ,  1.3 ,  0.9 ,  1.3 ,  0.5 ,  0.42, -1.  ]])
         >>> t.close()
     """
+
+    COLUMNS = 7
 
     def __init__(self, n: int, path: str | Path | None = None) -> None:
         if n <= 0:
@@ -103,15 +108,21 @@ class AssignmentTable:
             fd, path = tempfile.mkstemp(prefix="bbhgg-assign-", suffix=".f64")
             os.close(fd)
         self.path = str(path)
-        self._table = np.memmap(self.path, dtype=np.float64, mode="w+", shape=(self.n, 6))
+        self._table = np.memmap(self.path, dtype=np.float64, mode="w+", shape=(self.n, self.COLUMNS))
+        self._table[:, 6] = -1.0
 
-    def write(self, starts, goals) -> None:
-        """Assign ``starts`` ``[n, 2]`` and ``goals`` ``[n, 3]`` (numpy or torch) and mark every row active."""
+    def write(self, starts, goals, seed: int | None = None) -> None:
+        """Assign ``starts`` ``[n, 2]`` and ``goals`` ``[n, 3]`` (numpy or torch) and mark every row active.
+
+        ``seed`` (a non-negative int below 2**53), if given, is the batch seed the workers reseed from."""
         starts = np.asarray(starts.detach().cpu() if isinstance(starts, torch.Tensor) else starts, dtype=np.float64)
         goals = np.asarray(goals.detach().cpu() if isinstance(goals, torch.Tensor) else goals, dtype=np.float64)
         if starts.shape != (self.n, 2) or goals.shape != (self.n, 3):
             raise ValueError(f"expected starts [{self.n}, 2] and goals [{self.n}, 3], got {starts.shape}, {goals.shape}")
+        if seed is not None and not 0 <= int(seed) < 2 ** 53:
+            raise ValueError(f"seed must be in [0, 2**53), got {seed}")
         self._table[:, 1:3], self._table[:, 3:6] = starts, goals
+        self._table[:, 6] = -1.0 if seed is None else float(int(seed))
         self._table[:, 0] = 1.0
         self._table.flush()
 
@@ -122,8 +133,8 @@ class AssignmentTable:
 
     @staticmethod
     def read(path: str | Path, n: int, rows: np.ndarray) -> np.ndarray:
-        """Rows ``[len(rows), 6]`` of the table at ``path`` with ``n`` rows."""
-        return np.array(np.memmap(path, dtype=np.float64, mode="r", shape=(n, 6))[rows])
+        """Rows ``[len(rows), 7]`` of the table at ``path`` with ``n`` rows."""
+        return np.array(np.memmap(path, dtype=np.float64, mode="r", shape=(n, AssignmentTable.COLUMNS))[rows])
 
     def close(self) -> None:
         del self._table
@@ -140,7 +151,10 @@ class AssignedStartGoal(Transform):
     (:meth:`bbhgg.envs.FetchObstacleEnv.sample_start_goal`), matches them, and writes starts and exploration
     goals; this env's simulation ``i`` reads row ``offset + i``. Rows not marked active keep the env's own
     draws. Put it first in a ``Compose``: the transforms after it (perception, state extension) see the placed
-    puck.
+    puck. When the table carries a batch seed, the first full reset that sees a new seed reseeds, before the base
+    env resets, the env's generator (``default_rng([seed, offset])``) and this process's torch generator
+    (``seed * 1000 + offset``; the exploration noise of a collector worker): each batch is then a function of the
+    learner's seeds only, which is what makes a resumed multi-process run repeat an uninterrupted one.
 
     Args:
         path (str or Path): the :class:`AssignmentTable` file.
@@ -164,6 +178,19 @@ class AssignedStartGoal(Transform):
     def __init__(self, path: str | Path, n_total: int, offset: int = 0) -> None:
         super().__init__(in_keys=[], out_keys=[])
         self.path, self.n_total, self.offset = str(path), int(n_total), int(offset)
+        self._seed = -1.0
+
+    def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is not None and not bool(mask.all()):
+            return tensordict                                   # partial resets keep the batch's stream
+        base = self.parent.base_env
+        seed = float(AssignmentTable.read(self.path, self.n_total, np.arange(self.offset, self.offset + 1))[0, 6])
+        if seed >= 0 and seed != self._seed:
+            self._seed = seed
+            base._rng = np.random.default_rng([int(seed), self.offset])
+            torch.manual_seed(int(seed) * 1000 + self.offset)
+        return tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         n = tensordict_reset.shape[0]

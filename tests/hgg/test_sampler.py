@@ -115,6 +115,22 @@ def test_noise_only_on_xy():
     assert g[:, 0].std() == pytest.approx(0.05, rel=0.15) and g[:, 1].mean().abs() < 0.01
 
 
+def test_state_dict_carries_the_noise_generator():
+    """A sampler restored from a state draws the noise the saved one would have drawn next (resume)."""
+    trajs = np.zeros((1, 3, 3))
+    trajs[0, :, 0] = [0.0, 0.1, 0.2]
+    make = lambda seed: HGGSampler(make_pool(trajs), zero_value, noise=0.05, value_weight=0.0,  # noqa: E731
+                                   generator=torch.Generator().manual_seed(seed))
+    a, b = make(0), make(1)
+    init, desired = torch.zeros(1, 3), torch.tensor([[0.2, 0.0, 0.0]])
+    a.sample(init, desired)
+    b.load_state_dict(a.state_dict())
+    torch.testing.assert_close(a.sample(init, desired), b.sample(init, desired), rtol=0, atol=0)
+    old = a.state_dict()
+    del old["generator"]                              # a checkpoint written before the generator was saved
+    make(2).load_state_dict(old)
+
+
 def test_pool_ring_filter_and_state():
     pool = TrajectoryPool(3, min_motion=0.01)
     for i in range(5):

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["experiment=small", "task=FetchPush", "episodes=4", "updates_per_episode=2", "warmup_steps=100",
         "eval_episodes=4", "batch_size=32", "buffer_episodes=40", "hidden=32", "threads=1", "method=hgg"]
@@ -66,3 +68,23 @@ def test_same_seed_same_first_epoch_metrics(tmp_path):
                       ("loss/loss_value", "loss/q_pi", "test/final_distance", "train/success", "train/pool")}
     assert runs["a"] == runs["b"]
     assert runs["a"]["loss/loss_value"] != runs["c"]["loss/loss_value"]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_resumed_run_repeats_an_uninterrupted_one(tmp_path, workers):
+    """2 cycles, a stop, a resume to 4 cycles log exactly what 4 cycles in one go log (every generator is in the
+    checkpoint; with collector_workers=2 the workers reseed from the learner's checkpointed batch seeds)."""
+    keys = ("loss/loss_value", "train/success", "train/pool", "test/final_distance")
+    two = [f"collector_workers={workers}", "cycles=2"]
+    p = subprocess.run(_cmd(tmp_path / "whole", *two, "task.epochs=2"), capture_output=True, text=True, env=ENV,
+                       timeout=600)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    for epochs in (1, 2):
+        p = subprocess.run(_cmd(tmp_path / "split", *two, f"task.epochs={epochs}"), capture_output=True, text=True,
+                           env=ENV, timeout=600)
+        assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    assert "resumed from" in p.stdout
+    whole = {k: _scalars(tmp_path / "whole", k) for k in keys}
+    split = {k: _scalars(tmp_path / "split", k) for k in keys}
+    assert [row[0] for row in whole["train/pool"]] == [1, 2, 3, 4]
+    assert whole == split
