@@ -7,9 +7,14 @@ Ground truth is used here only, never in training:
   centres, normalised image units);
 * **tasks** (the four paper tasks, ``make_env(task, n_envs, from_pixels=True)`` with uniform random actions,
   every frame of ``--episodes`` episodes of ``--steps`` steps): the encoder's boxes against the simulator's
-  ``object_box``/``obstacle_boxes`` mapped to normalised image units through the task camera (on the table
-  plane; the objects' tops stand 2-20 cm above it, so perspective alone makes the seen box a little larger);
-  frames where random actions pushed the puck off the table or out of the picture count it as absent;
+  objects, two ways: **visible** (the headline figures): the box of what the task camera shows of each object,
+  :func:`bbhgg.perception.metrics.visible_boxes` of the simulator's puck (pose and orientation) and obstacles
+  (centre, geom half extents) through the task's pinhole camera, cut to the picture; the objects' tops stand
+  4-20 cm above the table and are drawn larger and further out than their footprint, and FetchMovingCom's
+  0.6 m wall is wider than the 0.55 m picture (this box agrees with a 1024-pixel segmentation render to
+  0.03 px). **footprint** (the earlier definition, kept for comparison): the simulator's ``object_box``/
+  ``obstacle_boxes`` (footprint half extents) mapped through the camera on the table plane, not cut. Frames
+  where random actions pushed the puck off the table or its centre out of the picture count it as absent;
 * slots are matched to objects per image by ``linear_sum_assignment`` on centre distance
   (:func:`bbhgg.perception.metrics.box_quality`; a match counts if the predicted centre lies within the true
   box dilated by 2 px); centre error = Euclidean distance of the centres, half-size error = mean absolute
@@ -26,8 +31,10 @@ Ground truth is used here only, never in training:
 * **encoder cost**: :class:`~bbhgg.transforms.BboxEncoderTransform` on a batch of 32 frames, one thread, ms per
   frame (median of rounds).
 
-A table, then, last, one JSON line; its ``center_error_px``, ``half_size_error_px``, ``iou`` and ``presence_f1``
-are the worst of the four tasks, ``dataset_*`` the dataset's, ``ari`` MONet's on the dataset.
+A table (and per task and object the median signed centre and half-size errors, to tell a bias from noise),
+then, last, one JSON line; its ``center_error_px``, ``half_size_error_px``, ``iou`` and ``presence_f1`` are the
+worst of the four tasks against the visible boxes, ``footprint_*`` the same against the footprints,
+``dataset_*`` the dataset's, ``ari`` MONet's on the dataset.
 
     MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/perception_quality.py [--quick]
 """
@@ -53,9 +60,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, machine  # noqa: E402
 
 from bbhgg.envs import make_env  # noqa: E402
+from bbhgg.envs.tasks import get_task  # noqa: E402
 from bbhgg.perception import ObjectDataset, generate_dataset, load_bbox_encoder, load_monet  # noqa: E402
 from bbhgg.perception.index_inference import infer_indices, slot_rollouts  # noqa: E402
-from bbhgg.perception.metrics import box_quality, foreground_ari  # noqa: E402
+from bbhgg.perception.metrics import box_quality, foreground_ari, visible_boxes  # noqa: E402
 from bbhgg.perception.monet import images_to_float  # noqa: E402
 from bbhgg.transforms import BboxEncoderTransform  # noqa: E402
 
@@ -83,44 +91,90 @@ def dataset_quality(monet, encoder, ds: ObjectDataset, holdout: int, n: int) -> 
     return q
 
 
-def task_quality(task: str, encoder, episodes: int, steps: int, seed: int) -> dict:
-    roll = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed,
-                         keys=("object_box", "obstacle_boxes", "achieved_goal"))
-    cam = make_env(task, 1).camera
+ROLL_KEYS = ("object_box", "obstacle_boxes", "achieved_goal", "observation")
+_ROLLS: dict = {}
+
+
+def task_rollout(task: str, encoder, episodes: int, steps: int, seed: int) -> dict:
+    """Random-action rollout through the encoder with the simulator's state (cached: the task and merged rows
+    score the same frames)."""
+    key = (task, episodes, steps, seed)
+    if key not in _ROLLS:
+        _ROLLS[key] = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed,
+                                    keys=ROLL_KEYS)
+    return _ROLLS[key]
+
+
+def task_ground_truth(task: str, roll: dict) -> dict:
+    """``footprint`` and ``visible`` boxes ``[N, 1 + k, 4]`` (normalised image units) and ``present`` ``[N, 1 + k]``.
+
+    ``visible``: what the camera shows (perspective, puck orientation, cut to the picture), see the module
+    docstring; ``footprint``: the simulator's table-plane boxes through the camera on the table plane.
+    """
+    from scipy.spatial.transform import Rotation
+
+    env = make_env(task, 1)
+    cam, spec = env.camera, env.task
+    half_z = np.array([env.model.geom_size[g][2] for g in env.ids.obstacle_geoms])
+    env.close()
     gt = torch.cat([roll["object_box"].unsqueeze(-2), roll["obstacle_boxes"]], dim=-2)     # [E, T+1, 1+k, 4]
-    gt_norm = cam.world_box_to_normalized(gt.double()).reshape(-1, gt.shape[-2], 4).numpy()
-    present = np.ones(gt_norm.shape[:2], bool)
+    k = gt.shape[-2] - 1
+    footprint = cam.world_box_to_normalized(gt.double()).reshape(-1, 1 + k, 4).numpy()
+    puck = roll["achieved_goal"].reshape(-1, 3).double().numpy()
+    # the observation's puck angles (bbhgg.envs._kinematics.mat2euler, as gymnasium-robotics) are scipy's "XYZ"
+    rot = Rotation.from_euler("XYZ", roll["observation"].reshape(-1, roll["observation"].shape[-1])[:, 11:14]
+                              .double().numpy()).as_matrix()
+    size = np.broadcast_to(np.asarray(spec.puck.size, dtype=np.float64), (len(puck), len(spec.puck.size)))
+    boxes = [visible_boxes(cam, puck, size, rot, shape=spec.puck.shape)]
+    if k:
+        ob = roll["obstacle_boxes"].reshape(-1, k, 4).double().numpy()
+        centre = np.concatenate([ob[..., :2], np.broadcast_to(spec.table_top + half_z, ob.shape[:2])[..., None]], -1)
+        size = np.concatenate([ob[..., 2:], np.broadcast_to(half_z, ob.shape[:2])[..., None]], -1)
+        boxes.append(visible_boxes(cam, centre, size))
+    visible = np.concatenate([boxes[0][:, None], *boxes[1:]], axis=1)
+    present = np.ones(footprint.shape[:2], bool)
     # a puck pushed off the table or out of the picture is not in the image
-    on_table = roll["achieved_goal"][..., 2].reshape(-1).numpy() > cam.plane_z
-    present[:, 0] = on_table & np.all(np.abs(gt_norm[:, 0, :2]) <= 1.0, axis=-1)
+    on_table = puck[:, 2] > cam.plane_z
+    present[:, 0] = on_table & np.all(np.abs(footprint[:, 0, :2]) <= 1.0, axis=-1)
+    return {"footprint": footprint, "visible": visible, "present": present}
+
+
+def _metres_per_unit(task: str) -> tuple[object, float]:
+    cam = make_env(task, 1).camera
+    return cam, 2 * cam.half_extent_x() / cam.width * (cam.width - 1) / 2
+
+
+def task_quality(task: str, encoder, episodes: int, steps: int, seed: int) -> dict:
+    """Per-slot box quality against both ground truths: ``{"visible": {...}, "footprint": {...}}``."""
+    roll = task_rollout(task, encoder, episodes, steps, seed)
+    gt = task_ground_truth(task, roll)
+    cam, mx = _metres_per_unit(task)
     pred = roll["slot_boxes"].reshape(-1, roll["slot_boxes"].shape[-2], 4).numpy()
     pres = roll["slot_presence"].reshape(-1, roll["slot_presence"].shape[-1]).numpy()
-    mx = 2 * cam.half_extent_x() / cam.width * (cam.width - 1) / 2                          # metres per unit
-    q = box_quality(pred, pres, gt_norm, present, image_size=cam.width, metres_per_unit=mx)
-    q["frames"] = len(pred)
-    q["puck_not_in_view"] = int((~present[:, 0]).sum())
-    return q
+    out = {}
+    for which in ("visible", "footprint"):
+        q = box_quality(pred, pres, gt[which], gt["present"], image_size=cam.width, metres_per_unit=mx)
+        q["frames"] = len(pred)
+        q["puck_not_in_view"] = int((~gt["present"][:, 0]).sum())
+        out[which] = q
+    return out
 
 
 def merged_quality(task: str, encoder, index: dict, episodes: int, steps: int, seed: int) -> dict:
-    """Box quality of what SlotsToBoxes gives the agent: one (union) box per object group, against the simulator."""
+    """Box quality of what SlotsToBoxes gives the agent: one (union) box per object group, against the simulator
+    (both ground truths, as :func:`task_quality`)."""
     from bbhgg.transforms.perception import SlotsToBoxes
 
-    roll = slot_rollouts(task, encoder, episodes=episodes, steps=steps, random_actions=True, seed=seed,
-                         keys=("object_box", "obstacle_boxes", "achieved_goal"))
-    cam = make_env(task, 1).camera
+    roll = task_rollout(task, encoder, episodes, steps, seed)
+    gt = task_ground_truth(task, roll)
+    cam, mx = _metres_per_unit(task)
     t = SlotsToBoxes(index["object_slots"], index["obstacle_groups"], cam)
     groups = [index["object_slots"], *index["obstacle_groups"]]
     boxes = torch.stack([t._union(roll["slot_boxes"], roll["slot_presence"], g)[0] for g in groups], -2)
     pres = torch.stack([roll["slot_presence"][..., g].amax(-1) for g in groups], -1)
-    gt = torch.cat([roll["object_box"].unsqueeze(-2), roll["obstacle_boxes"]], dim=-2)
-    gt_norm = cam.world_box_to_normalized(gt.double()).reshape(-1, gt.shape[-2], 4).numpy()
-    present = np.ones(gt_norm.shape[:2], bool)
-    on_table = roll["achieved_goal"][..., 2].reshape(-1).numpy() > cam.plane_z
-    present[:, 0] = on_table & np.all(np.abs(gt_norm[:, 0, :2]) <= 1.0, axis=-1)
-    mx = 2 * cam.half_extent_x() / cam.width * (cam.width - 1) / 2
-    return box_quality(boxes.reshape(-1, len(groups), 4).numpy(), pres.reshape(-1, len(groups)).numpy(), gt_norm,
-                       present, image_size=cam.width, metres_per_unit=mx)
+    boxes, pres = boxes.reshape(-1, len(groups), 4).numpy(), pres.reshape(-1, len(groups)).numpy()
+    return {which: box_quality(boxes, pres, gt[which], gt["present"], image_size=cam.width, metres_per_unit=mx)
+            for which in ("visible", "footprint")}
 
 
 def index_check(task: str, encoder, seed: int, episodes: int = 10, steps: int = 50) -> dict:
@@ -225,20 +279,29 @@ def main() -> None:
     bbox_s = bbox_sum.get("wall_clock_s", float("nan")) + mask_s
 
     print(f"# perception quality — {machine()} — threads {args.threads}")
-    print(f"{'set':22s} {'centre px':>9s} {'centre mm':>9s} {'half px':>8s} {'half mm':>8s} {'IoU':>6s} "
+    print(f"{'set':32s} {'centre px':>9s} {'centre mm':>9s} {'half px':>8s} {'half mm':>8s} {'IoU':>6s} "
           f"{'prec':>6s} {'recall':>6s} {'F1':>6s} {'n':>6s}")
 
     def row(name, q):
         mm = lambda k: f"{q[k] * 1000:9.1f}" if k in q else f"{'-':>9s}"  # noqa: E731
-        print(f"{name:22s} {q['center_error_px']:9.2f} {mm('center_error_m')} {q['half_size_error_px']:8.2f} "
+        print(f"{name:32s} {q['center_error_px']:9.2f} {mm('center_error_m')} {q['half_size_error_px']:8.2f} "
               f"{mm('half_size_error_m')[1:]} {q['iou']:6.3f} {q['precision']:6.3f} {q['recall']:6.3f} "
               f"{q['presence_f1']:6.3f} {q['tp'] + q['fn']:6d}")
 
     row("dataset (held out)", dq)
+    for which in ("visible", "footprint"):
+        for task, q in tq.items():
+            row(f"{task[5:]} {which}", q[which])
+        for task, q in mq.items():
+            row(f"{task[5:]} merged {which}", q[which])
+    print("per object (tasks, visible boxes; median signed errors pred - true, px: centre dx dy, half dhx dhy):")
     for task, q in tq.items():
-        row(task, q)
-    for task, q in mq.items():
-        row(f"{task[5:]} merged", q)
+        colours = {(0.0, 0.0, 1.0, 1.0): "blue", (0.5, 0.0, 0.5, 1.0): "purple", (0.8, 0.8, 0.0, 1.0): "yellow"}
+        names = ["puck"] + [colours.get(tuple(o.rgba), f"obstacle {j}") for j, o in enumerate(get_task(task).obstacles)]
+        for name, o, f in zip(names, q["visible"]["objects"], q["footprint"]["objects"]):
+            print(f"  {task[5:]:16s} {name:7s} tp {o['tp']:4d}/{o['n']:4d} centre {o['center_error_px']:5.2f} "
+                  f"IoU {o['iou']:.3f} (footprint {f['iou']:.3f})  dx {o['dx_px']:+5.2f} dy {o['dy_px']:+5.2f} "
+                  f"dhx {o['dhx_px']:+6.2f} dhy {o['dhy_px']:+5.2f}")
     print(f"MONet foreground ARI (dataset, held out, {dq['images']} images): {dq['ari']:.3f}")
     for r in idx:
         print(f"index inference {r['task']:20s} seed {r['seed']}: object {r['object_slots']} obstacles "
@@ -250,20 +313,31 @@ def main() -> None:
           f"total {(gen_s + monet_s + bbox_s) / 60:.1f} min")
     print(f"(benchmark itself: {time.perf_counter() - t0:.0f} s)")
 
-    all_tasks = [tq[t] for t in TASKS]
+    def rounded(q):
+        return {k: round(v, 4) if isinstance(v, float) else v for k, v in q.items() if k != "objects"} | {
+            "objects": [{k: round(v, 3) if isinstance(v, float) else v for k, v in o.items()} for o in q["objects"]]}
+
+    vis = [tq[t]["visible"] for t in TASKS]
+    foot = [tq[t]["footprint"] for t in TASKS]
     figures = {
-        "center_error_px": max(q["center_error_px"] for q in all_tasks),         # the worst task
-        "center_error_m": max(q["center_error_m"] for q in all_tasks),
-        "half_size_error_px": max(q["half_size_error_px"] for q in all_tasks),
-        "iou": min(q["iou"] for q in all_tasks),
-        "presence_f1": min(q["presence_f1"] for q in all_tasks),
+        "center_error_px": max(q["center_error_px"] for q in vis),         # the worst task, visible boxes
+        "center_error_m": max(q["center_error_m"] for q in vis),
+        "half_size_error_px": max(q["half_size_error_px"] for q in vis),
+        "iou": min(q["iou"] for q in vis),
+        "presence_f1": min(q["presence_f1"] for q in vis),
+        "footprint_center_error_px": max(q["center_error_px"] for q in foot),   # the same against the footprints
+        "footprint_half_size_error_px": max(q["half_size_error_px"] for q in foot),
+        "footprint_iou": min(q["iou"] for q in foot),
         "dataset_center_error_px": dq["center_error_px"], "dataset_iou": dq["iou"],
         "dataset_presence_f1": dq["presence_f1"], "ari": dq["ari"],
-        "tasks": {t: {k: round(v, 4) if isinstance(v, float) else v for k, v in q.items()} for t, q in tq.items()},
-        "merged_center_error_px": max(q["center_error_px"] for q in mq.values()),
-        "merged_iou": min(q["iou"] for q in mq.values()),
-        "merged_presence_f1": min(q["presence_f1"] for q in mq.values()),
-        "merged": {t: {k: round(v, 4) if isinstance(v, float) else v for k, v in q.items()} for t, q in mq.items()},
+        "tasks": {t: rounded(q["visible"]) for t, q in tq.items()},
+        "tasks_footprint": {t: rounded(q["footprint"]) for t, q in tq.items()},
+        "merged_center_error_px": max(q["visible"]["center_error_px"] for q in mq.values()),
+        "merged_iou": min(q["visible"]["iou"] for q in mq.values()),
+        "merged_presence_f1": min(q["visible"]["presence_f1"] for q in mq.values()),
+        "merged_footprint_center_error_px": max(q["footprint"]["center_error_px"] for q in mq.values()),
+        "merged_footprint_iou": min(q["footprint"]["iou"] for q in mq.values()),
+        "merged": {t: rounded(q["visible"]) for t, q in mq.items()},
         "index_inference_correct": all(r["correct"] for r in idx),
         "index_inference_runs": f"{sum(r['correct'] for r in idx)}/{len(idx)}",
         "encoder_ms_per_frame": cost, "generation_s": gen_s, "monet_train_s": monet_s, "bbox_train_s": bbox_s,

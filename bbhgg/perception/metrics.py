@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-__all__ = ["adjusted_rand_index", "foreground_ari", "box_iou", "match_slots"]
+__all__ = ["adjusted_rand_index", "foreground_ari", "box_iou", "match_slots", "visible_boxes"]
 
 
 def adjusted_rand_index(true: np.ndarray, pred: np.ndarray) -> float:
@@ -131,17 +131,25 @@ def box_quality(pred_boxes: np.ndarray, pred_presence: np.ndarray, gt_boxes: np.
     Returns:
         dict with ``center_error_px`` and ``half_size_error_px`` (medians over true positives; the centre error
         is the Euclidean distance, the half-size error the mean absolute error of the two half extents),
-        ``iou`` (median), ``precision``, ``recall``, ``presence_f1``, ``tp``, ``fp``, ``fn`` and, with
-        ``metres_per_unit``, ``center_error_m`` and ``half_size_error_m``.
+        ``iou`` (median), ``precision``, ``recall``, ``presence_f1``, ``tp``, ``fp``, ``fn``, with
+        ``metres_per_unit`` ``center_error_m`` and ``half_size_error_m``, and ``objects``: per ground-truth row
+        ``g`` a dict of its ``tp`` and ``n`` (frames where it is present), median ``center_error_px`` and
+        ``iou``, and the median *signed* errors ``dx_px``, ``dy_px`` (predicted minus true centre) and
+        ``dhx_px``, ``dhy_px`` (predicted minus true half size), which tell a bias from noise.
     """
     px = (image_size - 1) / 2.0
     centre, half, ious = [], [], []
+    n_obj = np.asarray(gt_present).shape[1]
+    per = [{"c": [], "d": [], "iou": [], "tp": 0, "n": 0} for _ in range(n_obj)]
     tp = fp = fn = 0
     for i in range(len(pred_boxes)):
-        gt = np.asarray(gt_boxes[i])[np.asarray(gt_present[i], dtype=bool)]
+        rows = np.flatnonzero(np.asarray(gt_present[i], dtype=bool))
+        gt = np.asarray(gt_boxes[i])[rows]
         present = np.asarray(pred_presence[i]) > threshold
         pairs = match_slots(np.asarray(pred_boxes[i]), present, gt)
         good = 0
+        for r in rows:
+            per[r]["n"] += 1
         for s, g in pairs:
             p, t = np.asarray(pred_boxes[i][s], dtype=np.float64), gt[g].astype(np.float64)
             if np.all(np.abs(p[:2] - t[:2]) <= t[2:] + gate_px / px):
@@ -149,6 +157,11 @@ def box_quality(pred_boxes: np.ndarray, pred_presence: np.ndarray, gt_boxes: np.
                 centre.append(np.linalg.norm(p[:2] - t[:2]) * px)
                 half.append(np.abs(p[2:] - t[2:]).mean() * px)
                 ious.append(float(box_iou(p, t)))
+                o = per[rows[g]]
+                o["tp"] += 1
+                o["c"].append(centre[-1])
+                o["iou"].append(ious[-1])
+                o["d"].append((p - t) * px)
         tp += good
         fp += int(present.sum()) - good
         fn += len(gt) - good
@@ -162,7 +175,74 @@ def box_quality(pred_boxes: np.ndarray, pred_presence: np.ndarray, gt_boxes: np.
     if metres_per_unit is not None:
         out["center_error_m"] = out["center_error_px"] / px * metres_per_unit
         out["half_size_error_m"] = out["half_size_error_px"] / px * metres_per_unit
+    out["objects"] = []
+    for o in per:
+        d = np.median(o["d"], axis=0) if o["d"] else np.full(4, np.nan)
+        out["objects"].append({"tp": o["tp"], "n": o["n"],
+                               "center_error_px": float(np.median(o["c"])) if o["c"] else float("nan"),
+                               "iou": float(np.median(o["iou"])) if o["iou"] else float("nan"),
+                               **{k: float(v) for k, v in zip(("dx_px", "dy_px", "dhx_px", "dhy_px"), d)}})
     return out
 
 
 __all__.append("box_quality")
+
+
+def visible_boxes(camera, centre: np.ndarray, size: np.ndarray, rotation: np.ndarray | None = None, *,
+                  shape: str = "box", clip: bool = True, rim_points: int = 96) -> np.ndarray:
+    """The box of what a straight-down pinhole camera sees of 3-D boxes or cylinders (normalised image units).
+
+    The silhouette of a convex solid is the hull of its projected corners (a box) or of its two projected rims
+    (a cylinder, rims sampled at ``rim_points``); its bounding box is returned. Through a perspective camera an
+    object's top face is nearer and so drawn larger and further from the image centre than its footprint on the
+    table: the seen box is the union of both (and of every face in between), not the footprint. With ``clip``
+    the box is cut to the picture (pixel edges ``0 .. W``, ``0 .. H``); an object wholly outside has half size 0.
+
+    Args:
+        camera: a :class:`bbhgg.envs.TopDownCamera` (only its ``world_to_pixel`` with a per-point height,
+            ``pixel_to_normalized``, ``width`` and ``height`` are used).
+        centre: ``[..., 3]`` world centres, metres.
+        size: ``[..., 3]`` half extents ``(hx, hy, hz)`` of a box, or ``[..., 2]`` ``(radius, half height)`` of a
+            cylinder (MuJoCo's geom sizes), metres.
+        rotation: ``[..., 3, 3]`` body-to-world rotation matrices; None for axis-aligned, upright objects.
+
+    Keyword Args:
+        shape (str): ``"box"`` or ``"cylinder"`` (axis along the body's z). Defaults to ``"box"``.
+        clip (bool): cut the box to the picture. Defaults to True.
+        rim_points (int): points per cylinder rim. Defaults to 96 (bounding box within 0.06 % of the radius).
+
+    Returns:
+        ``[..., 4]`` ``(cx, cy, sx, sy)`` in normalised image units (align_corners, as the BboxEncoder).
+
+    Examples:
+        >>> from bbhgg.envs import TopDownCamera
+        >>> cam = TopDownCamera(pos=(0.0, 0.0, 2.0), fovy=30.0, width=64, height=64, plane_z=0.0)
+        >>> foot = cam.world_box_to_normalized(np.array([0.0, 0.0, 0.1, 0.1]))
+        >>> seen = visible_boxes(cam, np.array([0.0, 0.0, 0.1]), np.array([0.1, 0.1, 0.1]))
+        >>> np.round(seen[2:] / foot[2:], 4)            # the top face, 1.8 m from the camera instead of 2 m
+        array([1.1111, 1.1111])
+    """
+    centre, size = np.asarray(centre, dtype=np.float64), np.asarray(size, dtype=np.float64)
+    if shape == "box":
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+        local = corners * size[..., None, :3]                                           # [..., 8, 3]
+    elif shape == "cylinder":
+        a = np.linspace(0.0, 2 * np.pi, rim_points, endpoint=False)
+        rim = np.stack([np.cos(a), np.sin(a)], -1)                                      # [P, 2]
+        r, h = size[..., 0, None, None], size[..., -1, None, None]
+        flat = np.concatenate([np.broadcast_to(rim, (*size.shape[:-1], rim_points, 2)) * r] * 2, axis=-2)
+        z = np.concatenate([np.broadcast_to(-h, (*size.shape[:-1], rim_points, 1)),
+                            np.broadcast_to(h, (*size.shape[:-1], rim_points, 1))], axis=-2)
+        local = np.concatenate([flat, z], -1)                                           # [..., 2P, 3]
+    else:
+        raise ValueError(f"shape must be 'box' or 'cylinder', got {shape!r}")
+    if rotation is not None:
+        local = np.einsum("...ij,...pj->...pi", np.asarray(rotation, dtype=np.float64), local)
+    world = centre[..., None, :] + local
+    uv = camera.world_to_pixel(world[..., :2], z=world[..., 2])                         # [..., P, 2]
+    lo, hi = uv.min(-2), uv.max(-2)
+    if clip:
+        limit = np.array([camera.width, camera.height], dtype=np.float64)
+        lo, hi = np.clip(lo, 0.0, limit), np.clip(hi, 0.0, limit)
+    lo, hi = camera.pixel_to_normalized(lo), camera.pixel_to_normalized(hi)
+    return np.concatenate([(lo + hi) / 2, (hi - lo) / 2], -1)

@@ -54,11 +54,22 @@ def _extensions(cfg: ExperimentConfig, base: FetchObstacleEnv) -> list:
 def perception_files(cfg: ExperimentConfig) -> tuple[Path, Path]:
     """The trained BboxEncoder and the task's index-inference result a ``boxes=encoder`` method reads.
 
+    ``None`` for both: the encoder and indices shipped in ``bbhgg/perception/assets``. An index file belongs to the
+    encoder that made it (slot order), so an own encoder needs its own ``index_dir``.
+
     Raises:
         FileNotFoundError: either is missing, with the commands that make them.
+        ValueError: an own encoder with the shipped indices.
     """
-    encoder = Path(cfg.method.encoder)
-    index = Path(cfg.method.index_dir) / f"{cfg.task.name}.json"
+    from bbhgg.perception.shipped import SHIPPED_ENCODER, SHIPPED_INDEX_DIR
+
+    m = cfg.method
+    if m.encoder is not None and m.index_dir is None:
+        raise ValueError(f"method.encoder={m.encoder} needs its own slot indices: set method.index_dir to the folder "
+                         f"of `python recipes/index_inference.py task={cfg.task.name} encoder={m.encoder}` "
+                         f"(the shipped indices belong to the shipped encoder)")
+    encoder = SHIPPED_ENCODER if m.encoder is None else Path(m.encoder)
+    index = (SHIPPED_INDEX_DIR if m.index_dir is None else Path(m.index_dir)) / f"{cfg.task.name}.json"
     if not encoder.is_file():
         raise FileNotFoundError(f"{cfg.method.name} reads the BboxEncoder {encoder}, which does not exist: train it with "
                                 f"`python recipes/train_monet.py && python recipes/train_bbox_encoder.py` (or set "

@@ -50,8 +50,9 @@ class MethodConfig:
     eta: float = -1.0                 # collision penalty of eq. 14; -1 = no reward extension
     eta_warmup_cycles: int = 0        # the penalty is -1 (none) for this many cycles, then eta (not in the paper)
     boxes: str = "simulator"          # where object_box / obstacle_boxes come from: simulator | encoder (pixels)
-    encoder: str = ".cache/perception/bbox/bbox_encoder.pt"   # boxes=encoder: recipes/train_bbox_encoder.py's
-    index_dir: str = ".cache/perception/index"                # boxes=encoder: recipes/index_inference.py's <task>.json
+    encoder: str | None = None        # boxes=encoder: a recipes/train_bbox_encoder.py output; None: the shipped one
+    index_dir: str | None = None      # boxes=encoder: recipes/index_inference.py's <task>.json files for that encoder;
+                                      # None: the shipped ones (only with the shipped encoder)
 
 
 @dataclass

@@ -2,9 +2,9 @@
 # pixels -> BboxEncoderTransform -> SlotsToBoxes (index inference's slots, camera to metres; overwrites the
 # simulator's boxes and collision flag) -> state extension (eq. 13) + collision penalty (eq. 14); the graph from
 # the regions the encoder's obstacle slots always occupy over random-action rollouts (eq. 11-12).
-# Needs the trained encoder and the task's slot indices (recipes/train_monet.py, recipes/train_bbox_encoder.py,
-# recipes/index_inference.py task=...). Ablations as overrides: method.eta=-1|-3|-5|-10,
-# method.state_extension=false, method.eta=-1 (no reward extension).
+# Reads a trained encoder and the task's slot indices: the shipped ones by default, or your own
+# (recipes/train_monet.py, recipes/train_bbox_encoder.py, recipes/index_inference.py task=...).
+# Ablations as overrides: method.eta=-1|-3|-5|-10, method.state_extension=false, method.eta=-1 (no reward extension).
 name: bbox_hgg
 hgg: true
 distance: graph
@@ -17,8 +17,8 @@ eta: -5.0          # as Real (the paper: -5 tests better than -3; the authors' R
 eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off):
                        # without it the penalty stops the curriculum at the bar (docs/results.md)
 boxes: encoder
-encoder: .cache/perception/bbox/bbox_encoder.pt
-index_dir: .cache/perception/index
+encoder: null      # null: the BboxEncoder shipped in bbhgg/perception/assets (PROVENANCE.md); or a
+index_dir: null    # recipes/train_bbox_encoder.py output with its recipes/index_inference.py folder
 hgg_c: 3.0
 hgg_lipschitz: 5.0
 hgg_value_weight: null

@@ -1,0 +1,48 @@
+"""The shipped BboxEncoder and slot indices: they load, the recipe's builder finds them, and they see the puck."""
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from torchrl.envs import Compose, TransformedEnv
+
+from bbhgg.envs import make_env
+from bbhgg.perception import load_bbox_encoder
+from bbhgg.perception.shipped import SHIPPED_ENCODER, SHIPPED_INDEX_DIR, shipped_index
+from bbhgg.train.builder import perception_files
+from bbhgg.train.config import parse_config
+from bbhgg.transforms import BboxEncoderTransform, SlotsToBoxes
+
+TASKS = ["FetchMovingObstacle", "FetchMovingCom", "FetchDoubleObstacle", "FetchSlideObstacle"]
+
+
+def test_shipped_files_load():
+    encoder = load_bbox_encoder(SHIPPED_ENCODER)
+    assert sum(p.numel() for p in encoder.parameters()) > 0
+    assert SHIPPED_ENCODER.stat().st_size < 5_000_000            # "a few MB"
+    for task in TASKS:
+        index = json.loads(shipped_index(task).read_text())
+        assert index["task"] == task and index["object_slot"] not in index["obstacle_slots"]
+
+
+def test_builder_defaults_to_the_shipped_files_and_refuses_a_mismatched_pair(tmp_path):
+    cfg = parse_config({"task": {"name": "FetchMovingCom"}, "method": {"name": "bbox_hgg", "boxes": "encoder"}})
+    assert perception_files(cfg) == (SHIPPED_ENCODER, SHIPPED_INDEX_DIR / "FetchMovingCom.json")
+    own = parse_config({"task": {"name": "FetchMovingCom"},
+                        "method": {"name": "bbox_hgg", "boxes": "encoder", "encoder": str(tmp_path / "e.pt")}})
+    with pytest.raises(ValueError, match="index_dir"):
+        perception_files(own)
+
+
+@pytest.mark.parametrize("task", ["FetchMovingObstacle", "FetchDoubleObstacle"])
+def test_shipped_encoder_finds_the_puck(task):
+    """On fresh resets, the encoder's puck box is within 2 cm of the simulator's (the benchmark's median: ~7 mm)."""
+    base = make_env(task, 8, from_pixels=True, seed=3)
+    truth = base.reset()["object_box"][:, :2].clone()
+    env = TransformedEnv(make_env(task, 8, from_pixels=True, seed=3),
+                         Compose(BboxEncoderTransform(SHIPPED_ENCODER), SlotsToBoxes.from_index_file(shipped_index(task))))
+    seen = env.reset()["object_box"][:, :2]
+    err = (seen - truth).norm(dim=-1)
+    assert float(err.median()) < 0.02, err
+    assert torch.isfinite(seen).all()
