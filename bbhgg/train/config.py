@@ -99,7 +99,7 @@ class ExperimentConfig:
                   "save_replay"):
             d.pop(k)
         d["task"].pop("epochs")
-        return d
+        return _without_unused(d)
 
 
 def resolve_device(device: str):
@@ -118,6 +118,15 @@ def resolve_device(device: str):
     return torch.device(device)
 
 
+def _without_unused(fingerprint: dict) -> dict:
+    """A fingerprint without the fields its method does not read (the encoder files of a simulator-box method)."""
+    method = dict(fingerprint.get("method", {}))
+    if method.get("boxes", "simulator") != "encoder":
+        method.pop("encoder", None)
+        method.pop("index_dir", None)
+    return {**fingerprint, "method": method} if "method" in fingerprint else fingerprint
+
+
 def fingerprints_match(saved: dict, current: dict) -> bool:
     """Does a checkpoint's fingerprint agree with this run's? Fields added to the configs after the checkpoint
     was written count as agreeing when this run leaves them at their defaults (older runs stay resumable).
@@ -128,6 +137,7 @@ def fingerprints_match(saved: dict, current: dict) -> bool:
         >>> fingerprints_match(old, cfg.fingerprint())
         True
     """
+    saved, current = _without_unused(saved), _without_unused(current)
     defaults = ExperimentConfig().fingerprint()
     defaults["method"] = asdict(MethodConfig())
     if set(saved) - set(current):

@@ -81,3 +81,12 @@ def test_fingerprints_of_older_checkpoints_still_match():
     other = parse_config({"task": {"name": "FetchMovingObstacle"}, "method": {"name": "real", "hgg": True}, "seed": 3})
     assert not fingerprints_match(cfg.fingerprint(), other.fingerprint())
     assert fingerprints_match(cfg.fingerprint(), cfg.fingerprint())
+    # a simulator-box run saved the encoder paths of an older default: they do not matter to it
+    legacy = cfg.fingerprint()
+    legacy["method"].update(encoder=".cache/perception/bbox/bbox_encoder.pt", index_dir=".cache/perception/index")
+    assert fingerprints_match(legacy, cfg.fingerprint())
+    # for an encoder-box run they do
+    pix = parse_config({"task": {"name": "FetchMovingObstacle"}, "method": {"name": "bbox_hgg", "boxes": "encoder"}})
+    moved = pix.fingerprint()
+    moved["method"]["encoder"] = "elsewhere.pt"
+    assert not fingerprints_match(moved, pix.fingerprint())
