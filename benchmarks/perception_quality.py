@@ -37,6 +37,10 @@ worst of the four tasks against the visible boxes, ``footprint_*`` the same agai
 ``dataset_*`` the dataset's, ``ari`` MONet's on the dataset.
 
     MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/perception_quality.py [--quick]
+    ... perception_quality.py --bbox .cache/perception/bbox_edge [--dataset .cache/datasets/objects64_edge]
+
+``--bbox`` (default ``<cache>/bbox``) and ``--monet`` (default ``<cache>/monet``) are the training folders whose
+``bbox_encoder.pt`` / ``monet.pt`` are scored and whose ``summary.json`` gives the training wall-clock.
 """
 from __future__ import annotations
 
@@ -246,6 +250,10 @@ def read_summary(path: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cache", default=".cache/perception", help="the perception cache folder")
+    ap.add_argument("--bbox", default=None, help="BboxEncoder training folder (bbox_encoder.pt, summary.json); "
+                    "default <cache>/bbox")
+    ap.add_argument("--monet", default=None, help="MONet training folder (monet.pt, summary.json); "
+                    "default <cache>/monet")
     ap.add_argument("--dataset", default=".cache/datasets/objects64")
     ap.add_argument("--holdout", type=int, default=1280, help="the dataset tail neither model trained on")
     ap.add_argument("--dataset-images", type=int, default=1280)
@@ -260,8 +268,10 @@ def main() -> None:
         args.dataset_images, args.episodes, args.steps, args.seeds, args.gen_images = 128, 2, 10, 1, 64
     torch.set_num_threads(args.threads)
     cache = Path(args.cache)
-    encoder = load_bbox_encoder(cache / "bbox" / "bbox_encoder.pt")
-    monet = load_monet(cache / "monet" / "monet.pt")
+    bbox_dir = Path(args.bbox) if args.bbox else cache / "bbox"
+    monet_dir = Path(args.monet) if args.monet else cache / "monet"
+    encoder = load_bbox_encoder(bbox_dir / "bbox_encoder.pt")
+    monet = load_monet(monet_dir / "monet.pt")
     ds = ObjectDataset(args.dataset)
 
     t0 = time.perf_counter()
@@ -273,8 +283,8 @@ def main() -> None:
           for i, task in enumerate(TASKS)}
     cost = encoder_cost(encoder, 32, rounds=15)
     gen_s = generation_seconds(args.gen_images)
-    monet_s = read_summary(cache / "monet" / "summary.json").get("wall_clock_s", float("nan"))
-    bbox_sum = read_summary(cache / "bbox" / "summary.json")
+    monet_s = read_summary(monet_dir / "summary.json").get("wall_clock_s", float("nan"))
+    bbox_sum = read_summary(bbox_dir / "summary.json")
     mask_s = mask_pass_seconds(monet, ds, args.gen_images)
     bbox_s = bbox_sum.get("wall_clock_s", float("nan")) + mask_s
 

@@ -2,6 +2,8 @@
 
     python recipes/generate_dataset.py                     # 38 400 images, 64 x 64, into .cache/datasets/objects64
     python recipes/generate_dataset.py n=1000 out=/tmp/ds  # a small one
+    python recipes/generate_dataset.py edge_fraction=0.25 rect_max_half_length=0.28 out=.cache/datasets/objects64_edge
+                                                           # objects touching / crossing the picture edge (not Table I)
 """
 from __future__ import annotations
 
@@ -21,7 +23,12 @@ from bbhgg.perception import generate_dataset  # noqa: E402
 def main(cfg: DictConfig) -> None:
     out = hydra.utils.to_absolute_path(cfg.out)
     t0 = time.perf_counter()
-    ds = generate_dataset(out, cfg.n, seed=cfg.seed, size=cfg.size, chunk=cfg.chunk)
+    try:
+        ds = generate_dataset(out, cfg.n, seed=cfg.seed, size=cfg.size, chunk=cfg.chunk,
+                              edge_fraction=float(cfg.edge_fraction),
+                              rect_max_half_length=float(cfg.rect_max_half_length))
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
     print(f"{len(ds)} images in {out} ({time.perf_counter() - t0:.1f} s this run)", flush=True)
 
 

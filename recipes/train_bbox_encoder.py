@@ -3,6 +3,8 @@
     python recipes/train_bbox_encoder.py                        # after recipes/train_monet.py; ~35 min, one thread
     python recipes/train_bbox_encoder.py steps=100 out=/tmp/b   # a quick one
     python recipes/train_bbox_encoder.py pc_start=null          # any field of recipes/conf/perception/bbox_encoder.yaml
+    python recipes/train_bbox_encoder.py dataset=.cache/datasets/objects64_edge model.input_pad=4 \
+        out=.cache/perception/bbox_edge                          # the edge fix (docs/perception.md)
 
 First MONet runs once over the dataset's first ``n_images`` images and its masks are stored as uint8 in
 ``<out>/masks.npy`` (resumable; rejected if the MONet weights changed). Then the encoder trains with the
@@ -10,6 +12,9 @@ background term from ``bg_start`` and the perceptual cycle-consistency loss from
 and the loss terms go to TorchRL's CSV logger (``<out>/log/scalars/*.csv``); every ``eval_every`` steps the box
 quality on held-out images (the dataset's saved boxes: evaluation only, never a training signal); every
 ``ckpt_every`` steps an atomic ``<out>/checkpoint.pt``, so rerunning the same command resumes after a kill.
+The dataset's identity (its ``progress.json`` arguments) is kept in ``<out>/masks_dataset.json`` and, for a
+dataset that deviates from Table I, in the resume fingerprint, so masks or a checkpoint of one dataset are never
+trained on with the images of another (an ``out`` written before this check is taken to hold Table I masks).
 At the end ``<out>/bbox_encoder.pt`` (``{"config", "model"}``, read by
 :func:`bbhgg.perception.load_bbox_encoder` and :class:`bbhgg.transforms.BboxEncoderTransform`) and
 ``<out>/summary.json``.
@@ -50,7 +55,10 @@ def main(cfg: DictConfig) -> None:
     torch.set_num_threads(cfg.threads)
     out = Path(hydra.utils.to_absolute_path(cfg.out))
     out.mkdir(parents=True, exist_ok=True)
-    model_cfg = BboxEncoderConfig.from_dict(OmegaConf.to_container(cfg.model, resolve=True))
+    try:
+        model_cfg = BboxEncoderConfig.from_dict(OmegaConf.to_container(cfg.model, resolve=True))
+    except (TypeError, ValueError) as e:
+        raise SystemExit(f"model: {e}") from None
 
     # --- data: the dataset's first n_images images and MONet's masks of them (computed once) ----------------
     ds = ObjectDataset(hydra.utils.to_absolute_path(cfg.dataset))
@@ -62,6 +70,20 @@ def main(cfg: DictConfig) -> None:
     except (FileNotFoundError, ValueError) as e:
         raise SystemExit(str(e)) from None
     monet_sha = file_sha256(monet_path)
+    dataset_id = {k: v for k, v in ds.meta.items() if k != "done"}
+    deviates = set(dataset_id) - {"n", "seed", "size"}                 # the edge options (not Table I)
+    tag = out / "masks_dataset.json"
+    if tag.exists():
+        held = json.loads(tag.read_text())["dataset"]
+        if held != dataset_id:
+            raise SystemExit(f"{out} holds MONet masks of the dataset {held}, not of {cfg.dataset} ({dataset_id}); "
+                             "use another out=")
+    elif (out / "masks.json").exists():
+        if deviates:
+            raise SystemExit(f"{out} holds MONet masks of a Table I dataset (written before datasets were "
+                             f"recorded), not of {cfg.dataset} ({dataset_id}); use another out=")
+    else:
+        write_json_atomic({"dataset": dataset_id}, tag)
     t0 = time.perf_counter()
     store = prepare_masks(monet, ds.images[:cfg.n_images], out, monet_sha=monet_sha, batch=cfg.mask_batch)
     t_masks = time.perf_counter() - t0
@@ -92,6 +114,8 @@ def main(cfg: DictConfig) -> None:
     fingerprint = {"model": model_cfg.to_dict(), "monet_sha": monet_sha, "n_images": cfg.n_images,
                    "seed": cfg.seed, "batch_size": cfg.batch_size, "lr": cfg.lr, "bg_start": cfg.bg_start,
                    "pc_start": cfg.pc_start}
+    if deviates:                                   # Table I runs keep the fingerprint they were started with
+        fingerprint["dataset"] = dataset_id
     counters = {"step": 0, "wall_clock": 0.0, "images": 0, "mask_seconds": 0.0}
     counters["mask_seconds"] = t_masks
 

@@ -8,12 +8,14 @@ centre ``(px, py)``, half extent ``(sx, sy)``, as the dataset's saved boxes. The
 empty image.
 
 **Network.** ``K = 5`` convolutional blocks, one per slot, each reading the whole image (3x3 stride-2 valid convs,
-64 -> 31 -> 15 -> 7), are run as one fused conv (the slots' first layers share the input) and two grouped convs
-(``groups=K``), which is the same function as K separate blocks, and faster. Three MLP heads shared by the slots
-map each slot's features to ``z_pos`` (mean, std logit), ``z_dim`` (mean, std logit; the half size) and the
-presence logit. Sampling as the authors: ``pos = tanh(z_pos)``, ``scale = sigmoid(z_dim)``, std ``softplus +
-1e-15``, presence a relaxed Bernoulli (temperature 2.5) of the logit ``8.8 tanh(l)``. Deterministic inference
-(:meth:`BboxEncoder.encode`): ``pres = sigmoid(8.8 tanh(l))``, ``pos = tanh(mean)``, ``scale = sigmoid(mean)``.
+64 -> 31 -> 15 -> 7; with ``input_pad = p`` the image is first padded by ``p`` pixels on each side, replicating
+its border, e.g. 72 -> 35 -> 17 -> 8 for ``p = 4``), are run as one fused conv (the slots' first layers share
+the input) and two grouped convs (``groups=K``), which is the same function as K separate blocks, and faster.
+Three MLP heads shared by the slots map each slot's features to ``z_pos`` (mean, std logit), ``z_dim`` (mean, std
+logit; the half size) and the presence logit. Sampling as the authors: ``pos = tanh(z_pos)``, ``scale =
+sigmoid(z_dim)``, std ``softplus + 1e-15``, presence a relaxed Bernoulli (temperature 2.5) of the logit
+``8.8 tanh(l)``. Deterministic inference (:meth:`BboxEncoder.encode`): ``pres = sigmoid(8.8 tanh(l))``,
+``pos = tanh(mean)``, ``scale = sigmoid(mean)``.
 
 **Size.** The authors' blocks are 64/32/32 channels with 256-unit heads (about 37 M multiply-adds per image);
 :data:`SMALL_BBOX` uses 32/32/32 and 128 (about 20 M), so that one thread encodes a batch of 32 frames within
@@ -68,6 +70,16 @@ class BboxEncoderConfig:
         bg_weight: weight of the background term (the authors: 1/K).
         pc_weight: weight of the perceptual cycle-consistency MSE.
         pc_jitter: half range of the half-size jitter of the PC augmentation (eq. 8).
+        input_pad: pixels of replicate padding on each side of the input before the valid convs. 0 (the
+            trained and shipped encoders): the convs never see the last row and column (64 -> 31 covers rows
+            0..62), so an object touching the bottom or right edge is mislocated (docs/perception.md, "Why the
+            two misses"). A positive value must let the three convs see every input row: with 64 x 64 images
+            4 is the smallest (1, 2 and 3 lose rows 61..63 in a later conv); others are refused. Replicate,
+            not zeros: the padded border continues the background and any object cut by the edge, so the first
+            conv sees no artificial black frame, and an object touching the edge looks like one crossing it,
+            which is what its visible-box target says. 4 gives 8 x 8 features instead of 7 x 7: about 1.3x the
+            multiply-adds. Left out of :meth:`to_dict` when 0, so the configs and resume fingerprints of
+            encoders trained before the field existed are unchanged.
     """
 
     slots: int = 5
@@ -81,24 +93,40 @@ class BboxEncoderConfig:
     bg_weight: float = 0.2
     pc_weight: float = 1000.0
     pc_jitter: float = 0.02
+    input_pad: int = 0
 
     def __post_init__(self) -> None:
         if self.slots < 1:
             raise ValueError(f"slots must be positive, got {self.slots}")
+        if not isinstance(self.input_pad, int) or self.input_pad < 0:
+            raise ValueError(f"input_pad must be a non-negative int, got {self.input_pad!r}")
         if self._feature_side() < 1:
             raise ValueError(f"image_size {self.image_size} is too small for three stride-2 valid convs")
         if self.glimpse < 2:
             raise ValueError(f"glimpse must be at least 2, got {self.glimpse}")
+        if self.input_pad > 0:
+            unseen = self.unseen_rows()
+            if unseen:
+                ok = next((p for p in range(1, 64) if not _unseen_rows(self.image_size, p)), None)
+                raise ValueError(f"input_pad={self.input_pad} leaves input rows/columns {unseen} of a "
+                                 f"{self.image_size}-pixel image unseen by the three valid stride-2 convs; the "
+                                 f"smallest padding that sees all of them is {ok}")
 
     def _feature_side(self) -> int:
-        s = self.image_size
+        s = self.image_size + 2 * self.input_pad
         for _ in range(3):
             s = (s - 3) // 2 + 1
         return s
 
+    def unseen_rows(self) -> list[int]:
+        """Input rows (and, the same, columns) that no output feature of the three convs depends on."""
+        return _unseen_rows(self.image_size, self.input_pad)
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["channels"] = list(self.channels)
+        if d["input_pad"] == 0:                  # the layout of every encoder trained before the field existed
+            del d["input_pad"]
         return d
 
     @classmethod
@@ -106,6 +134,20 @@ class BboxEncoderConfig:
         d = dict(d)
         d["channels"] = tuple(d["channels"])
         return cls(**d)
+
+
+def _unseen_rows(size: int, pad: int) -> list[int]:
+    """Rows of a ``size``-pixel input, padded by ``pad`` on each side, outside every receptive field of the
+    three valid 3x3 stride-2 convs (e.g. ``[63]`` for 64 pixels unpadded)."""
+    sides = [size + 2 * pad]
+    for _ in range(3):
+        sides.append((sides[-1] - 3) // 2 + 1)
+    if sides[-1] < 1:
+        return list(range(size))
+    rows = set(range(sides[-1]))
+    for _ in range(3):
+        rows = {2 * i + d for i in rows for d in range(3)}
+    return sorted(set(range(size)) - {r - pad for r in rows})
 
 
 #: The size trained in this repo (see the module docstring).
@@ -226,7 +268,8 @@ class BboxEncoder(nn.Module):
         """Per-slot posterior parameters: ``pos_mean, pos_std, dim_mean, dim_std`` ``[B, K, 2]``, ``pres_logit`` ``[B, K]``."""
         self._check(x)
         b, k = x.shape[0], self.cfg.slots
-        h = self.convs(x).reshape(b, k, -1)
+        p = self.cfg.input_pad
+        h = self.convs(F.pad(x, (p, p, p, p), mode="replicate") if p else x).reshape(b, k, -1)
         pos, dim = self.pos_head(h), self.dim_head(h)
         pres = 8.8 * torch.tanh(self.pres_head(h).squeeze(-1))
         return {"pos_mean": pos[..., :2], "pos_std": F.softplus(pos[..., 2:]) + 1e-15,

@@ -1,5 +1,5 @@
 # The BboxEncoder against MONet's masks (SPEC §6, eq. 7-10):  python recipes/train_bbox_encoder.py [steps=...]
-dataset: .cache/datasets/objects64
+dataset: .cache/datasets/objects64           # recipes/generate_dataset.py writes it; another one needs another out=
 monet: .cache/perception/monet/monet.pt      # recipes/train_monet.py writes it
 n_images: 19200        # the dataset's first images (as the authors); MONet's masks of them are stored once
 holdout: 1280          # the dataset's last images: never trained on (the same tail MONet never saw)
@@ -31,6 +31,7 @@ model:                 # bbhgg.perception.bbox_encoder.BboxEncoderConfig (SMALL_
   bg_weight: 0.2
   pc_weight: 1000.0
   pc_jitter: 0.02
+  input_pad: 0         # replicate padding before the valid convs; 0 never sees row/column 63; 4 sees all
 hydra:
   run:
     dir: ${out}/.hydra
