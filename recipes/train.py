@@ -172,12 +172,9 @@ def main(dcfg: DictConfig) -> float:
         n_local = cfg.episodes // workers
         factories = [WorkerEnvFactory(cfg, n_local, cfg.seed + 1000 * (i + 1), table.path, cfg.episodes, i * n_local)
                      for i in range(workers)]
-        numpy_state = np.random.get_state()
-        with torch.random.fork_rng(devices=[]):      # starting the collector draws from this process's generators:
-            collector = MultiSyncCollector(factories, explore, frames_per_batch=cfg.episodes * horizon,  # a resumed
-                                           total_frames=-1, reset_at_each_iter=True, cat_results="stack",  # run must
-                                           init_random_frames=max(0, cfg.warmup_steps - counters["env_steps"]))
-        np.random.set_state(numpy_state)             # continue from the checkpoint's states, not after those draws
+        collector = MultiSyncCollector(factories, explore, frames_per_batch=cfg.episodes * horizon, total_frames=-1,
+                                       reset_at_each_iter=True, cat_results="stack",
+                                       init_random_frames=max(0, cfg.warmup_steps - counters["env_steps"]))
         batches = iter(collector)
 
     run_dir.mkdir(parents=True, exist_ok=True)
