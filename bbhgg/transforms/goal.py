@@ -152,8 +152,8 @@ class AssignedStartGoal(Transform):
     goals; this env's simulation ``i`` reads row ``offset + i``. Rows not marked active keep the env's own
     draws. Put it first in a ``Compose``: the transforms after it (perception, state extension) see the placed
     puck. When the table carries a batch seed, the first full reset that sees a new seed reseeds, before the base
-    env resets, the env's generator (``default_rng([seed, offset])``) and this process's torch generator
-    (``seed * 1000 + offset``; the exploration noise of a collector worker): each batch is then a function of the
+    env resets, the env's generator and this process's torch generator (the exploration noise of a collector
+    worker), both from ``SeedSequence([seed, offset])``: each batch is then a function of the
     learner's seeds only, which is what makes a resumed multi-process run repeat an uninterrupted one.
 
     Args:
@@ -188,8 +188,9 @@ class AssignedStartGoal(Transform):
         seed = float(AssignmentTable.read(self.path, self.n_total, np.arange(self.offset, self.offset + 1))[0, 6])
         if seed >= 0 and seed != self._seed:
             self._seed = seed
-            base._rng = np.random.default_rng([int(seed), self.offset])
-            torch.manual_seed(int(seed) * 1000 + self.offset)
+            seq = np.random.SeedSequence([int(seed), self.offset])     # one stream per (batch, worker)
+            base._rng = np.random.default_rng(seq)
+            torch.manual_seed(int(seq.generate_state(1, np.uint64)[0]))
         return tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
