@@ -38,7 +38,7 @@ from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
-from bbhgg.train.config import fingerprints_match, resolve_device  # noqa: E402
+from bbhgg.train.config import fingerprints_match, penalty_eta, resolve_device  # noqa: E402
 from bbhgg.train.builder import (WorkerEnvFactory, make_agent, make_distance, make_task_env, policy_keys,  # noqa: E402
                                  reward_fn)
 from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
@@ -142,7 +142,8 @@ def main(dcfg: DictConfig) -> float:
     penalties += [her_penalty] if isinstance(her_penalty, CollisionPenaltyReward) else []
 
     # --- resume --------------------------------------------------------------------------------------------
-    counters = {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0}
+    counters = {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0,
+                "cpu_time": 0.0, "hgg_stopped_at": None}
     if cfg.resume and (run_dir / "latest").exists():
         try:
             state, folder = load_checkpoint(run_dir)
@@ -159,6 +160,8 @@ def main(dcfg: DictConfig) -> float:
         sampler.load_state_dict(state["sampler"])
         sampler.value_weight = state["value_weight"]
         counters.update(state["counters"])
+        if method.hgg and not sampler.active and counters["hgg_stopped_at"] is None:   # a checkpoint from before
+            counters["hgg_stopped_at"] = counters["cycle"] - 1                        # the counter: stopped by now
         set_rng_state(state["rng"], [base_env, eval_env.base_env, target_rng])
         if (folder / "replay").exists():
             rb.loads(folder / "replay")
@@ -184,11 +187,13 @@ def main(dcfg: DictConfig) -> float:
     # --- training ------------------------------------------------------------------------------------------
     total_cycles = epochs * cfg.cycles
     t_start = time.perf_counter() - counters["wall_clock"]
+    cpu_start = time.process_time() - counters["cpu_time"]
     while counters["cycle"] < total_cycles:
         t0 = time.perf_counter()
         cycle = counters["cycle"]
+        eta = penalty_eta(method, cycle, counters["hgg_stopped_at"])
         for p in penalties:
-            p.eta = -1.0 if cycle < method.eta_warmup_cycles else method.eta
+            p.eta = eta
         warm = counters["env_steps"] < cfg.warmup_steps
         if workers > 1:
             # this process draws the target pairs, matches them (HGG) and hands starts and goals to the workers
@@ -220,7 +225,8 @@ def main(dcfg: DictConfig) -> float:
         achieved = torch.cat([batch["achieved_goal"][:, :1], batch["next", "achieved_goal"]], dim=1)
         pool.extend(achieved, batch[:, 0].select(*init_keys))
         if method.hgg and hgg_goals.last_goals is not None:
-            sampler.update_stop(hgg_goals.last_goals, hgg_goals.last_targets)
+            if not sampler.update_stop(hgg_goals.last_goals, hgg_goals.last_targets) and counters["hgg_stopped_at"] is None:
+                counters["hgg_stopped_at"] = cycle                              # the penalty's second warm-up
 
         t1 = time.perf_counter()
         stats = []
@@ -243,6 +249,7 @@ def main(dcfg: DictConfig) -> float:
         t_eval = time.perf_counter() - t2
         counters["cycle"] += 1
         counters["wall_clock"] = time.perf_counter() - t_start
+        counters["cpu_time"] = time.process_time() - cpu_start              # this process's CPU seconds, all threads
         train_success = batch["next", "is_success"][:, -1].float().mean().item()
         metrics = {
             "train/success": train_success, "train/hgg_active": float(method.hgg and sampler.active),
@@ -250,6 +257,7 @@ def main(dcfg: DictConfig) -> float:
             "train/hgg_goal_to_target": (float((hgg_goals.last_goals - hgg_goals.last_targets).norm(dim=-1).mean())
                                          if hgg_goals.last_goals is not None else 0.0),
             "time/eval": t_eval, "time/wall_clock": counters["wall_clock"],
+            "time/cpu": counters["cpu_time"], "train/eta": eta,
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
         }
         if tested:

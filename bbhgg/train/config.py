@@ -11,7 +11,7 @@ from typing import Any
 
 from bbhgg.envs.tasks import TASKS
 
-__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "resolve_device",
+__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "resolve_device", "penalty_eta",
            "METHODS",
            "DISTANCES"]
 
@@ -49,6 +49,8 @@ class MethodConfig:
     hgg_stop: float = 0.3
     eta: float = -1.0                 # collision penalty of eq. 14; -1 = no reward extension
     eta_warmup_cycles: int = 0        # the penalty is -1 (none) for this many cycles, then eta (not in the paper)
+    eta_after_hgg_stop: int | None = None  # with HGG: the penalty also waits until HGG's curriculum has been
+                                      # stopped for this many cycles (None: no such wait; not in the paper)
     boxes: str = "simulator"          # where object_box / obstacle_boxes come from: simulator | encoder (pixels)
     encoder: str | None = None        # boxes=encoder: a recipes/train_bbox_encoder.py output; None: the shipped one
     index_dir: str | None = None      # boxes=encoder: recipes/index_inference.py's <task>.json files for that encoder;
@@ -196,6 +198,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta_warmup_cycles < 0:
         raise ValueError(f"method.eta_warmup_cycles must be >= 0, got {method.eta_warmup_cycles}")
+    if method.eta_after_hgg_stop is not None and method.eta_after_hgg_stop < 0:
+        raise ValueError(f"method.eta_after_hgg_stop must be >= 0 or null, got {method.eta_after_hgg_stop}")
     if method.eta > -1:
         raise ValueError(f"eta must be <= -1 (a penalty at least as bad as a step away from the goal), got {method.eta}")
     for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",
@@ -213,3 +217,28 @@ def parse_config(cfg: Any) -> ExperimentConfig:
     if not 0.0 <= exp.her_ratio <= 1.0:
         raise ValueError("her_ratio must be in [0, 1]")
     return exp
+
+
+def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) -> float:
+    """The collision penalty eta of eq. 14 in force during ``cycle`` (counted from 0).
+
+    The penalty is off (eta = -1, a collision step costs what any step away from the goal costs) for the first
+    ``method.eta_warmup_cycles`` cycles and, when ``method.eta_after_hgg_stop`` is set and the method uses HGG,
+    until HGG has run that many cycles on the targets after its stop rule fired (at the end of cycle
+    ``hgg_stopped_at``). Neither
+    warm-up is in the paper: a penalty switched on while the curriculum still has to cross an obstacle's lane
+    teaches the agent to park in front of it (docs/results.md).
+
+    Examples:
+        >>> m = MethodConfig(name="real", hgg=True, eta=-5.0, eta_warmup_cycles=30, eta_after_hgg_stop=10)
+        >>> penalty_eta(m, 40, hgg_stopped_at=None), penalty_eta(m, 42, 32), penalty_eta(m, 43, 32)
+        (-1.0, -1.0, -5.0)
+        >>> penalty_eta(MethodConfig(eta=-3.0), 0, None)
+        -3.0
+    """
+    if cycle < method.eta_warmup_cycles:
+        return -1.0
+    if method.hgg and method.eta_after_hgg_stop is not None:
+        if hgg_stopped_at is None or cycle <= hgg_stopped_at + method.eta_after_hgg_stop:
+            return -1.0
+    return float(method.eta)

@@ -6,6 +6,7 @@ import torch
 
 from bbhgg.train import CheckpointError, load_checkpoint, parse_config, save_checkpoint
 from bbhgg.train.checkpoint import list_checkpoints
+from bbhgg.train.config import fingerprints_match
 
 
 @pytest.mark.parametrize("bad, match", [
@@ -90,3 +91,49 @@ def test_fingerprints_of_older_checkpoints_still_match():
     moved = pix.fingerprint()
     moved["method"]["encoder"] = "elsewhere.pt"
     assert not fingerprints_match(moved, pix.fingerprint())
+
+
+class TestPenaltySchedule:
+    """The collision penalty's two warm-ups (fixed cycles, then cycles after HGG's stop rule fired)."""
+
+    def _method(self, **kw):
+        from bbhgg.train.config import MethodConfig
+
+        return MethodConfig(**{"name": "real", "hgg": True, "eta": -5.0, **kw})
+
+    def test_no_warmup_is_eta_from_the_start(self):
+        from bbhgg.train.config import penalty_eta
+
+        assert penalty_eta(self._method(), 0, None) == -5.0
+
+    def test_fixed_warmup(self):
+        from bbhgg.train.config import penalty_eta
+
+        m = self._method(eta_warmup_cycles=30)
+        assert [penalty_eta(m, c, None) for c in (0, 29, 30)] == [-1.0, -1.0, -5.0]
+
+    def test_waits_for_hgg_stop(self):
+        from bbhgg.train.config import penalty_eta
+
+        m = self._method(eta_warmup_cycles=30, eta_after_hgg_stop=10)
+        assert penalty_eta(m, 100, None) == -1.0          # HGG never stopped: no penalty
+        # stop rule fired at the end of cycle 32: cycles 33..42 run on the targets without the penalty
+        assert [penalty_eta(m, c, 32) for c in (33, 42, 43)] == [-1.0, -1.0, -5.0]
+        # stopped early: the fixed warm-up still holds
+        assert [penalty_eta(m, c, 3) for c in (13, 29, 30)] == [-1.0, -1.0, -5.0]
+
+    def test_without_hgg_the_stop_wait_is_ignored(self):
+        from bbhgg.train.config import penalty_eta
+
+        m = self._method(hgg=False, eta_after_hgg_stop=10)
+        assert penalty_eta(m, 0, None) == -5.0
+
+    def test_negative_wait_is_refused(self):
+        with pytest.raises(ValueError, match="eta_after_hgg_stop"):
+            parse_config({"method": {"name": "real", "eta_after_hgg_stop": -1}})
+
+    def test_old_checkpoints_stay_resumable(self):
+        cfg = parse_config({"method": {"name": "real"}})
+        old = cfg.fingerprint()
+        del old["method"]["eta_after_hgg_stop"]
+        assert fingerprints_match(old, cfg.fingerprint())

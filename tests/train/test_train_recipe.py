@@ -127,3 +127,19 @@ def test_eta_warmup_switches_the_penalty(tmp_path):
     assert hit[0].any() and hit[1].any(), "no collision in the random-action episodes"
     assert (reward[0][hit[0]] == -1).all() and (reward[1][hit[1]] == -5).all()
     assert json.loads((run / "config.json").read_text())["method"]["eta_warmup_cycles"] == 1
+
+
+def test_eta_waits_for_hgg_stop(tmp_path):
+    """method.eta_after_hgg_stop=1 with a stop rule that fires on the first matched cycle (cycle 1): eta is -1 in
+    cycles 0-2 and the penalty from cycle 3; the stop cycle is checkpointed, so a resumed run keeps the schedule."""
+    run = tmp_path / "run"
+    common = ["method=real", "task=FetchMovingObstacle", "method.graph_grid=30", "method.regions_episodes=2",
+              "method.regions_steps=5", "method.eta=-5", "method.eta_warmup_cycles=0", "method.hgg_stop=-1",
+              "method.eta_after_hgg_stop=1"]
+    train(run, *common, "task.epochs=1")                                  # 2 cycles
+    train(run, *common, "task.epochs=3")                                  # resumes at cycle 2
+    rows = (run / "log" / "scalars" / "train" / "eta.csv").read_text().split()
+    eta = [float(r.split(",")[1]) for r in rows]
+    active = [float(r.split(",")[1]) for r in (run / "log" / "scalars" / "train" / "hgg_active.csv").read_text().split()]
+    assert active[:2] == [1.0, 0.0], active                                # stopped at the end of cycle 1
+    assert eta == [-1.0, -1.0, -1.0, -5.0, -5.0, -5.0], eta
