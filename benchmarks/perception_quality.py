@@ -68,6 +68,7 @@ from bbhgg.envs.tasks import get_task  # noqa: E402
 from bbhgg.perception import ObjectDataset, generate_dataset, load_bbox_encoder, load_monet  # noqa: E402
 from bbhgg.perception.index_inference import infer_indices, slot_rollouts  # noqa: E402
 from bbhgg.perception.metrics import box_quality, foreground_ari, visible_boxes  # noqa: E402
+from bbhgg.perception.duplicates import suppress_duplicates  # noqa: E402
 from bbhgg.perception.monet import images_to_float  # noqa: E402
 from bbhgg.transforms import BboxEncoderTransform  # noqa: E402
 
@@ -89,12 +90,18 @@ def dataset_quality(monet, encoder, ds: ObjectDataset, holdout: int, n: int) -> 
             b, p = encoder.encode(x)
             boxes.append(b.numpy())
             pres.append(p.numpy())
-    q = box_quality(np.concatenate(boxes), np.concatenate(pres), gt_boxes, gt_present, image_size=ds.images.shape[1])
+    boxes, pres = np.concatenate(boxes), np.concatenate(pres)
+    q = box_quality(boxes, pres, gt_boxes, gt_present, image_size=ds.images.shape[1])
+    q["suppressed"] = box_quality(boxes, suppress_duplicates(torch.from_numpy(boxes), torch.from_numpy(pres),
+                                                             iou_threshold=SUPPRESS_IOU).numpy(),
+                                  gt_boxes, gt_present, image_size=ds.images.shape[1])
     q["ari"] = float(np.nanmean(aris)) if aris else float("nan")
     q["images"] = n
     return q
 
 
+#: the duplicate-suppression IoU of the "suppressed" rows (BboxEncoderTransform's ``suppress_iou``)
+SUPPRESS_IOU = 0.5
 ROLL_KEYS = ("object_box", "obstacle_boxes", "achieved_goal", "observation")
 _ROLLS: dict = {}
 
@@ -153,14 +160,18 @@ def task_quality(task: str, encoder, episodes: int, steps: int, seed: int) -> di
     roll = task_rollout(task, encoder, episodes, steps, seed)
     gt = task_ground_truth(task, roll)
     cam, mx = _metres_per_unit(task)
-    pred = roll["slot_boxes"].reshape(-1, roll["slot_boxes"].shape[-2], 4).numpy()
-    pres = roll["slot_presence"].reshape(-1, roll["slot_presence"].shape[-1]).numpy()
+    pred = roll["slot_boxes"].reshape(-1, roll["slot_boxes"].shape[-2], 4)
+    pres = roll["slot_presence"].reshape(-1, roll["slot_presence"].shape[-1])
     out = {}
     for which in ("visible", "footprint"):
-        q = box_quality(pred, pres, gt[which], gt["present"], image_size=cam.width, metres_per_unit=mx)
+        q = box_quality(pred.numpy(), pres.numpy(), gt[which], gt["present"], image_size=cam.width,
+                        metres_per_unit=mx)
         q["frames"] = len(pred)
         q["puck_not_in_view"] = int((~gt["present"][:, 0]).sum())
         out[which] = q
+    # what BboxEncoderTransform(suppress_iou=SUPPRESS_IOU) gives: duplicate slots switched off
+    out["suppressed"] = box_quality(pred.numpy(), suppress_duplicates(pred, pres, iou_threshold=SUPPRESS_IOU).numpy(),
+                                    gt["visible"], gt["present"], image_size=cam.width, metres_per_unit=mx)
     return out
 
 
@@ -299,6 +310,9 @@ def main() -> None:
               f"{q['presence_f1']:6.3f} {q['tp'] + q['fn']:6d}")
 
     row("dataset (held out)", dq)
+    row("dataset, dup. suppressed", dq["suppressed"])
+    for task, q in tq.items():
+        row(f"{task[5:]} visible, dup. suppr.", q["suppressed"])
     for which in ("visible", "footprint"):
         for task, q in tq.items():
             row(f"{task[5:]} {which}", q[which])
@@ -340,6 +354,13 @@ def main() -> None:
         "footprint_iou": min(q["iou"] for q in foot),
         "dataset_center_error_px": dq["center_error_px"], "dataset_iou": dq["iou"],
         "dataset_presence_f1": dq["presence_f1"], "ari": dq["ari"],
+        # duplicate slots suppressed (BboxEncoderTransform(suppress_iou=0.5)), visible boxes, worst task
+        "suppressed_presence_f1": min(tq[t]["suppressed"]["presence_f1"] for t in TASKS),
+        "suppressed_center_error_px": max(tq[t]["suppressed"]["center_error_px"] for t in TASKS),
+        "suppressed_iou": min(tq[t]["suppressed"]["iou"] for t in TASKS),
+        "dataset_suppressed_presence_f1": dq["suppressed"]["presence_f1"],
+        "suppression_iou": SUPPRESS_IOU,
+        "tasks_suppressed": {t: rounded(tq[t]["suppressed"]) for t in TASKS},
         "tasks": {t: rounded(q["visible"]) for t, q in tq.items()},
         "tasks_footprint": {t: rounded(q["footprint"]) for t, q in tq.items()},
         "merged_center_error_px": max(q["visible"]["center_error_px"] for q in mq.values()),

@@ -32,6 +32,7 @@ from torchrl.envs import Transform
 from bbhgg.envs.camera import TopDownCamera
 from bbhgg.geometry import boxes_overlap
 from bbhgg.perception.bbox_encoder import BboxEncoder, load_bbox_encoder, pixels_to_input
+from bbhgg.perception.duplicates import suppress_duplicates
 
 __all__ = ["BboxEncoderTransform", "SlotsToBoxes", "NOT_VISIBLE_BOX"]
 
@@ -69,6 +70,10 @@ class BboxEncoderTransform(Transform):
     Keyword Args:
         in_keys (list of NestedKey): the pixels key. Defaults to ``["pixels"]``.
         out_keys (list of NestedKey): boxes and presence keys. Defaults to ``["slot_boxes", "slot_presence"]``.
+        suppress_iou (float, optional): switch off duplicate slots: of present slots (presence > 0.8) whose boxes
+            overlap by more than this IoU only the most present keeps its presence
+            (:func:`~bbhgg.perception.duplicates.suppress_duplicates`). Defaults to ``None`` (off: every slot as
+            the encoder gives it).
 
     Raises:
         FileNotFoundError / ValueError: a missing or unreadable checkpoint.
@@ -86,7 +91,7 @@ class BboxEncoderTransform(Transform):
     """
 
     def __init__(self, encoder: BboxEncoder | str | Path, *, in_keys: Sequence[NestedKey] | None = None,
-                 out_keys: Sequence[NestedKey] | None = None) -> None:
+                 out_keys: Sequence[NestedKey] | None = None, suppress_iou: float | None = None) -> None:
         in_keys = ["pixels"] if in_keys is None else list(in_keys)
         out_keys = ["slot_boxes", "slot_presence"] if out_keys is None else list(out_keys)
         if len(in_keys) != 1 or len(out_keys) != 2:
@@ -94,6 +99,9 @@ class BboxEncoderTransform(Transform):
         super().__init__(in_keys=in_keys, out_keys=out_keys)
         if not isinstance(encoder, BboxEncoder):
             encoder = load_bbox_encoder(encoder)
+        if suppress_iou is not None and not 0.0 <= suppress_iou < 1.0:
+            raise ValueError(f"suppress_iou must be in [0, 1) or None, got {suppress_iou}")
+        self.suppress_iou = suppress_iou
         self.encoder = encoder.eval()
         for p in self.encoder.parameters():
             p.requires_grad_(False)
@@ -109,6 +117,8 @@ class BboxEncoderTransform(Transform):
             x = pixels_to_input(pixels, self.encoder.cfg.image_size)
             dev = next(self.encoder.parameters()).device
             boxes, pres = self.encoder.encode(x.to(dev))
+            if self.suppress_iou is not None:
+                pres = suppress_duplicates(boxes, pres, iou_threshold=self.suppress_iou)
         lead = pixels.shape[:-3]
         return (boxes.to(pixels.device).reshape(*lead, self.slots, 4),
                 pres.to(pixels.device).reshape(*lead, self.slots))
