@@ -129,12 +129,15 @@ def main(dcfg: DictConfig) -> float:
 
     # --- replay: whole episodes, HER "future" on ag_{t+1..T}, energy-based prioritisation -------------------
     stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
+    penalty_scheduled = bool(method.eta_warmup_cycles or method.eta_ramp_cycles
+                             or (method.hgg and method.eta_after_hgg_stop is not None))   # eta changes during the run
     rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
                                capacity_episodes=cfg.buffer_episodes, energy=cfg.energy, her_ratio=cfg.her_ratio,
                                batch_size=cfg.batch_size, device=device,
-                               recompute="all" if method.eta_warmup_cycles else "relabelled")
+                               recompute="all" if penalty_scheduled else "relabelled")
     # the collision penalty's holders (the env's reward transform, HER's reward callable): an eta warm-up
-    # runs the first cycles with eta = -1 and switches them to method.eta after (every sampled reward follows).
+    # runs the first cycles with eta = -1 and switches them to method.eta after, in a step or a ramp
+    # (penalty_eta; every sampled reward follows).
     # Collector workers keep their own reward transforms at method.eta; with a warm-up HER recomputes every
     # sampled reward here, so what the workers stored is never learned from.
     her_penalty = getattr(rb.reward_fn, "__self__", None)

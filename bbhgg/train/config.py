@@ -51,6 +51,8 @@ class MethodConfig:
     eta_warmup_cycles: int = 0        # the penalty is -1 (none) for this many cycles, then eta (not in the paper)
     eta_after_hgg_stop: int | None = None  # with HGG: the penalty also waits until HGG's curriculum has been
                                       # stopped for this many cycles (None: no such wait; not in the paper)
+    eta_ramp_cycles: int = 0          # once on, the penalty goes linearly from -1 to eta over this many cycles
+                                      # (0: a step to eta; not in the paper)
     boxes: str = "simulator"          # where object_box / obstacle_boxes come from: simulator | encoder (pixels)
     encoder: str | None = None        # boxes=encoder: a recipes/train_bbox_encoder.py output; None: the shipped one
     index_dir: str | None = None      # boxes=encoder: recipes/index_inference.py's <task>.json files for that encoder;
@@ -200,6 +202,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"method.eta_warmup_cycles must be >= 0, got {method.eta_warmup_cycles}")
     if method.eta_after_hgg_stop is not None and method.eta_after_hgg_stop < 0:
         raise ValueError(f"method.eta_after_hgg_stop must be >= 0 or null, got {method.eta_after_hgg_stop}")
+    if method.eta_ramp_cycles < 0:
+        raise ValueError(f"method.eta_ramp_cycles must be >= 0, got {method.eta_ramp_cycles}")
     if method.eta > -1:
         raise ValueError(f"eta must be <= -1 (a penalty at least as bad as a step away from the goal), got {method.eta}")
     for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",
@@ -225,9 +229,10 @@ def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) ->
     The penalty is off (eta = -1, a collision step costs what any step away from the goal costs) for the first
     ``method.eta_warmup_cycles`` cycles and, when ``method.eta_after_hgg_stop`` is set and the method uses HGG,
     until HGG has run that many cycles on the targets after its stop rule fired (at the end of cycle
-    ``hgg_stopped_at``). Neither
-    warm-up is in the paper: a penalty switched on while the curriculum still has to cross an obstacle's lane
-    teaches the agent to park in front of it (docs/results.md).
+    ``hgg_stopped_at``). Once both have passed, the penalty steps to ``method.eta`` or, with
+    ``method.eta_ramp_cycles`` = R > 0, goes linearly from -1 to ``eta`` over R cycles (the first penalised cycle
+    runs at -1 + (eta + 1) / R). None of this is in the paper: a penalty switched on while the curriculum still has
+    to cross an obstacle's lane teaches the agent to park in front of it (docs/results.md).
 
     Examples:
         >>> m = MethodConfig(name="real", hgg=True, eta=-5.0, eta_warmup_cycles=30, eta_after_hgg_stop=10)
@@ -235,10 +240,18 @@ def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) ->
         (-1.0, -1.0, -5.0)
         >>> penalty_eta(MethodConfig(eta=-3.0), 0, None)
         -3.0
+        >>> r = MethodConfig(eta=-5.0, eta_warmup_cycles=10, eta_ramp_cycles=4)
+        >>> [penalty_eta(r, c, None) for c in range(9, 15)]
+        [-1.0, -2.0, -3.0, -4.0, -5.0, -5.0]
     """
     if cycle < method.eta_warmup_cycles:
         return -1.0
+    start = method.eta_warmup_cycles                       # the first cycle with the penalty on
     if method.hgg and method.eta_after_hgg_stop is not None:
         if hgg_stopped_at is None or cycle <= hgg_stopped_at + method.eta_after_hgg_stop:
             return -1.0
+        start = max(start, hgg_stopped_at + method.eta_after_hgg_stop + 1)
+    if method.eta_ramp_cycles > 0:
+        share = min(1.0, (cycle - start + 1) / method.eta_ramp_cycles)
+        return float(-1.0 + share * (method.eta + 1.0))
     return float(method.eta)

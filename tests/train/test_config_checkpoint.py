@@ -132,8 +132,30 @@ class TestPenaltySchedule:
         with pytest.raises(ValueError, match="eta_after_hgg_stop"):
             parse_config({"method": {"name": "real", "eta_after_hgg_stop": -1}})
 
+    def test_ramp_after_fixed_warmup(self):
+        from bbhgg.train.config import penalty_eta
+
+        m = self._method(eta_warmup_cycles=30, eta_ramp_cycles=8)
+        etas = [penalty_eta(m, c, None) for c in range(29, 40)]
+        assert etas[0] == -1.0 and etas[1] == pytest.approx(-1.5) and etas[8:] == [-5.0] * 3
+        assert all(a > b for a, b in zip(etas[:9], etas[1:9]))          # strictly down to eta, then flat
+
+    def test_ramp_starts_after_the_hgg_stop_wait(self):
+        from bbhgg.train.config import penalty_eta
+
+        m = self._method(eta_warmup_cycles=30, eta_after_hgg_stop=0, eta_ramp_cycles=4)
+        assert penalty_eta(m, 40, None) == -1.0                         # HGG still running
+        # stopped at the end of cycle 44: the ramp runs over cycles 45..48
+        assert [penalty_eta(m, c, 44) for c in (44, 45, 46, 47, 48, 60)] == [-1.0, -2.0, -3.0, -4.0, -5.0, -5.0]
+        # stopped before the fixed warm-up ended: the ramp starts at cycle 30
+        assert [penalty_eta(m, c, 5) for c in (29, 30, 33)] == [-1.0, -2.0, -5.0]
+
+    def test_negative_ramp_is_refused(self):
+        with pytest.raises(ValueError, match="eta_ramp_cycles"):
+            parse_config({"method": {"name": "real", "eta_ramp_cycles": -1}})
+
     def test_old_checkpoints_stay_resumable(self):
         cfg = parse_config({"method": {"name": "real"}})
         old = cfg.fingerprint()
-        del old["method"]["eta_after_hgg_stop"]
+        del old["method"]["eta_after_hgg_stop"], old["method"]["eta_ramp_cycles"]
         assert fingerprints_match(old, cfg.fingerprint())

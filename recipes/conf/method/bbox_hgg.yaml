@@ -18,6 +18,7 @@ eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (no
                        # without it the penalty stops the curriculum at the bar (docs/results.md)
 eta_after_hgg_stop: 10  # ... and until HGG has run 10 cycles on the targets after its stop rule fired
                         # (null: no such wait; a penalty right at the stop parked seed 2 in front of the bar)
+eta_ramp_cycles: 0      # once on, eta goes from -1 to its value linearly over this many cycles (0: a step)
 boxes: encoder
 encoder: null      # null: the BboxEncoder shipped in bbhgg/perception/assets (PROVENANCE.md); or a
 index_dir: null    # recipes/train_bbox_encoder.py output with its recipes/index_inference.py folder

@@ -1,0 +1,55 @@
+"""Copy the small, plottable part of run folders into the repo (configs, CSV logs, evaluations; no checkpoints).
+
+Run folders (``config.json`` + ``log/scalars/``, as ``recipes/train.py`` writes them) live under the git-ignored
+``runs/``; their checkpoints are tens of MB. This copies, for every run folder below ``src``, its ``config.json``,
+``log/scalars/**/*.csv`` and ``eval-*.json`` to the same relative path below ``dst``, so that
+``recipes/plot.py runs=[<dst>]`` redraws the figures from what is committed::
+
+    python recipes/archive_runs.py runs/FetchMovingObstacle/bbox_hgg_ramp20 --dst results/runs
+
+Files already in ``dst`` are overwritten (a resumed run's log grows); nothing in ``src`` is changed.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+PATTERNS = ("config.json", "eval-*.json", "log/scalars/**/*.csv")
+
+
+def run_folders(src: Path) -> list[Path]:
+    """The run folders at or below ``src``."""
+    return sorted(c.parent for c in src.rglob("config.json") if (c.parent / "log" / "scalars").is_dir())
+
+
+def archive(src: Path, dst: Path, root: Path) -> list[Path]:
+    """Copy each run folder's small files below ``src`` to ``dst / <path relative to root>``; returns the copies."""
+    copied = []
+    for run in run_folders(src):
+        target = dst / run.relative_to(root)
+        for pattern in PATTERNS:
+            for f in sorted(run.glob(pattern)):
+                out = target / f.relative_to(run)
+                out.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(f, out)
+                copied.append(out)
+    return copied
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("src", nargs="+", type=Path, help="run folders or folders holding them")
+    ap.add_argument("--dst", type=Path, default=Path("results/runs"))
+    ap.add_argument("--root", type=Path, default=Path("runs"), help="the src paths are kept relative to this")
+    args = ap.parse_args()
+    for src in args.src:
+        if not src.exists():
+            raise SystemExit(f"{src}: no such folder")
+        copied = archive(src, args.dst, args.root)
+        size = sum(f.stat().st_size for f in copied)
+        print(f"{src}: {len(run_folders(src))} runs, {len(copied)} files, {size / 1024:.0f} KiB -> {args.dst}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,58 @@
+"""recipes/archive_runs.py: the small part of run folders copied, checkpoints left behind, plottable after."""
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "recipes" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture
+def runs(tmp_path):
+    run = tmp_path / "runs" / "FetchMovingObstacle" / "bbox_hgg" / "seed0"
+    (run / "log" / "scalars" / "test").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"}}))
+    (run / "log" / "scalars" / "test" / "success.csv").write_text("1,0.0\n2,0.5\n")
+    (run / "eval-best.json").write_text(json.dumps({"success_N0": 0.5}))
+    (run / "checkpoint.pt").write_bytes(b"x" * 1000)
+    (tmp_path / "runs" / "not_a_run").mkdir()
+    (tmp_path / "runs" / "not_a_run" / "config.json").write_text("{}")   # no log/: skipped
+    return tmp_path
+
+
+def test_copies_logs_configs_and_evals_not_checkpoints(runs):
+    archive = _load("archive_runs")
+    copied = archive.archive(runs / "runs" / "FetchMovingObstacle", runs / "results", runs / "runs")
+    got = {p.relative_to(runs / "results").as_posix() for p in copied}
+    base = "FetchMovingObstacle/bbox_hgg/seed0"
+    assert got == {f"{base}/config.json", f"{base}/eval-best.json", f"{base}/log/scalars/test/success.csv"}
+    assert not (runs / "results" / base / "checkpoint.pt").exists()
+    assert (runs / "results" / base / "log/scalars/test/success.csv").read_text() == "1,0.0\n2,0.5\n"
+
+
+def test_archived_runs_are_found_by_the_plot_recipe(runs):
+    archive, plot = _load("archive_runs"), _load("plot")
+    archive.archive(runs / "runs", runs / "results", runs / "runs")
+    found = plot.find_runs([runs / "results"])
+    assert [p.relative_to(runs / "results").as_posix() for p in found] == ["FetchMovingObstacle/bbox_hgg/seed0"]
+    steps, values = plot.read_metric(found[0], "test/success")
+    assert steps.tolist() == [1, 2] and values.tolist() == [0.0, 0.5]
+
+
+def test_rerun_overwrites_a_grown_log(runs):
+    archive = _load("archive_runs")
+    src = runs / "runs"
+    archive.archive(src, runs / "results", src)
+    (src / "FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").write_text("1,0.0\n2,0.5\n3,0.9\n")
+    archive.archive(src, runs / "results", src)
+    assert (runs / "results/FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").read_text().endswith("3,0.9\n")
