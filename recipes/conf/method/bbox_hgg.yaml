@@ -16,9 +16,10 @@ state_extension: true
 eta: -5.0          # as Real (the paper: -5 tests better than -3; the authors' README used -2 for pixels)
 eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off):
                        # without it the penalty stops the curriculum at the bar (docs/results.md)
-eta_after_hgg_stop: 10  # ... and until HGG has run 10 cycles on the targets after its stop rule fired
-                        # (null: no such wait; a penalty right at the stop parked seed 2 in front of the bar)
-eta_ramp_cycles: 0      # once on, eta goes from -1 to its value linearly over this many cycles (0: a step)
+eta_after_hgg_stop: 0   # ... and until HGG's stop rule has fired (N: N cycles more; null: no such wait)
+eta_ramp_cycles: 20     # once on, eta goes from -1 to its value linearly over 20 cycles (0: a step). A step at
+                        # cycle 30 parked one seed of three in front of the bar; this ramp: 3 of 3 cross
+                        # (docs/results.md, 2026-12-15)
 boxes: encoder
 encoder: null      # null: the BboxEncoder shipped in bbhgg/perception/assets (PROVENANCE.md); or a
 index_dir: null    # recipes/train_bbox_encoder.py output with its recipes/index_inference.py folder

@@ -12,7 +12,7 @@ state_extension: true
 eta: -5.0          # the paper's ablation: -5 tests better than -3 (the authors' README used -3)
 eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off):
                        # without it the penalty stops the curriculum at the bar (docs/results.md)
-eta_after_hgg_stop: null  # or N: the penalty also waits N cycles after HGG's stop rule fired (bbox_hgg: 10)
+eta_after_hgg_stop: null  # or N: the penalty also waits N cycles after HGG's stop rule fired (bbox_hgg: 0, with eta_ramp_cycles: 20)
 eta_ramp_cycles: 0     # once on, eta goes from -1 to its value linearly over this many cycles (0: a step)
 hgg_c: 3.0
 hgg_lipschitz: 5.0
