@@ -25,6 +25,9 @@ def run_folders(src: Path) -> list[Path]:
 
 def archive(src: Path, dst: Path, root: Path) -> list[Path]:
     """Copy each run folder's small files below ``src`` to ``dst / <path relative to root>``; returns the copies."""
+    src, root = src.resolve(), root.resolve()
+    if not src.is_relative_to(root):
+        raise ValueError(f"{src} is not below {root} (--root): its runs' paths below {dst} would be undefined")
     copied = []
     for run in run_folders(src):
         target = dst / run.relative_to(root)
@@ -46,9 +49,13 @@ def main() -> None:
     for src in args.src:
         if not src.exists():
             raise SystemExit(f"{src}: no such folder")
-        copied = archive(src, args.dst, args.root)
+        try:
+            copied = archive(src, args.dst, args.root)
+        except ValueError as e:
+            raise SystemExit(str(e)) from None
         size = sum(f.stat().st_size for f in copied)
-        print(f"{src}: {len(run_folders(src))} runs, {len(copied)} files, {size / 1024:.0f} KiB -> {args.dst}")
+        print(f"{src}: {len({f.parent for f in copied if f.name == 'config.json'})} runs, {len(copied)} files, "
+              f"{size / 1024:.0f} KiB -> {args.dst}")
 
 
 if __name__ == "__main__":

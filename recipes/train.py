@@ -38,7 +38,7 @@ from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
-from bbhgg.train.config import fingerprints_match, penalty_eta, resolve_device  # noqa: E402
+from bbhgg.train.config import fingerprints_match, penalty_eta, penalty_is_scheduled, resolve_device  # noqa: E402
 from bbhgg.train.builder import (WorkerEnvFactory, make_agent, make_distance, make_task_env, policy_keys,  # noqa: E402
                                  reward_fn)
 from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
@@ -129,12 +129,10 @@ def main(dcfg: DictConfig) -> float:
 
     # --- replay: whole episodes, HER "future" on ag_{t+1..T}, energy-based prioritisation -------------------
     stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
-    penalty_scheduled = bool(method.eta_warmup_cycles or method.eta_ramp_cycles
-                             or (method.hgg and method.eta_after_hgg_stop is not None))   # eta changes during the run
     rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
                                capacity_episodes=cfg.buffer_episodes, energy=cfg.energy, her_ratio=cfg.her_ratio,
                                batch_size=cfg.batch_size, device=device,
-                               recompute="all" if penalty_scheduled else "relabelled")
+                               recompute="all" if penalty_is_scheduled(method) else "relabelled")
     # the collision penalty's holders (the env's reward transform, HER's reward callable): an eta warm-up
     # runs the first cycles with eta = -1 and switches them to method.eta after, in a step or a ramp
     # (penalty_eta; every sampled reward follows).

@@ -11,7 +11,7 @@ from typing import Any
 
 from bbhgg.envs.tasks import TASKS
 
-__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "resolve_device", "penalty_eta",
+__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "resolve_device", "penalty_eta", "penalty_is_scheduled",
            "METHODS",
            "DISTANCES"]
 
@@ -221,6 +221,23 @@ def parse_config(cfg: Any) -> ExperimentConfig:
     if not 0.0 <= exp.her_ratio <= 1.0:
         raise ValueError("her_ratio must be in [0, 1]")
     return exp
+
+
+def penalty_is_scheduled(method: MethodConfig) -> bool:
+    """Does :func:`penalty_eta` change during a run (a warm-up, a wait for HGG's stop or a ramp before ``eta``)?
+
+    Then stored collision rewards go stale and every sampled reward must be recomputed.
+
+    Examples:
+        >>> penalty_is_scheduled(MethodConfig(eta=-5.0, eta_ramp_cycles=20)), penalty_is_scheduled(MethodConfig(eta=-5.0))
+        (True, False)
+        >>> penalty_is_scheduled(MethodConfig(eta=-1.0, eta_warmup_cycles=30))    # -1 throughout
+        False
+    """
+    if method.eta == -1.0:
+        return False
+    return bool(method.eta_warmup_cycles or method.eta_ramp_cycles
+                or (method.hgg and method.eta_after_hgg_stop is not None))
 
 
 def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) -> float:

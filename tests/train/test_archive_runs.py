@@ -56,3 +56,9 @@ def test_rerun_overwrites_a_grown_log(runs):
     (src / "FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").write_text("1,0.0\n2,0.5\n3,0.9\n")
     archive.archive(src, runs / "results", src)
     assert (runs / "results/FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").read_text().endswith("3,0.9\n")
+
+
+def test_a_source_outside_the_root_is_refused(runs):
+    archive = _load("archive_runs")
+    with pytest.raises(ValueError, match="not below"):
+        archive.archive(runs / "runs", runs / "results", runs / "elsewhere")

@@ -150,6 +150,16 @@ class TestPenaltySchedule:
         # stopped before the fixed warm-up ended: the ramp starts at cycle 30
         assert [penalty_eta(m, c, 5) for c in (29, 30, 33)] == [-1.0, -2.0, -5.0]
 
+    def test_which_schedules_need_every_reward_recomputed(self):
+        from bbhgg.train.config import penalty_is_scheduled
+
+        assert not penalty_is_scheduled(self._method())                              # eta from the start
+        assert penalty_is_scheduled(self._method(eta_warmup_cycles=1))
+        assert penalty_is_scheduled(self._method(eta_ramp_cycles=5))
+        assert penalty_is_scheduled(self._method(eta_after_hgg_stop=0))
+        assert not penalty_is_scheduled(self._method(hgg=False, eta_after_hgg_stop=0))   # no HGG: no wait
+        assert not penalty_is_scheduled(self._method(eta=-1.0, eta_warmup_cycles=30))    # no penalty at all
+
     def test_negative_ramp_is_refused(self):
         with pytest.raises(ValueError, match="eta_ramp_cycles"):
             parse_config({"method": {"name": "real", "eta_ramp_cycles": -1}})
