@@ -34,7 +34,11 @@ Ground truth is used here only, never in training:
 A table (and per task and object the median signed centre and half-size errors, to tell a bias from noise),
 then, last, one JSON line; its ``center_error_px``, ``half_size_error_px``, ``iou`` and ``presence_f1`` are the
 worst of the four tasks against the visible boxes, ``footprint_*`` the same against the footprints,
-``dataset_*`` the dataset's, ``ari`` MONet's on the dataset.
+``dataset_*`` the dataset's, ``ari`` MONet's on the dataset. ``presence_f1`` (since 2026-12-15) is that of the
+slots :class:`~bbhgg.transforms.BboxEncoderTransform` gives with ``suppress_iou=0.5`` (the "dup. suppressed" rows:
+a second slot on the same object switched off), ``raw_presence_f1`` that of the raw slots, which hold a
+duplicate puck slot in most frames (earlier records' ``presence_f1``), ``merged_presence_f1`` that of the slot
+groups the agent sees.
 
     MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/perception_quality.py [--quick]
     ... perception_quality.py --bbox .cache/perception/bbox_edge [--dataset .cache/datasets/objects64_edge]
@@ -297,7 +301,8 @@ def main() -> None:
     monet_s = read_summary(monet_dir / "summary.json").get("wall_clock_s", float("nan"))
     bbox_sum = read_summary(bbox_dir / "summary.json")
     mask_s = mask_pass_seconds(monet, ds, args.gen_images)
-    bbox_s = bbox_sum.get("wall_clock_s", float("nan")) + mask_s
+    # a fine-tuned encoder (train_bbox_encoder.py init=...) counts the training of its start as well
+    bbox_s = bbox_sum.get("wall_clock_s_total", bbox_sum.get("wall_clock_s", float("nan"))) + mask_s
 
     print(f"# perception quality — {machine()} — threads {args.threads}")
     print(f"{'set':32s} {'centre px':>9s} {'centre mm':>9s} {'half px':>8s} {'half mm':>8s} {'IoU':>6s} "
@@ -348,7 +353,10 @@ def main() -> None:
         "center_error_m": max(q["center_error_m"] for q in vis),
         "half_size_error_px": max(q["half_size_error_px"] for q in vis),
         "iou": min(q["iou"] for q in vis),
-        "presence_f1": min(q["presence_f1"] for q in vis),
+        # presence F1 of the slots BboxEncoderTransform(suppress_iou=0.5) gives (a second slot on an object
+        # switched off); the raw slots' figure (one duplicate puck slot in most frames) beside it
+        "presence_f1": min(tq[t]["suppressed"]["presence_f1"] for t in TASKS),
+        "raw_presence_f1": min(q["presence_f1"] for q in vis),
         "footprint_center_error_px": max(q["center_error_px"] for q in foot),   # the same against the footprints
         "footprint_half_size_error_px": max(q["half_size_error_px"] for q in foot),
         "footprint_iou": min(q["iou"] for q in foot),

@@ -5,6 +5,7 @@
     python recipes/train_bbox_encoder.py pc_start=null          # any field of recipes/conf/perception/bbox_encoder.yaml
     python recipes/train_bbox_encoder.py dataset=.cache/datasets/objects64_edge model.input_pad=4 \
         out=.cache/perception/bbox_edge                          # the edge fix (docs/perception.md)
+    python recipes/train_bbox_encoder.py init=<out>/bbox_encoder.pt steps=2000 ...   # fine-tune a trained one
 
 First MONet runs once over the dataset's first ``n_images`` images and its masks are stored as uint8 in
 ``<out>/masks.npy`` (resumable; rejected if the MONet weights changed). Then the encoder trains with the
@@ -34,7 +35,7 @@ from torchrl.record.loggers.csv import CSVLogger
 
 from bbhgg.perception import ObjectDataset, load_monet
 from bbhgg.perception._io import load_weights, save_atomic, write_json_atomic
-from bbhgg.perception.bbox_encoder import BboxEncoder, BboxEncoderConfig
+from bbhgg.perception.bbox_encoder import BboxEncoder, BboxEncoderConfig, load_bbox_encoder
 from bbhgg.perception.masks import file_sha256, prepare_masks
 from bbhgg.perception.metrics import box_quality
 from bbhgg.perception.monet import images_to_float
@@ -48,6 +49,10 @@ def held_out_quality(enc: BboxEncoder, images: torch.Tensor, boxes: np.ndarray, 
     enc.train()
     pb, pp = torch.cat([o[0] for o in out]).numpy(), torch.cat([o[1] for o in out]).numpy()
     return box_quality(pb, pp, boxes, present, image_size=enc.cfg.image_size)
+
+
+#: the config fields that shape the weights (an ``init`` encoder must agree on them; the loss settings may differ)
+_ARCHITECTURE = ("slots", "channels", "hidden", "image_size", "input_pad")
 
 
 @hydra.main(config_path="conf/perception", config_name="bbox_encoder", version_base="1.3")
@@ -109,11 +114,24 @@ def main(cfg: DictConfig) -> None:
     # --- model, optimiser, random streams ------------------------------------------------------------------
     torch.manual_seed(cfg.seed)
     enc = BboxEncoder(model_cfg)
+    init = cfg.get("init")
+    if init:                                       # fine-tune: start from a trained encoder of the same sizes
+        init_path = Path(hydra.utils.to_absolute_path(init))
+        try:
+            start = load_bbox_encoder(init_path)
+        except (FileNotFoundError, ValueError) as e:
+            raise SystemExit(f"init: {e}") from None
+        sizes = {k: v for k, v in start.cfg.to_dict().items() if k in _ARCHITECTURE}
+        if sizes != {k: v for k, v in model_cfg.to_dict().items() if k in _ARCHITECTURE}:
+            raise SystemExit(f"init: {init_path} has the sizes {sizes}, not this run's model sizes")
+        enc.load_state_dict(start.state_dict())
     opt = torch.optim.Adam(enc.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     fingerprint = {"model": model_cfg.to_dict(), "monet_sha": monet_sha, "n_images": cfg.n_images,
                    "seed": cfg.seed, "batch_size": cfg.batch_size, "lr": cfg.lr, "bg_start": cfg.bg_start,
                    "pc_start": cfg.pc_start}
+    if init:                                       # absent for a run from scratch: older fingerprints still match
+        fingerprint["init_sha"] = file_sha256(init_path)
     if deviates:                                   # Table I runs keep the fingerprint they were started with
         fingerprint["dataset"] = dataset_id
     counters = {"step": 0, "wall_clock": 0.0, "images": 0, "mask_seconds": 0.0}
@@ -197,6 +215,12 @@ def main(cfg: DictConfig) -> None:
     summary = {"steps": counters["step"], "images": counters["images"], "wall_clock_s": counters["wall_clock"],
                "mask_seconds": counters["mask_seconds"], "threads": cfg.threads, "monet_background_slot": bg_slot,
                "monet_mask_area": [float(a) for a in area], "heldout": quality}
+    if init:                                       # a fine-tune: its start's training time counts too
+        start_summary = init_path.parent / "summary.json"
+        before = json.loads(start_summary.read_text()) if start_summary.exists() else {}
+        summary["init"] = str(init)
+        summary["init_wall_clock_s"] = before.get("wall_clock_s_total", before.get("wall_clock_s", float("nan")))
+        summary["wall_clock_s_total"] = summary["wall_clock_s"] + summary["init_wall_clock_s"]
     write_json_atomic(summary, out / "summary.json")
     print(json.dumps(summary), flush=True)
 

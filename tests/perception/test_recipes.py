@@ -50,6 +50,21 @@ def test_monet_bbox_index_recipes(tiny):
     assert summary["steps"] == 3 and (b / "bbox_encoder.pt").exists()
     meta = json.loads((b / "masks.json").read_text())
     assert meta["done"] == meta["n"] == 24
+    # fine-tuning: init= starts from a trained encoder (its SHA-256 in the fingerprint); other sizes are refused
+    import torch
+
+    ft = tiny / "bbox_ft"
+    run("train_bbox_encoder.py", *common, f"out={ft}", f"monet={m / 'monet.pt'}", "n_images=24", "steps=0",
+        f"init={b / 'bbox_encoder.pt'}", "model.bg_weight=0.6")
+    start, tuned = (torch.load(f, weights_only=True)["model"] for f in (b / "bbox_encoder.pt", ft / "bbox_encoder.pt"))
+    assert all(torch.equal(start[k], tuned[k]) for k in start)
+    assert len(json.loads((ft / "config.json").read_text())["fingerprint"]["init_sha"]) == 64
+    tuned_summary = json.loads((ft / "summary.json").read_text())       # the start's training time counts too
+    assert tuned_summary["init_wall_clock_s"] == summary["wall_clock_s"]
+    assert tuned_summary["wall_clock_s_total"] == tuned_summary["wall_clock_s"] + summary["wall_clock_s"]
+    out = run("train_bbox_encoder.py", *common, f"out={tiny / 'bbox_ft2'}", f"monet={m / 'monet.pt'}", "n_images=24",
+              "steps=1", f"init={b / 'bbox_encoder.pt'}", "model.hidden=64", check=False)
+    assert out.returncode != 0 and "not this run's model sizes" in out.stderr + out.stdout
     # a corrupt checkpoint is reported, not trained over
     (b / "checkpoint.pt").write_bytes(b"garbage")
     out = run("train_bbox_encoder.py", *common, f"out={b}", f"monet={m / 'monet.pt'}", "n_images=24", "steps=5",

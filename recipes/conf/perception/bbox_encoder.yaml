@@ -19,6 +19,7 @@ eval_every: 500        # held-out box quality against the dataset's saved boxes 
 eval_images: 512
 mask_batch: 64
 resume: true
+init: null             # a bbox_encoder.pt of the same sizes to start from (fine-tuning); its SHA-256 joins the fingerprint
 model:                 # bbhgg.perception.bbox_encoder.BboxEncoderConfig (SMALL_BBOX)
   slots: 5
   channels: [32, 32, 32]
