@@ -19,7 +19,7 @@ import hydra  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
 from bbhgg.train import evaluate, load_checkpoint, parse_config  # noqa: E402
-from bbhgg.train.builder import make_agent, make_task_env  # noqa: E402
+from bbhgg.train.builder import check_perception_digest, make_agent, make_task_env, perception_digest  # noqa: E402
 
 
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
@@ -27,6 +27,10 @@ def main(ecfg: DictConfig) -> dict:
     run_dir = Path(hydra.utils.to_absolute_path(ecfg.run_dir))
     cfg = parse_config(json.loads((run_dir / "config.json").read_text()))
     state, folder = load_checkpoint(run_dir, ecfg.tag)
+    try:                                    # the encoder and index files it trained with, by content
+        check_perception_digest(state.get("perception"), perception_digest(cfg), folder)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
     env = make_task_env(cfg, ecfg.episodes, ecfg.seed)
     agent = make_agent(cfg, env)
     agent.loss.load_state_dict(state["loss"])

@@ -39,8 +39,8 @@ from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
 from bbhgg.train.config import fingerprints_match, penalty_eta, penalty_is_scheduled, resolve_device  # noqa: E402
-from bbhgg.train.builder import (WorkerEnvFactory, make_agent, make_distance, make_task_env, policy_keys,  # noqa: E402
-                                 reward_fn)
+from bbhgg.train.builder import (WorkerEnvFactory, check_perception_digest, make_agent, make_distance,  # noqa: E402
+                                 make_task_env, perception_digest, policy_keys, reward_fn)
 from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
 from bbhgg.transforms import AssignmentTable, CollisionPenaltyReward, HGGGoalTransform  # noqa: E402
 
@@ -145,6 +145,7 @@ def main(dcfg: DictConfig) -> float:
     # --- resume --------------------------------------------------------------------------------------------
     counters = {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0,
                 "cpu_time": 0.0, "hgg_stopped_at": None}
+    digest = perception_digest(cfg)
     if cfg.resume and (run_dir / "latest").exists():
         try:
             state, folder = load_checkpoint(run_dir)
@@ -153,6 +154,10 @@ def main(dcfg: DictConfig) -> float:
         if not fingerprints_match(state["config"], cfg.fingerprint()):
             raise SystemExit(f"{run_dir} holds a checkpoint of another config; use another run_dir or resume=false.\n"
                              f"checkpoint: {state['config']}\nthis run:   {cfg.fingerprint()}")
+        try:                                # the encoder and index files by content, not only by path
+            check_perception_digest(state.get("perception"), digest, run_dir)
+        except ValueError as e:
+            raise SystemExit(str(e)) from None
         loss.load_state_dict(state["loss"])
         if policy is not agent.policy:
             sync_module(agent.policy, policy)
@@ -273,7 +278,7 @@ def main(dcfg: DictConfig) -> float:
         if improved:
             counters["best_success"] = test["success"]
         state = {
-            "config": cfg.fingerprint(), "loss": loss.state_dict(), "opt_actor": opt_actor.state_dict(),
+            "config": cfg.fingerprint(), "perception": digest, "loss": loss.state_dict(), "opt_actor": opt_actor.state_dict(),
             "opt_critic": opt_critic.state_dict(), "sampler": sampler.state_dict(),
             "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_env.base_env, target_rng]),
             "test": test,

@@ -17,7 +17,7 @@ from bbhgg.objectives import HERDDPGLoss
 from bbhgg.replay import goal_reward
 from bbhgg.train.config import ExperimentConfig
 
-__all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files",
+__all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files", "perception_digest", "check_perception_digest",
            "WorkerEnvFactory"]
 
 
@@ -79,6 +79,57 @@ def perception_files(cfg: ExperimentConfig) -> tuple[Path, Path]:
                                 f"`python recipes/index_inference.py task={cfg.task.name} encoder={encoder}` (or set "
                                 f"method.index_dir=...)")
     return encoder, index
+
+
+def perception_digest(cfg: ExperimentConfig) -> dict | None:
+    """SHA-256 of the encoder and index files a ``boxes=encoder`` run reads (None for simulator boxes).
+
+    The run fingerprint names these files by path (``method.encoder``, ``method.index_dir``; None for the shipped
+    ones), so retrained weights at the same path would go unnoticed; checkpoints also keep this digest, and a
+    resume or an evaluation with other file contents is refused.
+    """
+    if cfg.method.boxes != "encoder":
+        return None
+    from bbhgg.perception.masks import file_sha256
+
+    encoder, index = perception_files(cfg)
+    return {"encoder": file_sha256(encoder), "index": file_sha256(index)}
+
+
+def check_perception_digest(saved: dict | None, current: dict | None, where) -> None:
+    """Refuse a checkpoint made with other encoder or index files than ``current`` (:func:`perception_digest`).
+
+    A checkpoint without a digest (written before digests were kept, 2026-12-15) passes with a warning: it
+    cannot be checked, and the shipped encoder changed that day (``bbhgg/perception/assets/PROVENANCE.md``).
+
+    Raises:
+        ValueError: the digests differ, naming the files.
+
+    Examples:
+        >>> import warnings
+        >>> with warnings.catch_warnings(record=True) as w:
+        ...     warnings.simplefilter("always")
+        ...     check_perception_digest(None, {"encoder": "ab", "index": "cd"}, "runs/x")   # an older checkpoint
+        >>> "cannot be checked" in str(w[0].message)
+        True
+        >>> check_perception_digest({"encoder": "ab", "index": "cd"}, {"encoder": "ef", "index": "cd"}, "runs/x")
+        Traceback (most recent call last):
+        ...
+        ValueError: runs/x was made with other perception files (encoder ab..., now ef...); ...
+    """
+    if saved == current:
+        return
+    if saved is None:
+        import warnings
+
+        warnings.warn(f"{where} predates the perception digest: that it read these encoder and index files cannot be "
+                      f"checked (the shipped encoder changed on 2026-12-15; bbhgg/perception/assets/PROVENANCE.md "
+                      f"says how to get the one before)", stacklevel=2)
+        return
+    diff = ", ".join(f"{k} {str(saved.get(k))[:12]}..., now {str((current or {}).get(k))[:12]}..."
+                     for k in sorted(set(saved) | set(current or {})) if saved.get(k) != (current or {}).get(k))
+    raise ValueError(f"{where} was made with other perception files ({diff}); point method.encoder / "
+                     f"method.index_dir at the files it used, or use another run_dir")
 
 
 def _perception(cfg: ExperimentConfig) -> list:

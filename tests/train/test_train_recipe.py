@@ -71,6 +71,7 @@ def test_real_method_evaluate_and_plot(tmp_path):
     assert (out / "bars-FetchMovingObstacle.png").stat().st_size > 1000
     summary = json.loads((out / "summary.json").read_text())
     assert summary["FetchMovingObstacle"]["real"]["seeds"] == 1
+    assert summary["FetchMovingObstacle"]["paper_bbox_hgg"]["success_N0"] == [0.8, ">="]   # the marks drawn
 
 
 def test_eval_every_tests_only_on_its_cycles(tmp_path):
@@ -106,6 +107,15 @@ def test_bbox_hgg_trains_on_encoder_boxes(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), f"run_dir={run}", "episodes=2"],
                        capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"}, timeout=300)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    # other weights at the same path: resuming and evaluating are refused (the checkpoint keeps the files' SHA-256)
+    torch.manual_seed(1)
+    enc = BboxEncoder()
+    torch.save({"config": enc.cfg.to_dict(), "model": enc.state_dict()}, tmp_path / "enc.pt")
+    p = train(run, *m, *files, "cycles=1", check=False)
+    assert p.returncode != 0 and "other perception files (encoder" in (p.stdout + p.stderr)
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), f"run_dir={run}", "episodes=2"],
+                       capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"}, timeout=300)
+    assert p.returncode != 0 and "other perception files" in (p.stdout + p.stderr)
     p = train(tmp_path / "run2", *m, f"method.encoder={tmp_path / 'missing.pt'}", files[1], check=False)
     assert p.returncode != 0 and "recipes/train_bbox_encoder.py" in (p.stdout + p.stderr)
 
