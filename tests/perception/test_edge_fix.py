@@ -95,11 +95,12 @@ def test_config_round_trips_and_old_layouts_keep_their_dict(tmp_path):
     assert BboxEncoderConfig.from_dict(old.to_dict()) == old
     padded = BboxEncoderConfig(**SMALL64, input_pad=4)
     assert padded.to_dict()["input_pad"] == 4 and BboxEncoderConfig.from_dict(padded.to_dict()) == padded
-    # the recipe's yaml (which names input_pad: 0) gives the very config dict the shipped encoder was saved with
+    # the recipe's yaml (which names input_pad: 0) gives the dict of an unpadded encoder, and with the shipped
+    # encoder's overrides (PROVENANCE.md: model.input_pad=4, then the fine-tune's model.bg_weight=0.6) its very dict
     model = yaml.safe_load((ROOT / "recipes/conf/perception/bbox_encoder.yaml").read_text())["model"]
-    assert model["input_pad"] == 0
+    assert model["input_pad"] == 0 and "input_pad" not in BboxEncoderConfig.from_dict(model).to_dict()
     shipped = torch.load(SHIPPED_ENCODER, map_location="cpu", weights_only=True)["config"]
-    assert BboxEncoderConfig.from_dict(model).to_dict() == shipped
+    assert BboxEncoderConfig.from_dict({**model, "input_pad": 4, "bg_weight": 0.6}).to_dict() == shipped
     # a padded checkpoint saved as the recipe saves it loads padded
     torch.manual_seed(2)
     enc = BboxEncoder(padded)
@@ -124,16 +125,20 @@ def test_old_checkpoints_load_and_behave_unchanged(tmp_path):
     assert "input_pad" not in cfg
     back = load_bbox_encoder(save_atomic({"config": cfg, "model": enc.state_dict()}, tmp_path / "old.pt"))
     assert back.cfg.input_pad == 0
-    # the shipped encoder: config as stored, output exactly the unpadded forward
-    shipped = load_bbox_encoder(SHIPPED_ENCODER)
-    assert shipped.cfg.input_pad == 0
-    assert shipped.cfg.to_dict() == torch.load(SHIPPED_ENCODER, map_location="cpu", weights_only=True)["config"]
+    # its output is exactly the unpadded forward
     x = torch.rand(4, 3, 64, 64, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
-        for model in (back, shipped):
-            boxes, pres = model.encode(x)
-            ref_boxes, ref_pres = _reference_encode(model, x)
-            assert torch.allclose(boxes, ref_boxes, atol=1e-6) and torch.allclose(pres, ref_pres, atol=1e-6)
+        boxes, pres = back.encode(x)
+        ref_boxes, ref_pres = _reference_encode(back, x)
+    assert torch.allclose(boxes, ref_boxes, atol=1e-6) and torch.allclose(pres, ref_pres, atol=1e-6)
+    # the shipped encoder (padded since 2026-12-15): config as stored, output the forward of the replicate-padded image
+    shipped = load_bbox_encoder(SHIPPED_ENCODER)
+    assert shipped.cfg.input_pad == 4
+    assert shipped.cfg.to_dict() == torch.load(SHIPPED_ENCODER, map_location="cpu", weights_only=True)["config"]
+    with torch.no_grad():
+        boxes, pres = shipped.encode(x)
+        ref_boxes, ref_pres = _reference_encode(shipped, F.pad(x, (4, 4, 4, 4), mode="replicate"))
+    assert torch.allclose(boxes, ref_boxes, atol=1e-6) and torch.allclose(pres, ref_pres, atol=1e-6)
 
 
 # ------------------------------------------------------------------------------------------- the dataset
