@@ -4,7 +4,8 @@ It collects every run folder below ``runs`` (a folder with ``config.json`` and a
 by (task, label), the label being the run folder's parent folder name (``runs/<task>/<method or ablation>/seed<k>``,
 as the authors' plot script did), and writes ``<out>/curves-<task>.png`` (``metric`` per episode, one line per method) and
 ``<out>/bars-<task>.png`` (test success at each tolerance N from ``eval-<tag>.json``, mean and std over seeds),
-plus ``<out>/summary.json`` with the numbers drawn.
+plus ``<out>/summary.json`` with the numbers drawn. The bars carry the paper's Bbox-HGG figures
+(:data:`bbhgg.train.paper.PAPER_BBOX_HGG`, SPEC §7) as black marks.
 
     python recipes/plot.py runs=[runs] out=docs/figures
 """
@@ -18,6 +19,8 @@ import hydra
 import matplotlib
 import numpy as np
 from omegaconf import DictConfig
+
+from bbhgg.train.paper import PAPER_BBOX_HGG
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -95,6 +98,14 @@ def main(pcfg: DictConfig) -> dict:
             for i, (method, v) in enumerate(sorted(bars.items())):
                 x = np.arange(len(keys)) + i * width
                 ax.bar(x, [v[k][0] for k in keys], width, yerr=[v[k][1] for k in keys], label=method, capsize=3)
+            paper = PAPER_BBOX_HGG.get(task, {})
+            marks = [(j, paper[int(k[9:])]) for j, k in enumerate(keys) if int(k[9:]) in paper]
+            for m, (j, (value, rel)) in enumerate(marks):
+                ax.hlines(value, j - width / 2, j + 0.8 - width / 2, colors="k", linewidths=2,
+                          label="paper Bbox-HGG (SPEC §7)" if m == 0 else None)
+                ax.annotate(f"{rel}{value:.2f}", (j + 0.8 - width / 2, value), fontsize=7, va="bottom", ha="right")
+            if marks:
+                summary.setdefault(task, {})["paper_bbox_hgg"] = {f"success_N{n}": list(v) for n, v in paper.items()}
             ax.set_xticks(np.arange(len(keys)) + 0.4 - width / 2, [f"N = {k[9:]}" for k in keys])
             ax.set_ylabel("test success")
             ax.set_ylim(0, 1.05)
