@@ -4,6 +4,7 @@ It collects every run folder below ``runs`` (a folder with ``config.json`` and a
 by (task, label), the label being the run folder's parent folder name (``runs/<task>/<method or ablation>/seed<k>``,
 as the authors' plot script did), and writes ``<out>/curves-<task>.png`` (``metric`` per episode, one line per method) and
 ``<out>/bars-<task>.png`` (test success at each tolerance N from ``eval-<tag>.json``, mean and std over seeds),
+``<out>/curves-<task>-<metric>.png`` for each of ``extra_metrics`` (``/`` -> ``_``),
 plus ``<out>/summary.json`` with the numbers drawn. The bars carry the paper's Bbox-HGG figures
 (:data:`bbhgg.train.paper.PAPER_BBOX_HGG`, SPEC §7) as black marks.
 
@@ -47,6 +48,43 @@ def read_metric(run: Path, metric: str) -> tuple[np.ndarray, np.ndarray]:
     return steps, np.array([data[s] for s in steps])
 
 
+def curves_figure(task: str, metric: str, groups: dict, summary: dict, out: Path, path: Path, primary: bool) -> None:
+    """One Fig. 8-style figure: ``metric`` per episode, median and 25-75 % band over seeds, one line per method.
+
+    The primary metric's numbers go to ``summary[task][method]``, another's to ``summary[task][method][metric]``.
+    """
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for (t, method), runs in sorted(groups.items()):
+        if t != task:
+            continue
+        curves = [read_metric(r, metric) for r, _ in runs]
+        curves = [c for c in curves if len(c[0])]
+        if not curves:
+            continue
+        n = min(len(c[0]) for c in curves)
+        steps = curves[0][0][:n] * runs[0][1]["episodes"]
+        ys = np.stack([c[1][:n] for c in curves])
+        med, lo, hi = np.median(ys, 0), np.percentile(ys, 25, 0), np.percentile(ys, 75, 0)
+        ax.plot(steps, med, label=f"{method} ({len(curves)} seeds)")
+        ax.fill_between(steps, lo, hi, alpha=0.25)
+        numbers = {"episodes": steps.tolist(), "median": med.tolist(), "q25": lo.tolist(), "q75": hi.tolist(),
+                   "seeds": len(curves)}
+        entry = summary.setdefault(task, {}).setdefault(method, {})
+        if primary:
+            entry.update(numbers)
+        else:
+            entry[metric] = numbers
+    ax.set_xlabel("episodes")
+    ax.set_ylabel(metric)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(task)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 @hydra.main(config_path="conf", config_name="plot", version_base="1.3")
 def main(pcfg: DictConfig) -> dict:
     roots = [hydra.utils.to_absolute_path(r) for r in pcfg.runs]
@@ -58,23 +96,16 @@ def main(pcfg: DictConfig) -> dict:
         # the label is the run's parent folder (runs/<task>/<label>/seed<k>), so ablations get their own curve
         groups[(cfg["task"]["name"], run.parent.name)].append((run, cfg))
     summary = {}
+    metrics = [pcfg.metric] + list(pcfg.get("extra_metrics") or [])
     for task in sorted({t for t, _ in groups}):
-        fig, ax = plt.subplots(figsize=(6, 4))
         bars = {}
+        for metric in metrics:
+            curves_figure(task, metric, groups, summary, out,
+                          out / (f"curves-{task}.png" if metric == pcfg.metric
+                                 else f"curves-{task}-{metric.replace('/', '_')}.png"), primary=metric == pcfg.metric)
         for (t, method), runs in sorted(groups.items()):
             if t != task:
                 continue
-            curves = [read_metric(r, pcfg.metric) for r, _ in runs]
-            curves = [c for c in curves if len(c[0])]
-            if curves:
-                n = min(len(c[0]) for c in curves)
-                steps = curves[0][0][:n] * runs[0][1]["episodes"]
-                ys = np.stack([c[1][:n] for c in curves])
-                med, lo, hi = np.median(ys, 0), np.percentile(ys, 25, 0), np.percentile(ys, 75, 0)
-                ax.plot(steps, med, label=f"{method} ({len(curves)} seeds)")
-                ax.fill_between(steps, lo, hi, alpha=0.25)
-                summary.setdefault(task, {})[method] = {"episodes": steps.tolist(), "median": med.tolist(),
-                                                        "q25": lo.tolist(), "q75": hi.tolist(), "seeds": len(curves)}
             evals = [json.loads((r / f"eval-{pcfg.tag}.json").read_text()) for r, _ in runs
                      if (r / f"eval-{pcfg.tag}.json").exists()]
             if evals:
@@ -82,15 +113,6 @@ def main(pcfg: DictConfig) -> dict:
                 bars[method] = {k: (float(np.mean([e[k] for e in evals])), float(np.std([e[k] for e in evals])))
                                 for k in keys}
                 summary.setdefault(task, {}).setdefault(method, {})["eval"] = bars[method]
-        ax.set_xlabel("episodes")
-        ax.set_ylabel(pcfg.metric)
-        ax.set_ylim(-0.02, 1.02)
-        ax.set_title(task)
-        ax.legend(loc="upper left", fontsize=8)
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(out / f"curves-{task}.png", dpi=120)
-        plt.close(fig)
         if bars:
             fig, ax = plt.subplots(figsize=(6, 4))
             keys = sorted({k for v in bars.values() for k in v}, key=lambda k: int(k[9:]))

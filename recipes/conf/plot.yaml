@@ -2,6 +2,7 @@
 runs: [runs]          # folders searched (recursively) for run folders (config.json + log/)
 out: docs/figures
 metric: test/success  # Fig. 8: the per-cycle test on target goals (deterministic, no collision criterion), as the authors' tester
+extra_metrics: [train/success]  # more curves, one figure each: the exploration episodes' success (on HGG's goals)
 tag: best             # eval-<tag>.json files for the bars
 hydra:
   run:

@@ -69,6 +69,7 @@ def test_real_method_evaluate_and_plot(tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     assert (out / "curves-FetchMovingObstacle.png").stat().st_size > 1000
     assert (out / "bars-FetchMovingObstacle.png").stat().st_size > 1000
+    assert (out / "curves-FetchMovingObstacle-train_success.png").stat().st_size > 1000   # extra_metrics' default
     summary = json.loads((out / "summary.json").read_text())
     assert summary["FetchMovingObstacle"]["real"]["seeds"] == 1
     assert summary["FetchMovingObstacle"]["paper_bbox_hgg"]["success_N0"] == [0.8, ">="]   # the marks drawn
