@@ -38,7 +38,7 @@ SHIFTS = np.arange(-1.0, 1.51, 0.25)
 
 
 def mask_boxes(masks: torch.Tensor, threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
-    """Tight boxes (pixel edges -> normalised, align_corners) of ``masks > threshold`` ``[N, S, H, W]``, and presence."""
+    """Tight boxes (pixel edges -> normalised, align_corners) of ``masks > threshold`` ``[N, S, H, W]``; presence."""
     on = masks > threshold
     cols, rows = on.any(-2), on.any(-1)
     w, h = masks.shape[-1], masks.shape[-2]
@@ -48,7 +48,8 @@ def mask_boxes(masks: torch.Tensor, threshold: float = 0.5) -> tuple[np.ndarray,
     r0 = torch.where(rows, ar_h, h).amin(-1).float()
     r1 = torch.where(rows, ar_h, -1).amax(-1).float() + 1
     fx, fy = (lambda e: (e - 0.5) / (w - 1) * 2 - 1), (lambda e: (e - 0.5) / (h - 1) * 2 - 1)
-    boxes = torch.stack([(fx(c0) + fx(c1)) / 2, (fy(r0) + fy(r1)) / 2, (fx(c1) - fx(c0)) / 2, (fy(r1) - fy(r0)) / 2], -1)
+    x0, x1, y0, y1 = fx(c0), fx(c1), fy(r0), fy(r1)
+    boxes = torch.stack([(x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2], -1)
     return boxes.numpy(), cols.any(-1).float().numpy()
 
 

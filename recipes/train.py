@@ -278,7 +278,8 @@ def main(dcfg: DictConfig) -> float:
         if improved:
             counters["best_success"] = test["success"]
         state = {
-            "config": cfg.fingerprint(), "perception": digest, "loss": loss.state_dict(), "opt_actor": opt_actor.state_dict(),
+            "config": cfg.fingerprint(), "perception": digest, "loss": loss.state_dict(),
+            "opt_actor": opt_actor.state_dict(),
             "opt_critic": opt_critic.state_dict(), "sampler": sampler.state_dict(),
             "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_env.base_env, target_rng]),
             "test": test,

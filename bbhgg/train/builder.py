@@ -17,8 +17,8 @@ from bbhgg.objectives import HERDDPGLoss
 from bbhgg.replay import goal_reward
 from bbhgg.train.config import ExperimentConfig
 
-__all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files", "perception_digest", "check_perception_digest",
-           "WorkerEnvFactory"]
+__all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files",
+           "perception_digest", "check_perception_digest", "WorkerEnvFactory"]
 
 
 @dataclass
