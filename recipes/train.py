@@ -266,6 +266,10 @@ def main(dcfg: DictConfig) -> float:
             "time/cpu": counters["cpu_time"], "train/eta": eta,
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
         }
+        if hgg_goals.last_goals is not None:   # the same in HGG's own distance (the graph's, round the obstacles)
+            d = torch.as_tensor(sampler.distance(hgg_goals.last_goals.double(), hgg_goals.last_targets.double()))
+            finite = d < UNREACHABLE
+            metrics["train/hgg_goal_distance"] = float(d[finite].mean()) if finite.any() else float("nan")
         if tested:
             metrics.update({"test/success": test["success"], "test/success_N0": test["success_N0"],
                             "test/contact_steps": test["contact_steps"], "test/final_distance": test["final_distance"]})

@@ -33,6 +33,12 @@ def test_train_resume_and_refuse(tmp_path, method):
     assert (run / "latest").exists() and (run / "best").exists()
     log = run / "log" / "scalars" / "test" / "success.csv"
     assert len(log.read_text().splitlines()) == 2
+    # HGG's goals' distance to the targets, in HGG's own distance (Euclidean for hgg, the graph's for ghgg)
+    gd = [float(r.split(",")[1]) for r in (run / "log/scalars/train/hgg_goal_distance.csv").read_text().split()]
+    eu = [float(r.split(",")[1]) for r in (run / "log/scalars/train/hgg_goal_to_target.csv").read_text().split()]
+    assert len(gd) == 2 and all(d >= e - 1e-6 for d, e in zip(gd, eu))     # a path is never shorter than the line
+    if method == "hgg":
+        assert gd == pytest.approx(eu, abs=1e-6)
     # resume: one more epoch continues the counters and the curve
     p = train(run, *m, "task.epochs=2")
     assert "resumed from" in p.stdout
