@@ -48,7 +48,7 @@ def read_metric(run: Path, metric: str) -> tuple[np.ndarray, np.ndarray]:
     return steps, np.array([data[s] for s in steps])
 
 
-def curves_figure(task: str, metric: str, groups: dict, summary: dict, out: Path, path: Path, primary: bool) -> None:
+def curves_figure(task: str, metric: str, groups: dict, summary: dict, path: Path, primary: bool) -> None:
     """One Fig. 8-style figure: ``metric`` per episode, median and 25-75 % band over seeds, one line per method.
 
     The primary metric's numbers go to ``summary[task][method]``, another's to ``summary[task][method][metric]``.
@@ -100,9 +100,8 @@ def main(pcfg: DictConfig) -> dict:
     for task in sorted({t for t, _ in groups}):
         bars = {}
         for metric in metrics:
-            curves_figure(task, metric, groups, summary, out,
-                          out / (f"curves-{task}.png" if metric == pcfg.metric
-                                 else f"curves-{task}-{metric.replace('/', '_')}.png"), primary=metric == pcfg.metric)
+            name = f"curves-{task}.png" if metric == pcfg.metric else f"curves-{task}-{metric.replace('/', '_')}.png"
+            curves_figure(task, metric, groups, summary, out / name, primary=metric == pcfg.metric)
         for (t, method), runs in sorted(groups.items()):
             if t != task:
                 continue

@@ -5,12 +5,10 @@ Each entry is ``(value, relation)`` per tolerance N: ``"~"`` read off the figure
 Examples:
     >>> PAPER_BBOX_HGG["FetchMovingObstacle"][0]
     (0.8, '>=')
-    >>> meets("FetchMovingObstacle", 2, 0.93), meets("FetchMovingCom", 0, 0.35)
-    (True, False)
 """
 from __future__ import annotations
 
-__all__ = ["PAPER_BBOX_HGG", "meets"]
+__all__ = ["PAPER_BBOX_HGG"]
 
 #: task -> {N: (value, relation)} for N in 0, 2, 4
 PAPER_BBOX_HGG: dict[str, dict[int, tuple[float, str]]] = {
@@ -20,8 +18,3 @@ PAPER_BBOX_HGG: dict[str, dict[int, tuple[float, str]]] = {
     "FetchSlideObstacle": {0: (0.30, "~"), 2: (0.30, "~"), 4: (0.30, "~")},
 }
 
-
-def meets(task: str, n: int, success: float) -> bool:
-    """Whether ``success`` at tolerance ``n`` meets the paper's figure (``"~"`` and ``">="``: at least the value)."""
-    value, rel = PAPER_BBOX_HGG[task][n]
-    return success > value if rel == ">" else success >= value
