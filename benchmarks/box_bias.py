@@ -7,8 +7,8 @@ object against the visible boxes (simulator ground truth, evaluation only), medi
   convention), i.e. what the masks the encoder learns from say;
 * **the encoder's boxes** (``--bbox`` files, deterministic);
 
-and the **loss landscape** of eq. 7 (fg + bg terms, :meth:`BboxEncoder.loss` without the KL and PC terms, the
-other slots at the encoder's boxes): each obstacle's matched slot is set to its visible box with the thin side
+and the **loss landscape** of eq. 7 (fg + bg terms, :meth:`BboxEncoder.reconstruction_terms` as in
+:meth:`BboxEncoder.loss`, without the KL and PC terms, the other slots at the encoder's boxes): each obstacle's matched slot is set to its visible box with the thin side
 changed by ``d`` pixels, ``d`` in -1 .. 1.5; the ``d`` of the lowest loss is where eq. 7 wants that side (with the
 soft masks and with their argmax); printed as nats per image above the lowest. Last line: one JSON object.
 
@@ -29,7 +29,6 @@ import perception_quality as pq  # noqa: E402
 from _common import emit  # noqa: E402
 
 from bbhgg.perception import load_bbox_encoder, load_monet  # noqa: E402
-from bbhgg.perception.bbox_encoder import crop, paste  # noqa: E402
 from bbhgg.perception.index_inference import slot_rollouts  # noqa: E402
 from bbhgg.perception.metrics import box_quality, match_slots  # noqa: E402
 from bbhgg.perception.monet import images_to_float  # noqa: E402
@@ -53,18 +52,6 @@ def mask_boxes(masks: torch.Tensor, threshold: float = 0.5) -> tuple[np.ndarray,
     return boxes.numpy(), cols.any(-1).float().numpy()
 
 
-def fg_bg(enc, x, masks, boxes, pres) -> torch.Tensor:
-    """Eq. 7's fg + bg terms per image (deterministic boxes and presence)."""
-    cfg, (b, k), (hgt, wid) = enc.cfg, boxes.shape[:2], x.shape[-2:]
-    flat = boxes.reshape(b * k, 4)
-    target = (x.unsqueeze(1) * masks[:, 1:].unsqueeze(2)).reshape(b * k, 3, hgt, wid)
-    recon = paste(crop(target, flat, cfg.glimpse), flat, hgt, wid) * pres.reshape(b * k, 1, 1, 1)
-    fg = 0.5 * (((target - recon) / cfg.sigma) ** 2).reshape(b, -1).sum(1)
-    ind = paste(x.new_ones(b * k, 1, cfg.glimpse, cfg.glimpse), flat, hgt, wid)
-    free = (1.0 - pres.reshape(b, k, 1, 1) * ind.reshape(b, k, hgt, wid)).prod(1)
-    return fg + cfg.bg_weight * 0.5 * (((masks[:, 0] - free) / cfg.sigma) ** 2).reshape(b, -1).sum(1)
-
-
 def landscape(enc, x, masks, gt, every: int) -> dict:
     """Per obstacle row of ``gt``: the loss for each thin-side shift of its matched slot's box (visible box + d px)."""
     x, masks, gt = x[::every], masks[::every], gt[::every]
@@ -85,7 +72,8 @@ def landscape(enc, x, masks, gt, every: int) -> dict:
                     b[i, s] = t
                     b[i, s, thin] = t[thin] + d / px
             with torch.no_grad():
-                curve.append(float(fg_bg(enc, x, masks, b, pres).mean()))
+                fg, bg = enc.reconstruction_terms(x, masks, b, pres)
+                curve.append(float((fg + bg).mean()))
         out[g] = curve
     return out
 
@@ -104,8 +92,8 @@ def main() -> None:
     encoders = [load_bbox_encoder(p) for p in args.bbox]
     roll = slot_rollouts(args.task, encoders[0], episodes=args.episodes, steps=args.steps, random_actions=True,
                          seed=seed, keys=pq.ROLL_KEYS + ("pixels",))
-    gt = pq.task_ground_truth(args.task, roll)["visible"]
-    present = pq.task_ground_truth(args.task, roll)["present"]
+    truth = pq.task_ground_truth(args.task, roll)
+    gt, present = truth["visible"], truth["present"]
     pixels = roll["pixels"].reshape(-1, *roll["pixels"].shape[-3:])
     x = images_to_float(pixels)
     monet = load_monet(args.monet)

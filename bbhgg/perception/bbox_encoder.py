@@ -322,17 +322,8 @@ class BboxEncoder(nn.Module):
             raise ValueError(f"masks must be [B, K+1={k + 1}, H, W] = {(b, k + 1, hgt, wid)}, got {tuple(masks.shape)}")
         q = self.posterior(x)
         boxes, pres = self.sample(q)
-        flat = boxes.reshape(b * k, 4)
-        target = (x.unsqueeze(1) * masks[:, 1:].unsqueeze(2)).reshape(b * k, 3, hgt, wid)   # masked images
-        recon = paste(crop(target, flat, cfg.glimpse), flat, hgt, wid) * pres.reshape(b * k, 1, 1, 1)
-        c = -math.log(cfg.sigma) - 0.5 * math.log(2 * math.pi)
-        fg = -(-0.5 * ((target - recon) / cfg.sigma) ** 2 + c).reshape(b, -1).sum(1)
+        fg, bg = self.reconstruction_terms(x, masks, boxes, pres, background=step >= bg_start)
         zero = x.new_zeros(())
-        bg = zero
-        if step >= bg_start:
-            ind = paste(x.new_ones(b * k, 1, cfg.glimpse, cfg.glimpse), flat, hgt, wid)
-            free = (1.0 - pres.reshape(b, k, 1, 1) * ind.reshape(b, k, hgt, wid)).prod(1)           # [B, H, W]
-            bg = -cfg.bg_weight * (-0.5 * ((masks[:, 0] - free) / cfg.sigma) ** 2 + c).reshape(b, -1).sum(1)
         q_pres = torch.sigmoid(q["pres_logit"]).clamp(1e-6, 1 - 1e-6)
         p0 = cfg.pres_prior
         kl_pres = q_pres * (q_pres / p0).log() + (1 - q_pres) * ((1 - q_pres) / (1 - p0)).log()
@@ -347,6 +338,34 @@ class BboxEncoder(nn.Module):
         loss = loss.mean()
         return {"loss": loss, "fg": fg.mean().detach(), "bg": bg.mean().detach() if bg.dim() else bg,
                 "kl": kl.mean().detach(), "pc": pc.detach() if pc.dim() == 0 else pc.mean().detach()}
+
+    def reconstruction_terms(self, x: torch.Tensor, masks: torch.Tensor, boxes: torch.Tensor, pres: torch.Tensor,
+                             *, background: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+        """Eq. 7's fg and (weighted) bg negative log-likelihoods per image for given boxes and presence.
+
+        Args:
+            x: float images ``[B, 3, H, W]``; masks: MONet masks ``[B, K + 1, H, W]``;
+            boxes: ``[B, K, 4]``; pres: ``[B, K]`` (sampled in training, deterministic to probe the loss).
+
+        Keyword Args:
+            background (bool): compute the bg term; else it is a zero scalar. Defaults to True.
+
+        Returns:
+            ``fg`` ``[B]`` and ``bg`` (``[B]``, or a zero scalar), as summed in :meth:`loss`.
+        """
+        cfg = self.cfg
+        b, k, hgt, wid = x.shape[0], cfg.slots, x.shape[2], x.shape[3]
+        flat = boxes.reshape(b * k, 4)
+        target = (x.unsqueeze(1) * masks[:, 1:].unsqueeze(2)).reshape(b * k, 3, hgt, wid)   # masked images
+        recon = paste(crop(target, flat, cfg.glimpse), flat, hgt, wid) * pres.reshape(b * k, 1, 1, 1)
+        c = -math.log(cfg.sigma) - 0.5 * math.log(2 * math.pi)
+        fg = -(-0.5 * ((target - recon) / cfg.sigma) ** 2 + c).reshape(b, -1).sum(1)
+        bg = x.new_zeros(())
+        if background:
+            ind = paste(x.new_ones(b * k, 1, cfg.glimpse, cfg.glimpse), flat, hgt, wid)
+            free = (1.0 - pres.reshape(b, k, 1, 1) * ind.reshape(b, k, hgt, wid)).prod(1)           # [B, H, W]
+            bg = -cfg.bg_weight * (-0.5 * ((masks[:, 0] - free) / cfg.sigma) ** 2 + c).reshape(b, -1).sum(1)
+        return fg, bg
 
     def _pc_loss(self, x: torch.Tensor, masks: torch.Tensor, background: torch.Tensor | None) -> torch.Tensor:
         cfg = self.cfg

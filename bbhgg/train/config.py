@@ -11,9 +11,8 @@ from typing import Any
 
 from bbhgg.envs.tasks import TASKS
 
-__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "resolve_device", "penalty_eta", "penalty_is_scheduled",
-           "METHODS",
-           "DISTANCES"]
+__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "resolve_device",
+           "penalty_eta", "penalty_is_scheduled", "METHODS", "DISTANCES"]
 
 METHODS = ("her", "hgg", "ghgg", "real", "bbox_hgg")
 DISTANCES = ("euclidean", "graph")
