@@ -37,7 +37,7 @@ from torchrl.record.loggers import CSVLogger  # noqa: E402
 from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
-from bbhgg.train import CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
+from bbhgg.train import AsyncTester, CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
 from bbhgg.train.config import fingerprints_match, penalty_eta, penalty_is_scheduled, resolve_device  # noqa: E402
 from bbhgg.train.builder import (WorkerEnvFactory, check_perception_digest, make_agent, make_distance,  # noqa: E402
                                  make_task_env, perception_digest, policy_keys, reward_fn)
@@ -75,6 +75,11 @@ def set_rng_state(state: dict, envs) -> None:
         e._rng.bit_generator.state = json.loads(s)
 
 
+def _test_metrics(test: dict) -> dict:
+    return {"test/success": test["success"], "test/success_N0": test["success_N0"],
+            "test/contact_steps": test["contact_steps"], "test/final_distance": test["final_distance"]}
+
+
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
 def main(dcfg: DictConfig) -> float:
     cfg = parse_config(dcfg)
@@ -91,7 +96,11 @@ def main(dcfg: DictConfig) -> float:
                          generator=torch.Generator().manual_seed(cfg.seed))
     hgg_goals = HGGGoalTransform(sampler, enabled=method.hgg)
     env = make_task_env(cfg, cfg.episodes, cfg.seed, extra=[hgg_goals])
-    eval_env = make_task_env(cfg, cfg.eval_episodes, cfg.seed + 10_000)
+    # the tests: here between cycles, or (eval_async) in a worker process while the next cycle trains; the
+    # generator list of the checkpoints keeps the same shape either way
+    tester = AsyncTester(cfg, cfg.eval_episodes, cfg.seed + 10_000) if cfg.eval_async else None
+    eval_env = None if tester else make_task_env(cfg, cfg.eval_episodes, cfg.seed + 10_000)
+    eval_rng = TargetRNG(np.random.default_rng(cfg.seed + 10_000)) if tester else eval_env.base_env
     base_env = env.base_env
     task, horizon = base_env.task, base_env.horizon
     sampler.distance_threshold = task.distance_threshold
@@ -168,7 +177,9 @@ def main(dcfg: DictConfig) -> float:
         counters.update(state["counters"])
         if method.hgg and not sampler.active and counters["hgg_stopped_at"] is None:   # a checkpoint from before
             counters["hgg_stopped_at"] = counters["cycle"] - 1                        # the counter: stopped by now
-        set_rng_state(state["rng"], [base_env, eval_env.base_env, target_rng])
+        set_rng_state(state["rng"], [base_env, eval_rng, target_rng])
+        if tester is not None and state.get("tests"):
+            tester.load_state_dict(state["tests"])           # the tests still queued at the checkpoint, again
         if (folder / "replay").exists():
             rb.loads(folder / "replay")
         print(f"resumed from {folder} at cycle {counters['cycle']} ({counters['env_steps']} env steps, "
@@ -251,11 +262,20 @@ def main(dcfg: DictConfig) -> float:
 
         t2 = time.perf_counter()
         tested = (cycle + 1) % cfg.eval_every == 0 or cycle + 1 == total_cycles
-        test = evaluate(eval_env, policy) if tested else None
-        t_eval = time.perf_counter() - t2
+        test = evaluate(eval_env, policy) if tested and tester is None else None
         counters["cycle"] += 1
         counters["wall_clock"] = time.perf_counter() - t_start
         counters["cpu_time"] = time.process_time() - cpu_start              # this process's CPU seconds, all threads
+        arrived = [(counters["cycle"], test, None)] if test is not None else []    # (step, result, best state)
+        if tester is not None:
+            if tested:   # what a "best" checkpoint of this step holds, should its test turn out best
+                tester.submit(counters["cycle"], policy, payload={
+                    "config": cfg.fingerprint(), "perception": digest, "counters": dict(counters),
+                    "loss": {k: v.detach().clone() for k, v in loss.state_dict().items()}})
+            arrived += tester.wait_all() if counters["cycle"] == total_cycles else tester.ready()
+        t_eval = time.perf_counter() - t2
+        counters["wall_clock"] = time.perf_counter() - t_start              # again: the last cycle waits for its test
+        counters["cpu_time"] = time.process_time() - cpu_start
         train_success = batch["next", "is_success"][:, -1].float().mean().item()
         metrics = {
             "train/success": train_success, "train/hgg_active": float(method.hgg and sampler.active),
@@ -270,30 +290,42 @@ def main(dcfg: DictConfig) -> float:
             d = torch.as_tensor(sampler.distance(hgg_goals.last_goals.double(), hgg_goals.last_targets.double()))
             finite = d < UNREACHABLE
             metrics["train/hgg_goal_distance"] = float(d[finite].mean()) if finite.any() else float("nan")
-        if tested:
-            metrics.update({"test/success": test["success"], "test/success_N0": test["success_N0"],
-                            "test/contact_steps": test["contact_steps"], "test/final_distance": test["final_distance"]})
+        if test is not None:
+            metrics.update(_test_metrics(test))
         if stats:
             s = torch.stack(stats).mean()
             metrics.update({f"loss/{k}": float(s[k]) for k in ("loss_actor", "loss_value", "q_pi", "target_value")})
         for k, v in metrics.items():
             logger.log_scalar(k, v, step=counters["cycle"])
-        improved = tested and test["success"] > counters["best_success"]
-        if improved:
-            counters["best_success"] = test["success"]
+        best = None                             # the best of the tests handed back this cycle, if one beats the record
+        for step, result, payload in arrived:
+            if payload is not None:             # an asynchronous test: logged at its own cycle, with its cost
+                for k, v in {**_test_metrics(result), "time/test_wall": result["seconds"],
+                             "time/test_cpu": result["cpu_seconds"]}.items():
+                    logger.log_scalar(k, v, step=step)
+            if result["success"] > counters["best_success"]:
+                counters["best_success"] = result["success"]
+                best = (step, result, payload)
         state = {
             "config": cfg.fingerprint(), "perception": digest, "loss": loss.state_dict(),
             "opt_actor": opt_actor.state_dict(),
             "opt_critic": opt_critic.state_dict(), "sampler": sampler.state_dict(),
-            "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_env.base_env, target_rng]),
-            "test": test,
+            "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_rng, target_rng]),
+            "test": test, "tests": tester.state_dict() if tester is not None else None,
         }
+        if best is not None:                    # before "latest": a kill in between redoes this cycle and its test
+            step, result, payload = best
+            best_state = ({k: v for k, v in state.items() if k not in ("rng", "tests")} if payload is None else
+                          {**payload, "counters": {**payload["counters"], "best_success": result["success"]},
+                           "test": result})
+            save_checkpoint(run_dir, step, best_state, tag="best", keep=1)
         extra = {"replay": rb.dumps} if cfg.save_replay else None
         save_checkpoint(run_dir, counters["cycle"], state, extra_dirs=extra)
-        if improved:
-            save_checkpoint(run_dir, counters["cycle"], {k: v for k, v in state.items() if k != "rng"}, tag="best",
-                            keep=1)
-        test_msg = f"test {test['success']:.2f} (N0 {test['success_N0']:.2f})" if tested else "test -"
+        test_msg = "test -"
+        if arrived:
+            step, result, _ = arrived[-1]
+            test_msg = f"test {result['success']:.2f} (N0 {result['success_N0']:.2f})" + (
+                f" of cycle {step}" if tester is not None else "")
         best_msg = f"{counters['best_success']:.2f}" if counters["best_success"] >= 0 else "-"
         print(f"[{cfg.task.name} {method.name} s{cfg.seed}] epoch {cycle // cfg.cycles} cycle "
               f"{cycle % cfg.cycles + 1}/{cfg.cycles} | steps {counters['env_steps']} updates {counters['updates']} | "
@@ -304,6 +336,8 @@ def main(dcfg: DictConfig) -> float:
     if workers > 1:
         collector.shutdown()
         table.close()
+    if tester is not None:
+        tester.close()
     result = {"task": cfg.task.name, "method": method.name, "seed": cfg.seed, **counters}
     (run_dir / "result.json").write_text(json.dumps(result, indent=2))
     print(json.dumps(result), flush=True)

@@ -85,6 +85,7 @@ class ExperimentConfig:
     explore_sigma: float = 0.2
     eval_episodes: int = 100
     eval_every: int = 1               # test every this many cycles (and after the last one)
+    eval_async: bool = False          # run the tests in a worker process while the learner goes on (AsyncTester)
     threads: int = 2
     collector_workers: int = 1        # 1: the batched env in this process; k > 1: TorchRL MultiSyncCollector, k processes
     device: str = "cpu"               # networks, replay storage and updates: cpu | cuda[:k] | auto; envs stay on the CPU
@@ -99,7 +100,7 @@ class ExperimentConfig:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
         for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
-                  "save_replay"):
+                  "eval_async", "save_replay"):
             d.pop(k)
         d["task"].pop("epochs")
         return _without_unused(d)

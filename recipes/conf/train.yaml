@@ -21,6 +21,8 @@ her_ratio: 0.8
 explore_eps: 0.3
 explore_sigma: 0.2
 eval_every: 1    # test every this many cycles (and after the last)
+eval_async: false  # true: the tests run in a worker process while training goes on (bbhgg.train.AsyncTester);
+                   # each test's episodes then depend only on its weights and cycle, not on the tests before it
 threads: 2
 collector_workers: 1   # >1: TorchRL MultiSyncCollector over that many worker processes (HGG goals via a shared table)
 device: cpu      # networks, replay storage and updates: cpu | cuda | cuda:<k> | auto (envs stay on the CPU)

@@ -1,0 +1,127 @@
+"""Test episodes in a second process while the learner goes on: :class:`AsyncTester`.
+
+With pixels, the 100 test episodes per cycle cost as much as the cycle's collection and updates together
+(``docs/benchmarks.md``, training-loop profile). :class:`AsyncTester` runs :func:`~bbhgg.train.evaluate` on a copy
+of the policy's weights in one worker process (``concurrent.futures`` over a ``spawn`` context), so on a 2-core
+machine the tests of cycle ``c`` overlap the training of cycle ``c + 1``.
+
+A test's episodes depend only on the weights it was given and its step: the worker reseeds its envs with
+:func:`eval_seed` before each test, so a resumed run repeats an uninterrupted one, and the tests still queued
+at a checkpoint are in :meth:`AsyncTester.state_dict`, to be queued again by :meth:`AsyncTester.load_state_dict`.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from collections import deque
+from concurrent.futures import Future, ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = ["AsyncTester", "eval_seed"]
+
+_WORKER: dict[str, Any] = {}
+
+
+def eval_seed(seed: int, step: int) -> int:
+    """The env seed of the test at ``step``: a function of the run's test seed and the step only.
+
+    Examples:
+        >>> eval_seed(10_000, 4) == eval_seed(10_000, 4) != eval_seed(10_000, 6)
+        True
+    """
+    return int(np.random.SeedSequence([int(seed), int(step)]).generate_state(1, np.uint32)[0])
+
+
+def _init_worker(cfg, n_envs: int, threads: int) -> None:
+    from bbhgg.train.builder import make_agent, make_task_env
+
+    torch.set_num_threads(threads)
+    env = make_task_env(cfg, n_envs, 0, nthread=1)
+    _WORKER.update(env=env, policy=make_agent(cfg, env).policy)
+
+
+def _run_test(weights: dict[str, torch.Tensor], seed: int) -> dict[str, float]:
+    from bbhgg.train.evaluate import evaluate
+
+    env, policy = _WORKER["env"], _WORKER["policy"]
+    t0, c0 = time.perf_counter(), time.process_time()
+    policy.load_state_dict(weights)
+    env.set_seed(seed, static_seed=True)
+    out = evaluate(env, policy)
+    return {**out, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
+
+
+class AsyncTester:
+    """Runs the per-cycle tests of a run in a worker process, first in, first out.
+
+    The worker builds the run's test envs (``make_task_env(cfg, n_envs, ...)``, one MuJoCo thread) and policy
+    once; each :meth:`submit` sends the acting policy's weights (the normaliser and the actor, a few hundred kB)
+    and returns at once. :meth:`ready` hands back the finished tests in the order they were submitted, each with
+    the ``payload`` given at submission (e.g. what a "best" checkpoint of that step needs). A result is
+    :func:`~bbhgg.train.evaluate`'s dict plus the test's ``seconds`` and the worker's ``cpu_seconds``.
+
+    Args:
+        cfg: the run's :class:`~bbhgg.train.config.ExperimentConfig`.
+        n_envs: test episodes per test (one simulation each).
+        seed: the run's test seed; test ``step`` runs on :func:`eval_seed` ``(seed, step)``.
+        threads: torch threads in the worker.
+
+    Examples:
+        >>> from bbhgg.train.config import parse_config
+        >>> from bbhgg.train.builder import make_agent, make_task_env
+        >>> cfg = parse_config({"task": {"name": "FetchPush"}, "method": {"name": "her"}, "hidden": 16})
+        >>> policy = make_agent(cfg, make_task_env(cfg, 1, 0)).policy
+        >>> tester = AsyncTester(cfg, n_envs=2, seed=10_000)
+        >>> tester.submit(1, policy, payload="cycle 1")
+        >>> [(step, sorted(out)[:2], payload) for step, out, payload in tester.wait_all()]
+        [(1, ['collision_steps', 'contact_steps'], 'cycle 1')]
+        >>> tester.close()
+    """
+
+    def __init__(self, cfg, n_envs: int, seed: int, *, threads: int = 1) -> None:
+        self.seed = int(seed)
+        self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                                         initargs=(cfg, int(n_envs), int(threads)))
+        self._queue: deque[tuple[int, dict, Any, Future]] = deque()
+
+    def submit(self, step: int, policy: torch.nn.Module | dict, payload: Any = None) -> None:
+        """Queue a test of ``policy`` (a module, or its ``state_dict``) for ``step``; returns at once."""
+        state = policy.state_dict() if isinstance(policy, torch.nn.Module) else policy
+        weights = {k: v.detach().to("cpu", copy=True) for k, v in state.items()}
+        self._queue.append((int(step), weights, payload,
+                            self._pool.submit(_run_test, weights, eval_seed(self.seed, step))))
+
+    def ready(self) -> list[tuple[int, dict[str, float], Any]]:
+        """The finished tests at the head of the queue, in submission order: ``(step, result, payload)``."""
+        out = []
+        while self._queue and self._queue[0][3].done():
+            step, _, payload, fut = self._queue.popleft()
+            out.append((step, fut.result(), payload))
+        return out
+
+    def wait_all(self) -> list[tuple[int, dict[str, float], Any]]:
+        """Block until every queued test has finished; all of them, in submission order."""
+        out = []
+        while self._queue:
+            step, _, payload, fut = self._queue.popleft()
+            out.append((step, fut.result(), payload))
+        return out
+
+    def __len__(self) -> int:
+        return len(self._queue)
+
+    def state_dict(self) -> dict:
+        """The tests not yet handed back (queued, running or finished), to queue again after a resume."""
+        return {"seed": self.seed, "pending": [(step, w, payload) for step, w, payload, _ in self._queue]}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Queue again the tests of a :meth:`state_dict` (they repeat exactly: same weights, same seeds)."""
+        self.seed = int(state["seed"])
+        for step, weights, payload in state["pending"]:
+            self.submit(step, weights, payload)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
