@@ -76,8 +76,11 @@ def set_rng_state(state: dict, envs) -> None:
 
 
 def _test_metrics(test: dict) -> dict:
+    """The per-cycle test's figures: success (no criterion, and N = 0), MuJoCo contact steps, steps the method's
+    ``collision`` flag was on (the encoder's boxes for Bbox-HGG), final distance."""
     return {"test/success": test["success"], "test/success_N0": test["success_N0"],
-            "test/contact_steps": test["contact_steps"], "test/final_distance": test["final_distance"]}
+            "test/contact_steps": test["contact_steps"], "test/collision_steps": test["collision_steps"],
+            "test/final_distance": test["final_distance"]}
 
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")

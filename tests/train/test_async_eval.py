@@ -105,3 +105,5 @@ def test_async_recipe_trains_as_the_sync_one_and_resumes(tmp_path):
     assert whole == split                   # tests included: their episodes depend on weights and cycle only
     assert (tmp_path / "async" / "best").exists()
     assert len(_scalars(tmp_path / "async", "time/test_cpu")) == 4
+    assert len(_scalars(tmp_path / "sync", "test/collision_steps")) == len(_scalars(tmp_path / "async",
+                                                                                   "test/collision_steps")) == 4
