@@ -1,0 +1,79 @@
+"""The results tables' figures, read from run folders (live ``runs/`` or the committed ``results/runs/``).
+
+For every run folder below the given paths (``config.json`` + ``log/scalars/``), from its TorchRL CSV logs and
+``eval-<tag>.json``: cycles run, episodes, the cycle HGG's stop rule fired (``train/hgg_active`` drops to 0), the
+first cycle with a penalty (``train/eta`` < -1) and the first at the method's full eta, the best per-cycle test
+success (the SPEC §7 best checkpoint) and its cycle, the process CPU minutes and wall-clock minutes at that cycle,
+and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
+steps per episode). Prints a markdown table, then one JSON line with the same figures::
+
+    python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best]
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+
+def scalars(run: Path, name: str) -> dict[int, float]:
+    """``{cycle: value}`` of one logged scalar (the last row wins where a resumed run logged a cycle twice)."""
+    path = run / "log" / "scalars" / f"{name}.csv"
+    if not path.exists():
+        return {}
+    return {int(float(r[0])): float(r[1]) for r in csv.reader(path.open()) if r}
+
+
+def first(series: dict[int, float], pred) -> int | None:
+    return next((k for k in sorted(series) if pred(series[k])), None)
+
+
+def summarize(run: Path, tag: str = "best") -> dict:
+    cfg = json.loads((run / "config.json").read_text())
+    test, cpu, wall = scalars(run, "test/success"), scalars(run, "time/cpu"), scalars(run, "time/wall_clock")
+    eta, hgg = scalars(run, "train/eta"), scalars(run, "train/hgg_active")
+    env_steps = scalars(run, "counters/env_steps")
+    best = max(sorted(test), key=lambda k: test[k]) if test else None     # the first of equal bests, as the recipe
+    out = {
+        "run": str(run), "task": cfg["task"]["name"], "method": cfg["method"]["name"], "seed": cfg["seed"],
+        "eta": cfg["method"].get("eta"), "cycles": max(env_steps) if env_steps else 0,
+        "episodes": (max(env_steps) * cfg["episodes"]) if env_steps else 0,
+        "hgg_stop": first(hgg, lambda v: v == 0) if cfg["method"].get("hgg") else None,
+        "penalty_from": first(eta, lambda v: v < -1), "full_eta_from": (first(eta, lambda v: v <= cfg["method"]["eta"])
+                                                           if cfg["method"]["eta"] < -1 else None),
+        "best_test": test.get(best), "best_cycle": best,
+        "cpu_min_to_best": round(cpu[best] / 60, 1) if best in cpu else None,
+        "wall_min_to_best": round(wall[best] / 60, 1) if best in wall else None,
+    }
+    ev = run / f"eval-{tag}.json"
+    if ev.exists():
+        e = json.loads(ev.read_text())
+        out.update({f"eval_{k}": round(e[k], 3) for k in ("success_N0", "success_N2", "success_N4", "success",
+                                                         "contact_steps", "collision_steps") if k in e})
+        out["eval_cycle"] = e.get("cycle")
+    return out
+
+
+def _cell(v) -> str:
+    return "-" if v is None else (f"{v:.2f}" if isinstance(v, float) else str(v))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("paths", nargs="+", type=Path, help="run folders or folders holding them")
+    ap.add_argument("--tag", default="best", help="which evaluation: eval-<tag>.json")
+    args = ap.parse_args()
+    runs = sorted({c.parent for p in args.paths for c in p.rglob("config.json") if (c.parent / "log").is_dir()})
+    rows = [summarize(r, args.tag) for r in runs]
+    cols = ["run", "cycles", "hgg_stop", "penalty_from", "full_eta_from", "best_test", "best_cycle", "cpu_min_to_best",
+            "eval_cycle", "eval_success_N0", "eval_success_N2", "eval_success_N4", "eval_success", "eval_contact_steps",
+            "eval_collision_steps"]
+    print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
+    for r in rows:
+        print("| " + " | ".join(_cell(r.get(c)) for c in cols) + " |")
+    print(json.dumps(rows))
+
+
+if __name__ == "__main__":
+    main()
