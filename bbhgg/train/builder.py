@@ -139,7 +139,7 @@ def _perception(cfg: ExperimentConfig) -> list:
     from bbhgg.transforms import BboxEncoderTransform, SlotsToBoxes
 
     encoder, index = perception_files(cfg)
-    return [BboxEncoderTransform(encoder), SlotsToBoxes.from_index_file(index)]
+    return [BboxEncoderTransform(encoder), SlotsToBoxes.from_index_file(index, hold_unseen=cfg.method.hold_unseen)]
 
 
 def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=(), first=(),

@@ -56,6 +56,8 @@ class MethodConfig:
     encoder: str | None = None        # boxes=encoder: a recipes/train_bbox_encoder.py output; None: the shipped one
     index_dir: str | None = None      # boxes=encoder: recipes/index_inference.py's <task>.json files for that encoder;
                                       # None: the shipped ones (only with the shipped encoder)
+    hold_unseen: bool = False         # boxes=encoder: an unseen puck keeps its last seen box (SlotsToBoxes; not in
+                                      # the paper): a puck hidden in a tall obstacle's shadow still collides
 
 
 @dataclass
@@ -128,6 +130,7 @@ def _without_unused(fingerprint: dict) -> dict:
     if method.get("boxes", "simulator") != "encoder":
         method.pop("encoder", None)
         method.pop("index_dir", None)
+        method.pop("hold_unseen", None)
     return {**fingerprint, "method": method} if "method" in fingerprint else fingerprint
 
 
@@ -196,6 +199,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"unknown distance {method.distance!r}; known: {', '.join(DISTANCES)}")
     if method.boxes not in BOX_SOURCES:
         raise ValueError(f"unknown boxes source {method.boxes!r}; known: {', '.join(BOX_SOURCES)}")
+    if method.hold_unseen and method.boxes != "encoder":
+        raise ValueError("method.hold_unseen holds the encoder's puck box: it needs method.boxes=encoder")
     if method.graph_obstacles not in GRAPH_OBSTACLES:
         raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta_warmup_cycles < 0:

@@ -41,18 +41,19 @@ __all__ = ["BboxEncoderTransform", "SlotsToBoxes", "NOT_VISIBLE_BOX"]
 NOT_VISIBLE_BOX = (100.0, 100.0, 0.0, 0.0)
 
 
-def _call_root_and_next(transform: Transform, tensordict: TensorDictBase) -> TensorDictBase:
-    """A stateless transform's ``forward`` on any tensordict: ``_call`` on the root and on ``"next"``, where the
-    first in-key is."""
+def _call_root_and_next(transform: Transform, tensordict: TensorDictBase, fn=None) -> TensorDictBase:
+    """A stateless transform's ``forward`` on any tensordict: ``_call`` (or ``fn``) on the root and on ``"next"``,
+    where the first in-key is."""
+    fn = transform._call if fn is None else fn
     key = transform.in_keys[0]
     nxt = ("next", key) if isinstance(key, str) else ("next", *key)
     keys = tensordict.keys(True)
     if key not in keys and nxt not in keys:
         raise KeyError(f"{type(transform).__name__}: {key!r} found neither at the root nor under 'next'")
     if key in keys:
-        transform._call(tensordict)
+        fn(tensordict)
     if nxt in keys:
-        transform._call(tensordict["next"])
+        fn(tensordict["next"])
     return tensordict
 
 
@@ -164,6 +165,13 @@ class SlotsToBoxes(Transform):
     ``collision``) are overwritten, so the agent sees the encoder's boxes; ``collision`` becomes the 2-D overlap
     of the encoder's puck box with any obstacle box (touching counts; never when the puck is not visible).
 
+    With ``hold_unseen=True`` (not in the paper; off by default) the puck keeps, while the encoder does not see
+    it, the box it had when last seen in the episode, and ``collision`` is computed with that box: in a tall
+    obstacle's shadow (FetchSlideObstacle's 20 cm bar hides a puck pressed against it) the puck is hidden
+    exactly when it touches the obstacle, and without the hold the penalty misses those contacts
+    (``benchmarks/collision_agreement.py``). The held box is per env, set at every reset; the stateless
+    ``forward`` (a tensordict without an env, e.g. from a replay buffer) does not hold.
+
     Args:
         object_slot: the puck's slot, or its group of slots (index inference's ``object_slots``).
         obstacle_slots: the obstacles' slots (or groups of slots), in the order the boxes are written.
@@ -174,6 +182,7 @@ class SlotsToBoxes(Transform):
         plane_z (float, optional): height of the plane the boxes are mapped onto. Defaults to the camera's.
         collision_key (NestedKey, optional): where the encoder-box collision is written; None keeps the env's.
             Defaults to ``"collision"``.
+        hold_unseen (bool): hold the puck's last seen box while it is unseen (env steps only). Defaults to False.
         in_keys (list of NestedKey): defaults to ``["slot_boxes", "slot_presence"]``.
         out_keys (list of NestedKey): defaults to ``["object_box", "obstacle_boxes"]``.
 
@@ -192,7 +201,8 @@ class SlotsToBoxes(Transform):
 
     def __init__(self, object_slot: int, obstacle_slots: Sequence[int], camera: TopDownCamera | None = None, *,
                  threshold: float = 0.8, plane_z: float | None = None, collision_key: NestedKey | None = "collision",
-                 in_keys: Sequence[NestedKey] | None = None, out_keys: Sequence[NestedKey] | None = None) -> None:
+                 hold_unseen: bool = False, in_keys: Sequence[NestedKey] | None = None,
+                 out_keys: Sequence[NestedKey] | None = None) -> None:
         in_keys = ["slot_boxes", "slot_presence"] if in_keys is None else list(in_keys)
         out_keys = ["object_box", "obstacle_boxes"] if out_keys is None else list(out_keys)
         if len(in_keys) != 2 or len(out_keys) != 2:
@@ -212,6 +222,8 @@ class SlotsToBoxes(Transform):
         self.threshold = float(threshold)
         self.plane_z = plane_z
         self.collision_key = collision_key
+        self.hold_unseen = bool(hold_unseen)
+        self._held: tuple[torch.Tensor, torch.Tensor] | None = None   # (last seen puck box, seen yet) per env
         self._camera = camera
 
     @classmethod
@@ -281,24 +293,55 @@ class SlotsToBoxes(Transform):
         hi = torch.where(use, b[..., :2] + b[..., 2:], -inf).amax(-2)
         return torch.cat([(lo + hi) / 2, (hi - lo) / 2], -1), p.any(-1)
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        obj, obstacles = self.to_metres(next_tensordict[self.in_keys[0]], next_tensordict[self.in_keys[1]])
-        next_tensordict.set(self.out_keys[0], obj)
-        next_tensordict.set(self.out_keys[1], obstacles)
+    def _boxes(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        obj, obstacles = self.to_metres(td[self.in_keys[0]], td[self.in_keys[1]])
+        visible = (td[self.in_keys[1]][..., self.object_slots] > self.threshold).any(-1)
+        return obj, obstacles, visible
+
+    def _write(self, td: TensorDictBase, obj: torch.Tensor, obstacles: torch.Tensor,
+               visible: torch.Tensor) -> TensorDictBase:
+        td.set(self.out_keys[0], obj)
+        td.set(self.out_keys[1], obstacles)
         if self.collision_key is not None:
-            visible = (next_tensordict[self.in_keys[1]][..., self.object_slots] > self.threshold).any(-1)
             if obstacles.shape[-2]:
                 hit = boxes_overlap(obj.unsqueeze(-2), obstacles).any(-1)
             else:
                 hit = torch.zeros_like(visible)
-            next_tensordict.set(self.collision_key, (hit & visible).unsqueeze(-1))
-        return next_tensordict
+            td.set(self.collision_key, (hit & visible).unsqueeze(-1))
+        return td
+
+    def _stateless(self, td: TensorDictBase) -> TensorDictBase:
+        return self._write(td, *self._boxes(td))
+
+    def _hold(self, obj: torch.Tensor, visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """This step's puck box and visibility with the last seen box held where it is unseen; updates the hold."""
+        if self._held is not None and self._held[0].shape == obj.shape:
+            last, seen = self._held
+            obj, visible = torch.where(visible[..., None], obj, last), visible | seen
+        self._held = (obj, visible)
+        return obj, visible
+
+    # ------------------------------------------------------------------------------------- env (stateful)
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        obj, obstacles, visible = self._boxes(next_tensordict)
+        if self.hold_unseen:
+            obj, visible = self._hold(obj, visible)
+        return self._write(next_tensordict, obj, obstacles, visible)
 
     def _reset(self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
+        obj, obstacles, visible = self._boxes(tensordict_reset)
+        if self.hold_unseen:
+            mask = None if tensordict is None else tensordict.get("_reset", None)
+            if mask is not None and self._held is not None and self._held[0].shape == obj.shape:
+                m = mask.reshape(visible.shape)         # reset envs start afresh, the others keep their hold
+                held_obj, held_visible = self._hold(obj, visible)
+                obj, visible = torch.where(m[..., None], obj, held_obj), torch.where(m, visible, held_visible)
+            self._held = (obj, visible)
+        return self._write(tensordict_reset, obj, obstacles, visible)
 
+    # ------------------------------------------------------------------------------- tensordict (stateless)
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return _call_root_and_next(self, tensordict)
+        return _call_root_and_next(self, tensordict, self._stateless)
 
     def transform_observation_spec(self, observation_spec: TensorSpec) -> TensorSpec:
         boxes = observation_spec[self.in_keys[0]]

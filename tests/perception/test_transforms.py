@@ -162,3 +162,47 @@ def test_slot_groups_give_union_boxes():
     pres[0, [2, 4]] = 0.1                                     # none present: not visible
     td = t(TensorDict({"slot_boxes": boxes, "slot_presence": pres}, [1]))
     assert td["object_box"][0].tolist() == list(NOT_VISIBLE_BOX)
+
+
+def test_hold_unseen_keeps_the_last_seen_puck_box():
+    """hold_unseen: on env steps an unseen puck keeps its last seen box (and collides with it); a reset starts
+    afresh for the envs it resets only; the stateless forward never holds; off by default."""
+    cam = TopDownCamera(pos=(1.3, 0.75, 2.5), fovy=15.0, width=64, height=64, plane_z=0.4)
+    t = SlotsToBoxes(1, [0], camera=cam, hold_unseen=True)
+    boxes = torch.zeros(2, 3, 4)
+    boxes[:, 0] = torch.tensor([0.25, 0.0, 0.2, 0.2])           # an obstacle ...
+    boxes[:, 1] = torch.tensor([0.0, 0.0, 0.1, 0.1])            # ... overlapping the puck box
+    seen, unseen = torch.ones(2, 3), torch.tensor([[1.0, 0.1, 0.0]] * 2)
+
+    def frame(pres, dx=0.0):
+        b = boxes.clone()
+        b[:, 1, 0] += dx
+        return TensorDict({"slot_boxes": b, "slot_presence": pres.clone()}, [2])
+
+    first = t._reset(None, frame(seen))
+    assert first["collision"].all()
+    box0 = first["object_box"].clone()
+    step = t._call(frame(unseen, dx=-0.5))                      # hidden (and the slot's box wanders): held
+    assert torch.equal(step["object_box"], box0) and step["collision"].all()
+    assert t.forward(frame(unseen))["object_box"].tolist() == [list(NOT_VISIBLE_BOX)] * 2   # stateless: no hold
+    moved = t._call(frame(seen, dx=-0.5))                        # seen again: its own box, apart from the bar
+    assert not moved["collision"].any() and not torch.equal(moved["object_box"], box0)
+    # a partial reset: env 0 starts unseen (nothing to hold), env 1 keeps its last seen box
+    reset = t._reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, [2]), frame(unseen))
+    assert reset["object_box"][0].tolist() == list(NOT_VISIBLE_BOX) and not reset["collision"][0]
+    assert torch.equal(reset["object_box"][1], moved["object_box"][1])
+    # without the option an unseen puck is not visible, and never collides
+    plain = SlotsToBoxes(1, [0], camera=cam)
+    plain._reset(None, frame(seen))
+    out = plain._call(frame(unseen))
+    assert out["object_box"].tolist() == [list(NOT_VISIBLE_BOX)] * 2 and not out["collision"].any()
+
+
+def test_hold_unseen_on_a_pixel_env(encoder):
+    base = make_env("FetchMovingObstacle", 2, from_pixels=True, seed=0)
+    env = TransformedEnv(base, Compose(BboxEncoderTransform(encoder), SlotsToBoxes(4, [0], hold_unseen=True),
+                                       ObstacleStateExtension()))
+    check_env_specs(env, seed=0)
+    td = env.rollout(5, auto_reset=True, break_when_any_done=False)
+    assert td["next", "object_box"].shape == (2, 5, 4) and td["next", "collision"].dtype == torch.bool
+    env.close()

@@ -18,6 +18,7 @@ from bbhgg.train.config import fingerprints_match
     ({"lr": 0.1}, "unknown ExperimentConfig keys"),
     ({"q_min": 5.0}, "q_min must be negative"),
     ({"method": {"name": "real", "graph_obstacles": "sometimes"}}, "unknown graph_obstacles"),
+    ({"method": {"name": "real", "hold_unseen": True}}, "hold_unseen holds the encoder's puck box"),
 ])
 def test_bad_configs(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -169,3 +170,21 @@ class TestPenaltySchedule:
         old = cfg.fingerprint()
         del old["method"]["eta_after_hgg_stop"], old["method"]["eta_ramp_cycles"]
         assert fingerprints_match(old, cfg.fingerprint())
+
+
+def test_hold_unseen_reaches_the_envs_transform():
+    from bbhgg.train.builder import make_task_env
+    from bbhgg.transforms import SlotsToBoxes
+
+    for hold in (False, True):
+        cfg = parse_config({"task": {"name": "FetchSlideObstacle"},
+                            "method": {"name": "bbox_hgg", "boxes": "encoder", "hold_unseen": hold}})
+        env = make_task_env(cfg, 1, 0)
+        (slots,) = [t for t in env.transform if isinstance(t, SlotsToBoxes)]
+        assert slots.hold_unseen is hold
+        env.close()
+    # an older checkpoint (before the field) resumes a run that leaves it at its default
+    old = cfg.fingerprint()
+    del old["method"]["hold_unseen"]
+    default = parse_config({"task": {"name": "FetchSlideObstacle"}, "method": {"name": "bbox_hgg", "boxes": "encoder"}})
+    assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, cfg.fingerprint())

@@ -23,6 +23,8 @@ eta_ramp_cycles: 20     # once on, eta goes from -1 to its value linearly over 2
 boxes: encoder
 encoder: null      # null: the BboxEncoder shipped in bbhgg/perception/assets (PROVENANCE.md); or a
 index_dir: null    # recipes/train_bbox_encoder.py output with its recipes/index_inference.py folder
+hold_unseen: false # true: an unseen puck keeps its last seen box (not in the paper; FetchSlideObstacle's tall bar
+                   # hides a puck pressed against it, and the penalty misses those contacts: collision_agreement.py)
 hgg_c: 3.0
 hgg_lipschitz: 5.0
 hgg_value_weight: null
