@@ -2,3 +2,21 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("LP_NUM_THREADS", "0")
+
+import importlib.util  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+
+
+@pytest.fixture
+def recipe():
+    """Loads a script of ``recipes/`` as a module (they are scripts, not a package): ``recipe("plot")``."""
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, RECIPES / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+    return load

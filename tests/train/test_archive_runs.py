@@ -1,20 +1,10 @@
 """recipes/archive_runs.py: the small part of run folders copied, checkpoints left behind, plottable after."""
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "recipes" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.fixture
@@ -30,8 +20,8 @@ def runs(tmp_path):
     return tmp_path
 
 
-def test_copies_logs_configs_and_evals_not_checkpoints(runs):
-    archive = _load("archive_runs")
+def test_copies_logs_configs_and_evals_not_checkpoints(runs, recipe):
+    archive = recipe("archive_runs")
     copied = archive.archive(runs / "runs" / "FetchMovingObstacle", runs / "results", runs / "runs")
     got = {p.relative_to(runs / "results").as_posix() for p in copied}
     base = "FetchMovingObstacle/bbox_hgg/seed0"
@@ -40,8 +30,8 @@ def test_copies_logs_configs_and_evals_not_checkpoints(runs):
     assert (runs / "results" / base / "log/scalars/test/success.csv").read_text() == "1,0.0\n2,0.5\n"
 
 
-def test_archived_runs_are_found_by_the_plot_recipe(runs):
-    archive, plot = _load("archive_runs"), _load("plot")
+def test_archived_runs_are_found_by_the_plot_recipe(runs, recipe):
+    archive, plot = recipe("archive_runs"), recipe("plot")
     archive.archive(runs / "runs", runs / "results", runs / "runs")
     found = plot.find_runs([runs / "results"])
     assert [p.relative_to(runs / "results").as_posix() for p in found] == ["FetchMovingObstacle/bbox_hgg/seed0"]
@@ -49,8 +39,8 @@ def test_archived_runs_are_found_by_the_plot_recipe(runs):
     assert steps.tolist() == [1, 2] and values.tolist() == [0.0, 0.5]
 
 
-def test_rerun_overwrites_a_grown_log(runs):
-    archive = _load("archive_runs")
+def test_rerun_overwrites_a_grown_log(runs, recipe):
+    archive = recipe("archive_runs")
     src = runs / "runs"
     archive.archive(src, runs / "results", src)
     (src / "FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").write_text("1,0.0\n2,0.5\n3,0.9\n")
@@ -58,7 +48,7 @@ def test_rerun_overwrites_a_grown_log(runs):
     assert (runs / "results/FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").read_text().endswith("3,0.9\n")
 
 
-def test_a_source_outside_the_root_is_refused(runs):
-    archive = _load("archive_runs")
+def test_a_source_outside_the_root_is_refused(runs, recipe):
+    archive = recipe("archive_runs")
     with pytest.raises(ValueError, match="not below"):
         archive.archive(runs / "runs", runs / "results", runs / "elsewhere")

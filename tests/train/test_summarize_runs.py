@@ -1,7 +1,6 @@
 """recipes/summarize_runs.py: the results tables' figures read back from a run folder's logs and evaluation."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -10,20 +9,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "recipes" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def _write(run: Path, name: str, rows: dict) -> None:
     path = run / "log" / "scalars" / f"{name}.csv"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("".join(f"{k},{v}\n" for k, v in rows.items()))
 
 
-def test_summary_of_a_run(tmp_path):
+def test_summary_of_a_run(tmp_path, recipe):
     run = tmp_path / "runs" / "FetchMovingCom" / "bbox_hgg" / "seed1"
     run.mkdir(parents=True)
     (run / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingCom"}, "seed": 1, "episodes": 50,
@@ -36,7 +28,7 @@ def test_summary_of_a_run(tmp_path):
     _write(run, "time/wall_clock", {c: 120.0 * c for c in range(1, 7)})
     (run / "eval-best.json").write_text(json.dumps({"cycle": 4, "success": 0.48, "success_N0": 0.3, "success_N2": 0.4,
                                                     "success_N4": 0.45, "contact_steps": 1.25, "collision_steps": 2.5}))
-    s = _load("summarize_runs").summarize(run)
+    s = recipe("summarize_runs").summarize(run)
     assert (s["cycles"], s["episodes"], s["hgg_stop"], s["penalty_from"], s["full_eta_from"]) == (6, 300, 3, 4, 5)
     assert (s["best_test"], s["best_cycle"], s["cpu_min_to_best"], s["wall_min_to_best"]) == (0.5, 4, 4.0, 8.0)
     assert (s["eval_success_N0"], s["eval_collision_steps"], s["eval_cycle"]) == (0.3, 2.5, 4)
