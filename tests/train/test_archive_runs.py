@@ -6,7 +6,6 @@ import json
 import pytest
 
 
-
 @pytest.fixture
 def runs(tmp_path):
     run = tmp_path / "runs" / "FetchMovingObstacle" / "bbox_hgg" / "seed0"
