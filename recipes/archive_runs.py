@@ -15,12 +15,9 @@ import argparse
 import shutil
 from pathlib import Path
 
+from bbhgg.train.run_logs import run_folders
+
 PATTERNS = ("config.json", "eval-*.json", "log/scalars/**/*.csv")
-
-
-def run_folders(src: Path) -> list[Path]:
-    """The run folders at or below ``src``."""
-    return sorted(c.parent for c in src.rglob("config.json") if (c.parent / "log" / "scalars").is_dir())
 
 
 def archive(src: Path, dst: Path, root: Path) -> list[Path]:

@@ -22,28 +22,18 @@ import numpy as np
 from omegaconf import DictConfig
 
 from bbhgg.train.paper import PAPER_BBOX_HGG
+from bbhgg.train.run_logs import read_scalar, run_folders
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
 def find_runs(roots) -> list[Path]:
-    runs = []
-    for root in roots:
-        for cfg in sorted(Path(root).rglob("config.json")):
-            if (cfg.parent / "log" / "scalars").exists():
-                runs.append(cfg.parent)
-    return runs
+    return run_folders(*roots)
 
 
 def read_metric(run: Path, metric: str) -> tuple[np.ndarray, np.ndarray]:
-    f = run / "log" / "scalars" / f"{metric}.csv"
-    if not f.exists():
-        return np.zeros(0), np.zeros(0)
-    rows = [line.split(",") for line in f.read_text().split() if line]
-    data = {}
-    for step, value in rows:  # a resumed run may repeat a step: keep the last value
-        data[int(float(step))] = float(value)
+    data = read_scalar(run, metric)   # a resumed run may repeat a step: the last value is kept
     steps = np.array(sorted(data))
     return steps, np.array([data[s] for s in steps])
 

@@ -12,17 +12,10 @@ steps per episode). Prints a markdown table, then one JSON line with the same fi
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 
-
-def scalars(run: Path, name: str) -> dict[int, float]:
-    """``{cycle: value}`` of one logged scalar (the last row wins where a resumed run logged a cycle twice)."""
-    path = run / "log" / "scalars" / f"{name}.csv"
-    if not path.exists():
-        return {}
-    return {int(float(r[0])): float(r[1]) for r in csv.reader(path.open()) if r}
+from bbhgg.train.run_logs import read_scalar, run_folders
 
 
 def first(series: dict[int, float], pred) -> int | None:
@@ -31,9 +24,9 @@ def first(series: dict[int, float], pred) -> int | None:
 
 def summarize(run: Path, tag: str = "best") -> dict:
     cfg = json.loads((run / "config.json").read_text())
-    test, cpu, wall = scalars(run, "test/success"), scalars(run, "time/cpu"), scalars(run, "time/wall_clock")
-    eta, hgg = scalars(run, "train/eta"), scalars(run, "train/hgg_active")
-    env_steps = scalars(run, "counters/env_steps")
+    test, cpu, wall = read_scalar(run, "test/success"), read_scalar(run, "time/cpu"), read_scalar(run, "time/wall_clock")
+    eta, hgg = read_scalar(run, "train/eta"), read_scalar(run, "train/hgg_active")
+    env_steps = read_scalar(run, "counters/env_steps")
     best = max(sorted(test), key=lambda k: test[k]) if test else None     # the first of equal bests, as the recipe
     out = {
         "run": str(run), "task": cfg["task"]["name"], "method": cfg["method"]["name"], "seed": cfg["seed"],
@@ -64,8 +57,7 @@ def main() -> None:
     ap.add_argument("paths", nargs="+", type=Path, help="run folders or folders holding them")
     ap.add_argument("--tag", default="best", help="which evaluation: eval-<tag>.json")
     args = ap.parse_args()
-    runs = sorted({c.parent for p in args.paths for c in p.rglob("config.json") if (c.parent / "log").is_dir()})
-    rows = [summarize(r, args.tag) for r in runs]
+    rows = [summarize(r, args.tag) for r in run_folders(*args.paths)]
     cols = ["run", "cycles", "hgg_stop", "penalty_from", "full_eta_from", "best_test", "best_cycle", "cpu_min_to_best",
             "eval_cycle", "eval_success_N0", "eval_success_N2", "eval_success_N4", "eval_success", "eval_contact_steps",
             "eval_collision_steps"]

@@ -267,18 +267,18 @@ def main(dcfg: DictConfig) -> float:
         tested = (cycle + 1) % cfg.eval_every == 0 or cycle + 1 == total_cycles
         test = evaluate(eval_env, policy) if tested and tester is None else None
         counters["cycle"] += 1
-        counters["wall_clock"] = time.perf_counter() - t_start
-        counters["cpu_time"] = time.process_time() - cpu_start              # this process's CPU seconds, all threads
         arrived = [(counters["cycle"], test, None)] if test is not None else []    # (step, result, best state)
         if tester is not None:
             if tested:   # what a "best" checkpoint of this step holds, should its test turn out best
                 tester.submit(counters["cycle"], policy, payload={
-                    "config": cfg.fingerprint(), "perception": digest, "counters": dict(counters),
-                    "loss": {k: v.detach().clone() for k, v in loss.state_dict().items()}})
+                    "config": cfg.fingerprint(), "perception": digest, "loss": {k: v.detach().clone() for k, v in
+                                                                               loss.state_dict().items()},
+                    "counters": {**counters, "wall_clock": time.perf_counter() - t_start,
+                                 "cpu_time": time.process_time() - cpu_start}})
             arrived += tester.wait_all() if counters["cycle"] == total_cycles else tester.ready()
         t_eval = time.perf_counter() - t2
-        counters["wall_clock"] = time.perf_counter() - t_start              # again: the last cycle waits for its test
-        counters["cpu_time"] = time.process_time() - cpu_start
+        counters["wall_clock"] = time.perf_counter() - t_start              # after the last cycle's test
+        counters["cpu_time"] = time.process_time() - cpu_start              # this process's CPU seconds, all threads
         train_success = batch["next", "is_success"][:, -1].float().mean().item()
         metrics = {
             "train/success": train_success, "train/hgg_active": float(method.hgg and sampler.active),
