@@ -23,7 +23,6 @@ At the end ``<out>/bbox_encoder.pt`` (``{"config", "model"}``, read by
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
@@ -34,7 +33,8 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers.csv import CSVLogger
 
 from bbhgg.perception import ObjectDataset, load_monet
-from bbhgg.perception._io import load_weights, save_atomic, write_json_atomic
+from bbhgg.perception._io import save_atomic, write_json_atomic
+from bbhgg.perception._train import ResumableTraining, cosine_lr, optimiser_step
 from bbhgg.perception.bbox_encoder import BboxEncoder, BboxEncoderConfig, load_bbox_encoder
 from bbhgg.perception.masks import file_sha256, prepare_masks
 from bbhgg.perception.metrics import box_quality
@@ -139,21 +139,9 @@ def main(cfg: DictConfig) -> None:
 
     # --- resume --------------------------------------------------------------------------------------------
     ckpt = out / "checkpoint.pt"
-    if cfg.resume and ckpt.exists():
-        try:
-            state = load_weights(ckpt, "BboxEncoder")
-        except ValueError as e:
-            raise SystemExit(f"cannot resume: {e}; delete it or pass resume=false") from None
-        if state["fingerprint"] != fingerprint:
-            raise SystemExit(f"{ckpt} is a checkpoint of another config; use another out= or resume=false.\n"
-                             f"checkpoint: {state['fingerprint']}\nthis run:   {fingerprint}")
-        enc.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["rng"])
-        gen.set_state(state["gen"])
-        mask_seconds = counters["mask_seconds"]
-        counters.update(state["counters"])
-        counters["mask_seconds"] = max(counters["mask_seconds"], mask_seconds)
+    run = ResumableTraining("BboxEncoder", enc, opt, gen, fingerprint, counters)
+    if cfg.resume and run.resume(ckpt):
+        counters["mask_seconds"] = max(counters["mask_seconds"], t_masks)    # this call's mask pass, if it ran one
         print(f"resumed from {ckpt} at step {counters['step']}", flush=True)
     logger = CSVLogger(exp_name="log", log_dir=str(out))
     write_json_atomic({"config": OmegaConf.to_container(cfg, resolve=True), "fingerprint": fingerprint},
@@ -168,17 +156,9 @@ def main(cfg: DictConfig) -> None:
         idx = torch.randint(len(images), (cfg.batch_size,), generator=gen)
         terms = enc.loss(images_to_float(images[idx]), masks[idx].float().div_(255.0), step,
                          bg_start=cfg.bg_start, pc_start=cfg.pc_start, background=background)
-        for group in opt.param_groups:                                        # cosine decay to lr * lr_final
-            group["lr"] = cfg.lr * (cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * step / cfg.steps)))
-        opt.zero_grad(set_to_none=True)
-        if not torch.isfinite(terms["loss"]):                                  # skip a non-finite step, count it
-            counters["skipped"] = counters.get("skipped", 0) + 1
-            if counters["skipped"] > 100:
-                raise SystemExit("more than 100 non-finite losses; lower lr")
+        if optimiser_step(terms["loss"], enc, opt, cosine_lr(step, cfg.steps, cfg.lr, cfg.lr_final),
+                          cfg.grad_clip, counters) is None:                   # a non-finite loss, skipped
             continue
-        terms["loss"].backward()
-        torch.nn.utils.clip_grad_norm_(enc.parameters(), cfg.grad_clip if cfg.grad_clip else float("inf"))
-        opt.step()
         counters["step"] = step = step + 1
         counters["images"] += cfg.batch_size
         running.append([float(terms[k].detach()) for k in names])
@@ -205,8 +185,7 @@ def main(cfg: DictConfig) -> None:
 
         if step % cfg.ckpt_every == 0 or step == cfg.steps:
             counters["wall_clock"] = time.perf_counter() - t_start
-            save_atomic({"fingerprint": fingerprint, "model": enc.state_dict(), "optimizer": opt.state_dict(),
-                         "rng": torch.get_rng_state(), "gen": gen.get_state(), "counters": dict(counters)}, ckpt)
+            run.save(ckpt)
 
     # --- result --------------------------------------------------------------------------------------------
     save_atomic({"config": model_cfg.to_dict(), "model": enc.state_dict()}, out / "bbox_encoder.pt")

@@ -14,7 +14,6 @@ rerunning the same command resumes from it after a kill. At the end ``<out>/mone
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
@@ -25,7 +24,8 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers.csv import CSVLogger
 
 from bbhgg.perception import ObjectDataset
-from bbhgg.perception._io import load_weights, save_atomic, write_json_atomic
+from bbhgg.perception._io import save_atomic, write_json_atomic
+from bbhgg.perception._train import ResumableTraining, cosine_lr, optimiser_step
 from bbhgg.perception.metrics import foreground_ari
 from bbhgg.perception.monet import MONet, MONetConfig, images_to_float
 
@@ -70,19 +70,8 @@ def main(cfg: DictConfig) -> None:
 
     # --- resume --------------------------------------------------------------------------------------------
     ckpt = out / "checkpoint.pt"
-    if cfg.resume and ckpt.exists():
-        try:
-            state = load_weights(ckpt, "MONet")
-        except ValueError as e:
-            raise SystemExit(f"cannot resume: {e}; delete it or pass resume=false") from None
-        if state["fingerprint"] != fingerprint:
-            raise SystemExit(f"{ckpt} is a checkpoint of another config; use another out= or resume=false.\n"
-                             f"checkpoint: {state['fingerprint']}\nthis run:   {fingerprint}")
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["rng"])
-        gen.set_state(state["gen"])
-        counters.update(state["counters"])
+    run = ResumableTraining("MONet", net, opt, gen, fingerprint, counters)
+    if cfg.resume and run.resume(ckpt):
         print(f"resumed from {ckpt} at step {counters['step']}", flush=True)
     logger = CSVLogger(exp_name="log", log_dir=str(out))
     write_json_atomic({"config": OmegaConf.to_container(cfg, resolve=True), "fingerprint": fingerprint},
@@ -96,17 +85,10 @@ def main(cfg: DictConfig) -> None:
         step = counters["step"]
         idx = torch.randint(n_train, (cfg.batch_size,), generator=gen)
         terms = net.loss(images_to_float(images[idx]))
-        for group in opt.param_groups:                                        # cosine decay to lr * lr_final
-            group["lr"] = cfg.lr * (cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * step / cfg.steps)))
-        opt.zero_grad(set_to_none=True)
-        if not torch.isfinite(terms["loss"]):                                  # skip a non-finite step, count it
-            counters["skipped"] = counters.get("skipped", 0) + 1
-            if counters["skipped"] > 100:
-                raise SystemExit("more than 100 non-finite losses; lower lr")
+        grad_norm = optimiser_step(terms["loss"], net, opt, cosine_lr(step, cfg.steps, cfg.lr, cfg.lr_final),
+                                   cfg.grad_clip, counters)
+        if grad_norm is None:                                                  # a non-finite loss, skipped
             continue
-        terms["loss"].backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip if cfg.grad_clip else float("inf"))
-        opt.step()
         counters["step"] += 1
         counters["images"] += cfg.batch_size
         step = counters["step"]
@@ -131,8 +113,7 @@ def main(cfg: DictConfig) -> None:
 
         if step % cfg.ckpt_every == 0 or step == cfg.steps:
             counters["wall_clock"] = time.perf_counter() - t_start
-            save_atomic({"fingerprint": fingerprint, "model": net.state_dict(), "optimizer": opt.state_dict(),
-                         "rng": torch.get_rng_state(), "gen": gen.get_state(), "counters": dict(counters)}, ckpt)
+            run.save(ckpt)
 
     # --- result --------------------------------------------------------------------------------------------
     save_atomic({"config": model_cfg.to_dict(), "model": net.state_dict()}, out / "monet.pt")
