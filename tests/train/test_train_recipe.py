@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["experiment=small", "task=FetchPush", "cycles=2", "episodes=4", "updates_per_episode=2", "warmup_steps=100",
@@ -55,8 +56,8 @@ def test_unknown_method_is_refused(tmp_path):
     assert p.returncode != 0 and "unknown method 'ppo'" in (p.stdout + p.stderr)
 
 
-def test_real_method_evaluate_and_plot(tmp_path):
-    """The Real method trains with its transforms; evaluate.py and plot.py read its run folder."""
+def test_real_method_evaluate_and_plot(tmp_path, recipe):
+    """The Real method trains with its transforms; evaluate.py, plot.py and compare_checkpoints.py read its run folder."""
     run = tmp_path / "runs" / "real" / "seed0"
     train(run, "task=FetchMovingObstacle", "method=real", "method.graph_grid=30", "method.regions_episodes=2",
           "cycles=1")
@@ -69,6 +70,16 @@ def test_real_method_evaluate_and_plot(tmp_path):
     ev = json.loads((run / "eval-best.json").read_text())
     assert {"success_N0", "success_N2", "success_N4", "contact_steps"} <= set(ev) and ev["episodes"] == 3
     assert ev["success_N0"] <= ev["success_N2"] <= ev["success_N4"] <= ev["success"]
+    cmp = recipe("compare_checkpoints")
+    assert cmp.discounted_return(torch.tensor([[-1.0, -1.0, 0.0]]), 0.5).item() == -1.5
+    rows = cmp.compare(run, ["best", "latest"], episodes=3)["checkpoints"]
+    best, latest = rows["best"], rows["latest"]
+    assert best["cycle"] == latest["cycle"] == 1                      # one cycle: the same weights under both tags ...
+    for k in ("success", "return", "contact_steps", "collision_steps", "puck_moved_m"):
+        assert best[k] == latest[k]                                   # ... on the same episodes
+    assert best["critic_q0"] == latest["critic_q0"] and set(best["critic_q0"]) == {"best", "latest"}
+    horizon = 100                                                     # FetchMovingObstacle; returns within [eta, 0] per step
+    assert -5.0 * (1 - 0.98 ** horizon) / 0.02 <= best["return"] <= 0.0
     out = tmp_path / "figs"
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "plot.py"), f"runs=[{tmp_path / 'runs'}]", f"out={out}"],
                        capture_output=True, text=True, env=env, timeout=300)
