@@ -24,8 +24,7 @@ os.environ.setdefault("LP_NUM_THREADS", "0")
 import torch  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
 
-from bbhgg.train import load_checkpoint, parse_config  # noqa: E402
-from bbhgg.train.builder import make_agent, make_task_env  # noqa: E402
+from bbhgg.train.builder import restore_run  # noqa: E402
 
 
 def discounted_return(reward: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -34,20 +33,17 @@ def discounted_return(reward: torch.Tensor, gamma: float) -> torch.Tensor:
 
 
 def compare(run_dir: Path, tags: list[str], episodes: int = 100, seed: int = 20261213) -> dict:
-    cfg = parse_config(json.loads((run_dir / "config.json").read_text()))
     agents, rows = {}, {}
-    for tag in tags:
-        state, folder = load_checkpoint(run_dir, tag)
-        env = make_task_env(cfg, episodes, seed)                  # the same seed: the same episodes for every tag
-        agent = make_agent(cfg, env)
-        agent.loss.load_state_dict(state["loss"])
+    for tag in tags:                                                  # the same seed: the same episodes for every tag
+        run = restore_run(run_dir, tag, episodes, seed)
+        cfg, env, agent = run.cfg, run.env, run.agent
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             td = env.rollout(env.base_env.horizon, agent.policy, auto_reset=True, break_when_any_done=False)
         nxt = td["next"]
         ret = discounted_return(nxt["reward"][..., 0], cfg.gamma)
         moved = (td["achieved_goal"][:, -1] - td["achieved_goal"][:, 0]).norm(dim=-1)
         agents[tag] = agent
-        rows[tag] = {"checkpoint": folder.name, "cycle": state["counters"]["cycle"],
+        rows[tag] = {"checkpoint": run.folder.name, "cycle": run.state["counters"]["cycle"],
                      "success": nxt["is_success"][:, -1, 0].float().mean().item(),
                      "return": ret.mean().item(), "return_std": ret.std().item(),
                      "contact_steps": nxt["contact"][..., 0].sum(-1).float().mean().item(),
@@ -76,7 +72,10 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    out = compare(args.run_dir, args.tags, args.episodes, args.seed)
+    try:                                    # refused if made with other encoder or index files than these
+        out = compare(args.run_dir, args.tags, args.episodes, args.seed)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
     rows = out["checkpoints"]
     print(f"{out['task']} eta {out['eta']}, {out['episodes']} episodes, seed {out['seed']}")
     print("| checkpoint (cycle) | success | discounted return (std) | contact / collision steps | puck moved (> 5 cm) | "

@@ -18,23 +18,19 @@ os.environ.setdefault("LP_NUM_THREADS", "0")
 import hydra  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
-from bbhgg.train import evaluate, load_checkpoint, parse_config  # noqa: E402
-from bbhgg.train.builder import check_perception_digest, make_agent, make_task_env, perception_digest  # noqa: E402
+from bbhgg.train import evaluate  # noqa: E402
+from bbhgg.train.builder import restore_run  # noqa: E402
 
 
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
 def main(ecfg: DictConfig) -> dict:
     run_dir = Path(hydra.utils.to_absolute_path(ecfg.run_dir))
-    cfg = parse_config(json.loads((run_dir / "config.json").read_text()))
-    state, folder = load_checkpoint(run_dir, ecfg.tag)
-    try:                                    # the encoder and index files it trained with, by content
-        check_perception_digest(state.get("perception"), perception_digest(cfg), folder)
+    try:                                    # refused if made with other encoder or index files than these
+        run = restore_run(run_dir, ecfg.tag, ecfg.episodes, ecfg.seed)
     except ValueError as e:
         raise SystemExit(str(e)) from None
-    env = make_task_env(cfg, ecfg.episodes, ecfg.seed)
-    agent = make_agent(cfg, env)
-    agent.loss.load_state_dict(state["loss"])
-    result = evaluate(env, agent.policy, tolerances=tuple(ecfg.tolerances))
+    cfg, state, folder = run.cfg, run.state, run.folder
+    result = evaluate(run.env, run.agent.policy, tolerances=tuple(ecfg.tolerances))
     out = {"task": cfg.task.name, "method": cfg.method.name, "seed": cfg.seed, "checkpoint": folder.name,
            "cycle": state["counters"]["cycle"], "episodes": ecfg.episodes, "eval_seed": ecfg.seed, **result}
     (run_dir / f"eval-{ecfg.tag}.json").write_text(json.dumps(out, indent=2))

@@ -5,6 +5,7 @@ always meets the networks and inputs it was trained with.
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,10 +16,11 @@ from bbhgg.envs import FetchObstacleEnv, make_env
 from bbhgg.modules import InputNormalizer, make_actor_critic
 from bbhgg.objectives import HERDDPGLoss
 from bbhgg.replay import goal_reward
-from bbhgg.train.config import ExperimentConfig
+from bbhgg.train.checkpoint import load_checkpoint
+from bbhgg.train.config import ExperimentConfig, parse_config
 
 __all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files",
-           "perception_digest", "check_perception_digest", "WorkerEnvFactory"]
+           "perception_digest", "check_perception_digest", "WorkerEnvFactory", "RestoredRun", "restore_run"]
 
 
 @dataclass
@@ -235,3 +237,31 @@ def make_distance(cfg: ExperimentConfig, env: EnvBase, *, seed: int = 0):
         boxes, present = regions.boxes, regions.present
         probe.close()
     return GridDistance(task.table_centre[:2], task.table_half[:2], boxes, present=present, grid_size=m.graph_grid)
+
+
+@dataclass
+class RestoredRun:
+    """A run's checkpoint rebuilt for test episodes (:func:`restore_run`)."""
+    cfg: ExperimentConfig
+    env: EnvBase
+    agent: Agent
+    state: dict
+    folder: Path
+
+
+def restore_run(run_dir: str | Path, tag: str = "best", n_envs: int = 100, seed: int = 0) -> RestoredRun:
+    """A run folder's config and checkpoint ``tag`` as ``n_envs`` test envs (seeded ``seed``) and an agent with the
+    checkpoint's weights: what the evaluation and diagnosis recipes start from.
+
+    Raises:
+        CheckpointError: no readable checkpoint ``tag`` in ``run_dir``.
+        ValueError: the checkpoint was made with other encoder or index files (:func:`check_perception_digest`).
+    """
+    run_dir = Path(run_dir)
+    cfg = parse_config(json.loads((run_dir / "config.json").read_text()))
+    state, folder = load_checkpoint(run_dir, tag)
+    check_perception_digest(state.get("perception"), perception_digest(cfg), folder)
+    env = make_task_env(cfg, n_envs, seed)
+    agent = make_agent(cfg, env)
+    agent.loss.load_state_dict(state["loss"])
+    return RestoredRun(cfg, env, agent, state, folder)
