@@ -22,9 +22,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("LP_NUM_THREADS", "0")
 
 import torch  # noqa: E402
-from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
 
 from bbhgg.train.builder import restore_run  # noqa: E402
+from bbhgg.train.evaluate import deterministic_rollout, episode_metrics  # noqa: E402
 
 
 def discounted_return(reward: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -36,18 +36,15 @@ def compare(run_dir: Path, tags: list[str], episodes: int = 100, seed: int = 202
     agents, rows = {}, {}
     for tag in tags:                                                  # the same seed: the same episodes for every tag
         run = restore_run(run_dir, tag, episodes, seed)
-        cfg, env, agent = run.cfg, run.env, run.agent
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            td = env.rollout(env.base_env.horizon, agent.policy, auto_reset=True, break_when_any_done=False)
-        nxt = td["next"]
-        ret = discounted_return(nxt["reward"][..., 0], cfg.gamma)
+        cfg, agent = run.cfg, run.agent
+        td = deterministic_rollout(run.env, agent.policy)
+        run.env.close()
+        ret = discounted_return(td["next", "reward"][..., 0], cfg.gamma)
         moved = (td["achieved_goal"][:, -1] - td["achieved_goal"][:, 0]).norm(dim=-1)
         agents[tag] = agent
         rows[tag] = {"checkpoint": run.folder.name, "cycle": run.state["counters"]["cycle"],
-                     "success": nxt["is_success"][:, -1, 0].float().mean().item(),
+                     **episode_metrics(td, tolerances=()),
                      "return": ret.mean().item(), "return_std": ret.std().item(),
-                     "contact_steps": nxt["contact"][..., 0].sum(-1).float().mean().item(),
-                     "collision_steps": nxt["collision"][..., 0].sum(-1).float().mean().item(),
                      "puck_moved_m": moved.mean().item(), "puck_moved_5cm": (moved > 0.05).float().mean().item(),
                      "first": td[:, 0].exclude("next")}
     for b, critic_of in agents.items():                               # Q_B(s0, pi_A(s0)) for every A
