@@ -5,7 +5,8 @@ For every run folder below the given paths (``config.json`` + ``log/scalars/``),
 first cycle with a penalty (``train/eta`` < -1) and the first at the method's full eta, the best per-cycle test
 success (the SPEC §7 best checkpoint) and its cycle, the process CPU minutes and wall-clock minutes at that cycle,
 and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
-steps per episode). Prints a markdown table, then one JSON line with the same figures::
+steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
+``eval_async`` the worker's seconds per test). Prints a markdown table, then one JSON line with the same figures::
 
     python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best]
 """
@@ -39,6 +40,9 @@ def summarize(run: Path, tag: str = "best") -> dict:
         "cpu_min_to_best": round(cpu[best] / 60, 1) if best in cpu else None,
         "wall_min_to_best": round(wall[best] / 60, 1) if best in wall else None,
     }
+    for stage in ("collect", "update", "eval", "test_wall", "test_cpu"):     # the loop's breakdown: mean seconds
+        series = read_scalar(run, f"time/{stage}")                            # per logged cycle (per test for test_*)
+        out[f"{stage}_s"] = round(sum(series.values()) / len(series), 2) if series else None
     ev = run / f"eval-{tag}.json"
     if ev.exists():
         e = json.loads(ev.read_text())

@@ -26,12 +26,15 @@ def test_summary_of_a_run(tmp_path, recipe):
     _write(run, "test/success", {2: 0.1, 4: 0.5, 6: 0.5})          # two equal bests: the first is the checkpoint
     _write(run, "time/cpu", {c: 60.0 * c for c in range(1, 7)})
     _write(run, "time/wall_clock", {c: 120.0 * c for c in range(1, 7)})
+    _write(run, "time/collect", {c: 10.0 + c for c in range(1, 7)})      # mean 13.5
+    _write(run, "time/test_wall", {2: 20.0, 4: 30.0})
     (run / "eval-best.json").write_text(json.dumps({"cycle": 4, "success": 0.48, "success_N0": 0.3, "success_N2": 0.4,
                                                     "success_N4": 0.45, "contact_steps": 1.25, "collision_steps": 2.5}))
     s = recipe("summarize_runs").summarize(run)
     assert (s["cycles"], s["episodes"], s["hgg_stop"], s["penalty_from"], s["full_eta_from"]) == (6, 300, 3, 4, 5)
     assert (s["best_test"], s["best_cycle"], s["cpu_min_to_best"], s["wall_min_to_best"]) == (0.5, 4, 4.0, 8.0)
     assert (s["eval_success_N0"], s["eval_collision_steps"], s["eval_cycle"]) == (0.3, 2.5, 4)
+    assert (s["collect_s"], s["test_wall_s"], s["update_s"]) == (13.5, 25.0, None)   # no update log: None
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs")],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
