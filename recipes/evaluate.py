@@ -31,6 +31,7 @@ def main(ecfg: DictConfig) -> dict:
         raise SystemExit(str(e)) from None
     cfg, state, folder = run.cfg, run.state, run.folder
     result = evaluate(run.env, run.agent.policy, tolerances=tuple(ecfg.tolerances))
+    run.env.close()                         # its renderer and simulations, as compare_checkpoints.py does
     out = {"task": cfg.task.name, "method": cfg.method.name, "seed": cfg.seed, "checkpoint": folder.name,
            "cycle": state["counters"]["cycle"], "episodes": ecfg.episodes, "eval_seed": ecfg.seed, **result}
     (run_dir / f"eval-{ecfg.tag}.json").write_text(json.dumps(out, indent=2))
