@@ -321,7 +321,7 @@ def main(dcfg: DictConfig) -> float:
             best_state = ({k: v for k, v in state.items() if k not in ("rng", "tests")} if payload is None else
                           {**payload, "counters": {**payload["counters"], "best_success": result["success"]},
                            "test": result})
-            save_checkpoint(run_dir, step, best_state, tag="best", keep=1)
+            save_checkpoint(run_dir, step, best_state, tag="best", keep=max(1, cfg.keep_best))
         extra = {"replay": rb.dumps} if cfg.save_replay else None
         save_checkpoint(run_dir, counters["cycle"], state, extra_dirs=extra)
         test_msg = "test -"

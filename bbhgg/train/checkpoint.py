@@ -80,6 +80,8 @@ def list_checkpoints(run_dir: str | Path, tag: str = "latest") -> list[Path]:
 def load_checkpoint(run_dir: str | Path, tag: str = "latest") -> tuple[dict[str, Any], Path]:
     """Load the checkpoint ``tag`` points at; if it is unreadable, fall back to the newest readable older one.
 
+    ``tag`` may also name one checkpoint folder (``best-000092``): that one is loaded, with no fallback.
+
     Returns:
         ``(state, folder)``.
 
@@ -88,6 +90,11 @@ def load_checkpoint(run_dir: str | Path, tag: str = "latest") -> tuple[dict[str,
     """
     run_dir = Path(run_dir)
     pointer = run_dir / tag
+    if pointer.is_dir():                    # a folder, not a pointer
+        try:
+            return torch.load(pointer / "state.pt", weights_only=True), pointer
+        except Exception as e:  # noqa: BLE001
+            raise CheckpointError(f"checkpoint {pointer} cannot be read: {type(e).__name__}: {e}") from None
     candidates = list_checkpoints(run_dir, tag)
     if pointer.exists():
         target = run_dir / pointer.read_text().strip()

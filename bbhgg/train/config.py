@@ -94,6 +94,7 @@ class ExperimentConfig:
     run_dir: str = "runs/default"
     resume: bool = True
     save_replay: bool = True
+    keep_best: int = 5                # "best" checkpoints kept (the newest; ~6 MB each, no replay buffer)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -102,7 +103,7 @@ class ExperimentConfig:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
         for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
-                  "eval_async", "save_replay"):
+                  "eval_async", "save_replay", "keep_best"):
             d.pop(k)
         d["task"].pop("epochs")
         return _without_unused(d)

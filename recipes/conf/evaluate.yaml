@@ -1,6 +1,7 @@
 # The paper's Fig. 9 protocol (SPEC §7): python recipes/evaluate.py run_dir=runs/FetchPush/her/seed0
 run_dir: ???
-tag: best            # best = the checkpoint with the highest training-test success; or latest
+tag: best            # best = the checkpoint with the highest training-test success; or latest, or a folder
+                     # (best-000092: an earlier best, kept by train.py's keep_best)
 episodes: 100
 tolerances: [0, 2, 4]
 seed: 20261213       # test episodes differ from the training and the training-test ones

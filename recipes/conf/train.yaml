@@ -28,6 +28,7 @@ collector_workers: 1   # >1: TorchRL MultiSyncCollector over that many worker pr
 device: cpu      # networks, replay storage and updates: cpu | cuda | cuda:<k> | auto (envs stay on the CPU)
 resume: true
 save_replay: true
+keep_best: 5     # the newest "best" checkpoints kept (best-<cycle>/, ~6 MB each): evaluate.py tag=best-000092
 run_dir: runs/${task.name}/${method.name}/seed${seed}
 
 hydra:

@@ -188,3 +188,14 @@ def test_hold_unseen_reaches_the_envs_transform():
     del old["method"]["hold_unseen"]
     default = parse_config({"task": {"name": "FetchSlideObstacle"}, "method": {"name": "bbox_hgg", "boxes": "encoder"}})
     assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, cfg.fingerprint())
+
+
+def test_load_one_checkpoint_folder_by_name(tmp_path):
+    for step in (3, 7):
+        save_checkpoint(tmp_path, step, {"step": step}, tag="best", keep=2)
+    state, folder = load_checkpoint(tmp_path, "best-000003")          # an older one than the pointer's
+    assert state["step"] == 3 and folder.name == "best-000003"
+    (folder / "state.pt").write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="best-000003 cannot be read"):   # no silent fallback to another
+        load_checkpoint(tmp_path, "best-000003")
+    assert load_checkpoint(tmp_path, "best")[0]["step"] == 7

@@ -32,6 +32,8 @@ def test_train_resume_and_refuse(tmp_path, method):
     result = json.loads((run / "result.json").read_text())
     assert result["cycle"] == 2 and result["env_steps"] == 2 * 4 * 50 and result["updates"] > 0
     assert (run / "latest").exists() and (run / "best").exists()
+    bests = sorted(run.glob("best-[0-9]*"))                         # the newest keep_best (5) are kept, pointed at last
+    assert 1 <= len(bests) <= 5 and (run / "best").read_text().strip() == bests[-1].name
     log = run / "log" / "scalars" / "test" / "success.csv"
     assert len(log.read_text().splitlines()) == 2
     # HGG's goals' distance to the targets, in HGG's own distance (Euclidean for hgg, the graph's for ghgg)
@@ -72,12 +74,12 @@ def test_real_method_evaluate_and_plot(tmp_path, recipe):
     assert ev["success_N0"] <= ev["success_N2"] <= ev["success_N4"] <= ev["success"]
     cmp = recipe("compare_checkpoints")
     assert cmp.discounted_return(torch.tensor([[-1.0, -1.0, 0.0]]), 0.5).item() == -1.5
-    rows = cmp.compare(run, ["best", "latest"], episodes=3)["checkpoints"]
-    best, latest = rows["best"], rows["latest"]
+    rows = cmp.compare(run, ["best", "latest-000001"], episodes=3)["checkpoints"]   # a pointer, a folder by name
+    best, latest = rows["best"], rows["latest-000001"]
     assert best["cycle"] == latest["cycle"] == 1                      # one cycle: the same weights under both tags ...
     for k in ("success", "return", "contact_steps", "collision_steps", "puck_moved_m"):
         assert best[k] == latest[k]                                   # ... on the same episodes
-    assert best["critic_q0"] == latest["critic_q0"] and set(best["critic_q0"]) == {"best", "latest"}
+    assert best["critic_q0"] == latest["critic_q0"] and set(best["critic_q0"]) == {"best", "latest-000001"}
     horizon = 100                                                     # FetchMovingObstacle; returns within [eta, 0] per step
     assert -5.0 * (1 - 0.98 ** horizon) / 0.02 <= best["return"] <= 0.0
     out = tmp_path / "figs"
