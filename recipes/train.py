@@ -76,9 +76,9 @@ def set_rng_state(state: dict, envs) -> None:
 
 
 def _test_metrics(test: dict) -> dict:
-    """The per-cycle test's figures: success (no criterion, and N = 0), MuJoCo contact steps, steps the method's
-    ``collision`` flag was on (the encoder's boxes for Bbox-HGG), final distance."""
-    return {"test/success": test["success"], "test/success_N0": test["success_N0"],
+    """The per-cycle test's figures: success (no criterion, and N = 0, 2, 4), MuJoCo contact steps, steps the
+    method's ``collision`` flag was on (the encoder's boxes for Bbox-HGG), final distance."""
+    return {"test/success": test["success"], **{f"test/success_N{k}": test[f"success_N{k}"] for k in (0, 2, 4)},
             "test/contact_steps": test["contact_steps"], "test/collision_steps": test["collision_steps"],
             "test/final_distance": test["final_distance"]}
 

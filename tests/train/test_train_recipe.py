@@ -36,6 +36,8 @@ def test_train_resume_and_refuse(tmp_path, method):
     assert 1 <= len(bests) <= 5 and (run / "best").read_text().strip() == bests[-1].name
     log = run / "log" / "scalars" / "test" / "success.csv"
     assert len(log.read_text().splitlines()) == 2
+    per_n = [[float(r.split(",")[1]) for r in (log.parent / f"success_N{k}.csv").read_text().split()] for k in (0, 2, 4)]
+    assert all(a <= b <= c for a, b, c in zip(*per_n))               # the tolerance only lets more episodes succeed
     # HGG's goals' distance to the targets, in HGG's own distance (Euclidean for hgg, the graph's for ghgg)
     gd = [float(r.split(",")[1]) for r in (run / "log/scalars/train/hgg_goal_distance.csv").read_text().split()]
     eu = [float(r.split(",")[1]) for r in (run / "log/scalars/train/hgg_goal_to_target.csv").read_text().split()]
