@@ -142,7 +142,8 @@ def main(dcfg: DictConfig) -> float:
     # --- replay: whole episodes, HER "future" on ag_{t+1..T}, energy-based prioritisation -------------------
     stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
     rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
-                               capacity_episodes=cfg.buffer_episodes, energy=cfg.energy, her_ratio=cfg.her_ratio,
+                               capacity_episodes=cfg.buffer_episodes, energy=cfg.energy,
+                               energy_uniform=cfg.energy_uniform, her_ratio=cfg.her_ratio,
                                batch_size=cfg.batch_size, device=device,
                                recompute="all" if penalty_is_scheduled(method) else "relabelled")
     # the collision penalty's holders (the env's reward transform, HER's reward callable): an eta warm-up
@@ -158,14 +159,19 @@ def main(dcfg: DictConfig) -> float:
     counters = {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0,
                 "cpu_time": 0.0, "hgg_stopped_at": None}
     digest = perception_digest(cfg)
-    if cfg.resume and (run_dir / "latest").exists():
-        try:
-            state, folder = load_checkpoint(run_dir)
+    resuming = cfg.resume and (run_dir / "latest").exists()
+    if resuming or cfg.fork_from:
+        source = run_dir if resuming else Path(hydra.utils.to_absolute_path(cfg.fork_from))
+        try:                                # a fork: a run folder's latest, or the checkpoint folder named
+            state, folder = load_checkpoint(*((source,) if resuming or not (source / "state.pt").exists() else
+                                              (source.parent, source.name)))
         except CheckpointError as e:
-            raise SystemExit(f"cannot resume {run_dir}: {e}") from None
-        if not fingerprints_match(state["config"], cfg.fingerprint()):
+            raise SystemExit(f"cannot {'resume' if resuming else 'fork'} {source}: {e}") from None
+        if resuming and not fingerprints_match(state["config"], cfg.fingerprint()):
             raise SystemExit(f"{run_dir} holds a checkpoint of another config; use another run_dir or resume=false.\n"
                              f"checkpoint: {state['config']}\nthis run:   {cfg.fingerprint()}")
+        if not resuming and state["config"]["task"]["name"] != cfg.task.name:
+            raise SystemExit(f"cannot fork {folder}: it is a {state['config']['task']['name']} run, this is {cfg.task.name}")
         try:                                # the encoder and index files by content, not only by path
             check_perception_digest(state.get("perception"), digest, run_dir)
         except ValueError as e:
@@ -178,6 +184,9 @@ def main(dcfg: DictConfig) -> float:
         sampler.load_state_dict(state["sampler"])
         sampler.value_weight = state["value_weight"]
         counters.update(state["counters"])
+        if not resuming:                    # a fork: its own best among its own tests, none of the source's queued
+            counters["best_success"] = -1.0
+            state["tests"] = None
         if method.hgg and not sampler.active and counters["hgg_stopped_at"] is None:   # a checkpoint from before
             counters["hgg_stopped_at"] = counters["cycle"] - 1                        # the counter: stopped by now
         set_rng_state(state["rng"], [base_env, eval_rng, target_rng])
@@ -185,7 +194,7 @@ def main(dcfg: DictConfig) -> float:
             tester.load_state_dict(state["tests"])           # the tests still queued at the checkpoint, again
         if (folder / "replay").exists():
             rb.loads(folder / "replay")
-        print(f"resumed from {folder} at cycle {counters['cycle']} ({counters['env_steps']} env steps, "
+        print(f"{'resumed' if resuming else 'forked'} from {folder} at cycle {counters['cycle']} ({counters['env_steps']} env steps, "
               f"replay {rb.n_episodes} episodes)", flush=True)
     # --- collection: the batched env here, or TorchRL's MultiSyncCollector over worker processes, whose envs get
     # their starts and HGG's goals from a shared table this process fills before every batch ------------------

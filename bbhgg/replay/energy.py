@@ -47,7 +47,10 @@ class EnergySampler(Sampler):
     The storage holds whole episodes of a fixed length ``horizon``, episode ``e`` in rows
     ``e * horizon .. (e + 1) * horizon - 1``. An episode is drawn with probability proportional to its energy
     (plus ``eps``, so zero-energy episodes, in which the puck never moved, stay drawable but almost never are),
-    then a step uniformly within it; no importance weights, as in the original. (TorchRL's
+    then a step uniformly within it; no importance weights, as in the original. With ``uniform > 0`` an episode
+    is drawn from the mixture ``(1 - uniform) * energy share + uniform / n_episodes``: a policy that stops moving
+    the puck then still has its own episodes learned from (with ``uniform = 0``, the original, its episodes have
+    almost no weight, so the critic's values of its actions are never corrected). (TorchRL's
     ``PrioritizedSampler`` would do this with per-transition priorities, but its C++ segment trees do not load
     with torch 2.13, so this is a small pure-torch sampler.)
 
@@ -57,6 +60,8 @@ class EnergySampler(Sampler):
 
     Keyword Args:
         eps (float): added to every energy. Defaults to 1e-6.
+        uniform (float): share of the uniform distribution over the stored episodes in the mixture, in [0, 1].
+            Defaults to 0 (the original: energy only).
 
     Examples:
         >>> s = EnergySampler(horizon=5, capacity_episodes=4)
@@ -65,10 +70,13 @@ class EnergySampler(Sampler):
         tensor([0., 1.], dtype=torch.float64)
     """
 
-    def __init__(self, horizon: int, capacity_episodes: int, *, eps: float = 1e-6) -> None:
+    def __init__(self, horizon: int, capacity_episodes: int, *, eps: float = 1e-6, uniform: float = 0.0) -> None:
+        if not 0.0 <= uniform <= 1.0:
+            raise ValueError(f"uniform must be in [0, 1], got {uniform}")
         self.horizon = int(horizon)
         self.capacity_episodes = int(capacity_episodes)
         self.eps = float(eps)
+        self.uniform = float(uniform)
         self.episode_energy = torch.zeros(self.capacity_episodes, dtype=torch.float64)
 
     def update_priority(self, index: torch.Tensor, priority: torch.Tensor, **kwargs) -> None:
@@ -82,6 +90,8 @@ class EnergySampler(Sampler):
         if n_ep == 0:
             raise RuntimeError("cannot sample from an empty buffer")
         p = self.episode_energy[:n_ep] + self.eps
+        if self.uniform > 0:
+            p = (1.0 - self.uniform) * p / p.sum() + self.uniform / n_ep
         ep = torch.multinomial(p, batch_size, replacement=True)
         t = torch.randint(self.horizon, (batch_size,))
         return ep * self.horizon + t, {}

@@ -61,6 +61,8 @@ class HindsightReplayBuffer(HERReplayBuffer):
         horizon (int): the fixed episode length T.
         energy (bool): energy-based episode prioritisation (:class:`EnergySampler`). Defaults to True.
         energy_delta_t (float): the time step of the energy's velocity term. Defaults to 0.04.
+        energy_uniform (float): share of uniform episode sampling mixed into the energy's
+            (:class:`EnergySampler` ``uniform``). Defaults to 0 (the original).
         her_ratio (float): share of relabelled rows. Defaults to 0.8.
         batch_size (int): default sample size. Defaults to 256.
         device: storage device. Defaults to "cpu".
@@ -88,7 +90,7 @@ class HindsightReplayBuffer(HERReplayBuffer):
 
     def __init__(self, reward_fn: Callable[[TensorDictBase], torch.Tensor], *, horizon: int,
                  capacity_episodes: int = 10_000, energy: bool = True, energy_delta_t: float = 0.04,
-                 her_ratio: float = 0.8, batch_size: int = 256, device: str | torch.device = "cpu",
+                 energy_uniform: float = 0.0, her_ratio: float = 0.8, batch_size: int = 256, device: str | torch.device = "cpu",
                  recompute: str = "relabelled") -> None:
         if horizon <= 0 or capacity_episodes <= 0:
             raise ValueError("horizon and capacity_episodes must be positive")
@@ -96,7 +98,7 @@ class HindsightReplayBuffer(HERReplayBuffer):
             raise ValueError(f"recompute must be 'relabelled' or 'all', got {recompute!r}")
         self.recompute = recompute
         capacity = capacity_episodes * horizon
-        sampler = EnergySampler(horizon, capacity_episodes) if energy else RandomSampler()
+        sampler = EnergySampler(horizon, capacity_episodes, uniform=energy_uniform) if energy else RandomSampler()
         super().__init__(reward_fn, her_ratio=her_ratio, strategy="future", goal_key="desired_goal",
                          achieved_goal_key=("next", "achieved_goal"), sampler=sampler,
                          storage=LazyTensorStorage(capacity, device=device), batch_size=batch_size)

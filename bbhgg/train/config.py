@@ -81,6 +81,7 @@ class ExperimentConfig:
     depth: int = 3
     buffer_episodes: int = 10_000
     energy: bool = True
+    energy_uniform: float = 0.0       # share of uniform episode draws mixed into the energy's (0: the original)
     her_ratio: float = 0.8
     warmup_steps: int = 10_000
     explore_eps: float = 0.3
@@ -95,6 +96,8 @@ class ExperimentConfig:
     resume: bool = True
     save_replay: bool = True
     keep_best: int = 5                # "best" checkpoints kept (the newest; ~6 MB each, no replay buffer)
+    fork_from: str | None = None      # start a new run_dir from another run's checkpoint (a run folder: its latest,
+                                      # or one checkpoint folder), with this config; ignored once run_dir has its own
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -103,7 +106,8 @@ class ExperimentConfig:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
         for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
-                  "eval_async", "save_replay", "keep_best"):
+                  "eval_async", "save_replay", "keep_best",
+                  "fork_from"):
             d.pop(k)
         d["task"].pop("epochs")
         return _without_unused(d)

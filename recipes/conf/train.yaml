@@ -17,6 +17,7 @@ hidden: 256
 depth: 3
 buffer_episodes: 10000
 energy: true
+energy_uniform: 0.0   # share of uniform episode draws mixed into the energy-based ones (0: the original)
 her_ratio: 0.8
 explore_eps: 0.3
 explore_sigma: 0.2
@@ -29,6 +30,7 @@ device: cpu      # networks, replay storage and updates: cpu | cuda | cuda:<k> |
 resume: true
 save_replay: true
 keep_best: 5     # the newest "best" checkpoints kept (best-<cycle>/, ~6 MB each): evaluate.py tag=best-000092
+fork_from: null   # a run folder (its latest checkpoint) or checkpoint folder to start this new run_dir from
 run_dir: runs/${task.name}/${method.name}/seed${seed}
 
 hydra:

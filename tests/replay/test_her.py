@@ -136,6 +136,30 @@ def test_energy_sampler_proportional():
     torch.testing.assert_close(share, torch.tensor([0.1, 0.2, 0.7], dtype=torch.float64), atol=0.02, rtol=0)
 
 
+def test_energy_sampler_uniform_mixture():
+    torch.manual_seed(2)
+    s = EnergySampler(horizon=2, capacity_episodes=4, eps=0.0, uniform=0.2)
+    s.update_priority(torch.arange(6), torch.tensor([0.0, 0.0, 2.0, 2.0, 6.0, 6.0]))   # 3 stored, the first still
+    storage = ReplayBuffer(storage=LazyTensorStorage(8))
+    storage.extend(torch.zeros(6))
+    idx, _ = s.sample(storage._storage, 30000)
+    share = torch.bincount(idx // 2, minlength=3).double() / 30000
+    expected = 0.8 * torch.tensor([0.0, 0.25, 0.75], dtype=torch.float64) + 0.2 / 3     # over the 3 stored only
+    torch.testing.assert_close(share, expected, atol=0.015, rtol=0)
+    with pytest.raises(ValueError, match="uniform"):
+        EnergySampler(horizon=2, capacity_episodes=4, uniform=1.5)
+
+
+def test_buffer_energy_uniform_draws_still_episodes():
+    torch.manual_seed(3)
+    moving = torch.tensor([False, True, False, True])
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=8, energy=True, energy_uniform=0.4,
+                               batch_size=4000, her_ratio=0.0)
+    rb.extend_episodes(episodes(4, moving=moving))
+    counts = torch.bincount(rb.sample()["episode"].long(), minlength=4).double() / 4000
+    torch.testing.assert_close(counts, torch.tensor([0.1, 0.4, 0.1, 0.4], dtype=torch.float64), atol=0.03, rtol=0)
+
+
 def test_replay_dumps_and_loads(tmp_path):
     rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=True)
     rb.extend_episodes(episodes(3, moving=torch.tensor([True, False, True])))

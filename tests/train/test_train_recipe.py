@@ -55,6 +55,24 @@ def test_train_resume_and_refuse(tmp_path, method):
     assert p.returncode != 0 and "checkpoint of another config" in (p.stdout + p.stderr)
 
 
+def test_fork_starts_a_new_run_from_a_checkpoint_with_another_config(tmp_path):
+    src, fork = tmp_path / "src", tmp_path / "fork"
+    train(src, "method=hgg")
+    # another config (the uniform share of the energy sampling) from the source's cycle-1 checkpoint folder
+    p = train(fork, "method=hgg", f"fork_from={src / 'latest-000001'}", "energy_uniform=0.3", "task.epochs=2")
+    assert "forked from" in p.stdout and "latest-000001 at cycle 1" in p.stdout
+    result = json.loads((fork / "result.json").read_text())
+    assert result["cycle"] == 4 and result["env_steps"] == 4 * 4 * 50            # the counters go on
+    cfg = json.loads((fork / "config.json").read_text())
+    assert cfg["energy_uniform"] == 0.3 and cfg["fork_from"].endswith("latest-000001")
+    assert [int(r.split(",")[0]) for r in (fork / "log/scalars/test/success.csv").read_text().split()] == [2, 3, 4]
+    assert (fork / "best").exists() and not (src / "latest-000004").exists()    # the source is left as it was
+    p = train(fork, "method=hgg", f"fork_from={src / 'latest-000001'}", "energy_uniform=0.3", "task.epochs=3")
+    assert "resumed from" in p.stdout and json.loads((fork / "result.json").read_text())["cycle"] == 6
+    p = train(tmp_path / "other", "method=hgg", "task=FetchMovingObstacle", f"fork_from={src}", check=False)
+    assert p.returncode != 0 and "it is a FetchPush run" in (p.stdout + p.stderr)
+
+
 def test_unknown_method_is_refused(tmp_path):
     p = train(tmp_path / "x", "method.name=ppo", check=False)
     assert p.returncode != 0 and "unknown method 'ppo'" in (p.stdout + p.stderr)
