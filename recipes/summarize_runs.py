@@ -2,7 +2,8 @@
 
 For every run folder below the given paths (``config.json`` + ``log/scalars/``), from its TorchRL CSV logs and
 ``eval-<tag>.json``: cycles run, episodes, the cycle HGG's stop rule fired (``train/hgg_active`` drops to 0), the
-first cycle with a penalty (``train/eta`` < -1) and the first at the method's full eta, the best per-cycle test
+first cycle with a penalty (``train/eta`` < -1) and the first at the method's full eta (in a fork: only changes
+after its first cycle, the rest is in its source's logs), the best per-cycle test
 success (the SPEC §7 best checkpoint) and its cycle, the process CPU minutes and wall-clock minutes at that cycle,
 and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
 steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
@@ -19,8 +20,11 @@ from pathlib import Path
 from bbhgg.train.run_logs import read_scalar, run_folders
 
 
-def first(series: dict[int, float], pred) -> int | None:
-    return next((k for k in sorted(series) if pred(series[k])), None)
+def first(series: dict[int, float], pred, *, forked: bool = False) -> int | None:
+    """The first logged cycle where ``pred`` holds; in a fork (``fork_from``), whose logs start after its source's,
+    None if it already holds at the first logged cycle (the change happened in the source run)."""
+    k = next((k for k in sorted(series) if pred(series[k])), None)
+    return None if forked and k is not None and k == min(series) else k
 
 
 def summarize(run: Path, tag: str = "best") -> dict:
@@ -28,14 +32,17 @@ def summarize(run: Path, tag: str = "best") -> dict:
     test, cpu, wall = read_scalar(run, "test/success"), read_scalar(run, "time/cpu"), read_scalar(run, "time/wall_clock")
     eta, hgg = read_scalar(run, "train/eta"), read_scalar(run, "train/hgg_active")
     env_steps = read_scalar(run, "counters/env_steps")
+    forked = bool(cfg.get("fork_from"))
     best = max(sorted(test), key=lambda k: test[k]) if test else None     # the first of equal bests, as the recipe
     out = {
         "run": str(run), "task": cfg["task"]["name"], "method": cfg["method"]["name"], "seed": cfg["seed"],
         "eta": cfg["method"].get("eta"), "cycles": max(env_steps) if env_steps else 0,
         "episodes": (max(env_steps) * cfg["episodes"]) if env_steps else 0,
-        "hgg_stop": first(hgg, lambda v: v == 0) if cfg["method"].get("hgg") else None,
-        "penalty_from": first(eta, lambda v: v < -1), "full_eta_from": (first(eta, lambda v: v <= cfg["method"]["eta"])
-                                                           if cfg["method"]["eta"] < -1 else None),
+        "forked_from": cfg.get("fork_from"),
+        "hgg_stop": first(hgg, lambda v: v == 0, forked=forked) if cfg["method"].get("hgg") else None,
+        "penalty_from": first(eta, lambda v: v < -1, forked=forked),
+        "full_eta_from": (first(eta, lambda v: v <= cfg["method"]["eta"], forked=forked)
+                          if cfg["method"]["eta"] < -1 else None),
         "best_test": test.get(best), "best_cycle": best,
         "cpu_min_to_best": round(cpu[best] / 60, 1) if best in cpu else None,
         "wall_min_to_best": round(wall[best] / 60, 1) if best in wall else None,

@@ -41,3 +41,18 @@ def test_summary_of_a_run(tmp_path, recipe):
     table, last = p.stdout.strip().splitlines()[:-1], p.stdout.strip().splitlines()[-1]
     assert len(table) == 3 and "| 0.30 |" in table[2]
     assert json.loads(last)[0]["best_cycle"] == 4
+
+
+def test_summary_of_a_fork_leaves_the_sources_onsets_out(tmp_path, recipe):
+    run = tmp_path / "fork" / "seed0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"}, "seed": 0, "episodes": 50,
+                                                 "fork_from": "runs/x/seed0/latest-000140",
+                                                 "method": {"name": "bbox_hgg", "eta": -5.0, "hgg": True}}))
+    _write(run, "counters/env_steps", {141: 1.0, 142: 2.0})
+    _write(run, "train/hgg_active", {141: 0.0, 142: 0.0})       # stopped in the source run, before the fork
+    _write(run, "train/eta", {141: -5.0, 142: -5.0})
+    _write(run, "test/success", {142: 0.5})
+    s = recipe("summarize_runs").summarize(run)
+    assert (s["hgg_stop"], s["penalty_from"], s["full_eta_from"]) == (None, None, None)
+    assert s["forked_from"].endswith("latest-000140") and s["best_cycle"] == 142
