@@ -162,9 +162,9 @@ def main(dcfg: DictConfig) -> float:
     resuming = cfg.resume and (run_dir / "latest").exists()
     if resuming or cfg.fork_from:
         source = run_dir if resuming else Path(hydra.utils.to_absolute_path(cfg.fork_from))
-        try:                                # a fork: a run folder's latest, or the checkpoint folder named
-            state, folder = load_checkpoint(*((source,) if resuming or not (source / "state.pt").exists() else
-                                              (source.parent, source.name)))
+        one_folder = not resuming and (source / "state.pt").exists()    # a fork from one checkpoint folder
+        try:                                                            # (else a run folder's latest)
+            state, folder = load_checkpoint(source.parent, source.name) if one_folder else load_checkpoint(source)
         except CheckpointError as e:
             raise SystemExit(f"cannot {'resume' if resuming else 'fork'} {source}: {e}") from None
         if resuming and not fingerprints_match(state["config"], cfg.fingerprint()):

@@ -90,10 +90,12 @@ class HindsightReplayBuffer(HERReplayBuffer):
 
     def __init__(self, reward_fn: Callable[[TensorDictBase], torch.Tensor], *, horizon: int,
                  capacity_episodes: int = 10_000, energy: bool = True, energy_delta_t: float = 0.04,
-                 energy_uniform: float = 0.0, her_ratio: float = 0.8, batch_size: int = 256, device: str | torch.device = "cpu",
-                 recompute: str = "relabelled") -> None:
+                 energy_uniform: float = 0.0, her_ratio: float = 0.8, batch_size: int = 256,
+                 device: str | torch.device = "cpu", recompute: str = "relabelled") -> None:
         if horizon <= 0 or capacity_episodes <= 0:
             raise ValueError("horizon and capacity_episodes must be positive")
+        if energy_uniform and not energy:
+            raise ValueError("energy_uniform mixes into the energy sampling: it needs energy=True")
         if recompute not in ("relabelled", "all"):
             raise ValueError(f"recompute must be 'relabelled' or 'all', got {recompute!r}")
         self.recompute = recompute

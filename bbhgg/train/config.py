@@ -106,8 +106,7 @@ class ExperimentConfig:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
         for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
-                  "eval_async", "save_replay", "keep_best",
-                  "fork_from"):
+                  "eval_async", "save_replay", "keep_best", "fork_from"):
             d.pop(k)
         d["task"].pop("epochs")
         return _without_unused(d)

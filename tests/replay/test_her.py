@@ -158,6 +158,8 @@ def test_buffer_energy_uniform_draws_still_episodes():
     rb.extend_episodes(episodes(4, moving=moving))
     counts = torch.bincount(rb.sample()["episode"].long(), minlength=4).double() / 4000
     torch.testing.assert_close(counts, torch.tensor([0.1, 0.4, 0.1, 0.4], dtype=torch.float64), atol=0.03, rtol=0)
+    with pytest.raises(ValueError, match="needs energy=True"):
+        HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=8, energy=False, energy_uniform=0.2)
 
 
 def test_replay_dumps_and_loads(tmp_path):
