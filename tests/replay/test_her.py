@@ -196,3 +196,19 @@ def test_recompute_all_reaches_rows_that_are_not_relabelled():
         state["eta"] = -1.0
     with pytest.raises(ValueError, match="recompute"):
         HindsightReplayBuffer(reward_fn, horizon=T, recompute="some")
+
+
+def test_replay_energy_recipe_reads_the_newest_episodes_share(tmp_path, recipe):
+    """recipes/replay_energy.py on a dumped buffer that wrapped: the newest episodes are found by the write count."""
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=True)
+    rb.extend_episodes(episodes(4, moving=torch.ones(4, dtype=torch.bool)))
+    rb.extend_episodes(episodes(2, first_id=4, moving=torch.zeros(2, dtype=torch.bool)))   # into slots 0, 1
+    ckpt = tmp_path / "latest-000002"
+    (ckpt / "replay").mkdir(parents=True)
+    rb.dumps(ckpt / "replay")
+    out = recipe("replay_energy").energy_shares(ckpt, newest=2)
+    assert out["stored_episodes"] == 4 and out["newest"]["buffer_share"] == 0.5
+    assert out["newest"]["zero_energy_share"] == 1.0 and out["older"]["zero_energy_share"] == 0.0
+    assert out["newest"]["sampling_share"] < 1e-4                          # eps only
+    mixed = recipe("replay_energy").energy_shares(ckpt, newest=2, uniform=0.2)
+    assert mixed["newest"]["sampling_share"] == pytest.approx(0.1, abs=1e-3)   # 0.2 * 2 / 4

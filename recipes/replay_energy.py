@@ -1,0 +1,60 @@
+"""How much of the energy-based sampling goes to a checkpoint's newest episodes (the parking diagnosis).
+
+Reads a checkpoint folder's replay sampler (``<ckpt>/replay/sampler/energy_sampler.pt``) and write count, and
+prints, for the newest ``--newest`` stored episodes and for the older ones: their share of the buffer, their
+mean energy, the share of zero-energy episodes, and their share of the sampling mass (energy + eps, optionally
+mixed with ``--uniform``, as :class:`bbhgg.replay.EnergySampler` draws); then one JSON line::
+
+    python recipes/replay_energy.py runs/FetchMovingObstacle/bbox_hgg_async/seed1/latest-000140 --newest 2100
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+
+def energy_shares(ckpt: Path, newest: int, uniform: float = 0.0, eps: float = 1e-6) -> dict:
+    replay = ckpt / "replay"
+    energy = torch.load(replay / "sampler" / "energy_sampler.pt", weights_only=True)["episode_energy"]
+    meta = json.loads((replay / "storage" / "storage_metadata.json").read_text())
+    capacity = json.loads((replay / "storage" / "meta.json").read_text())["achieved_goal"]["shape"][0]
+    writes = json.loads((replay / "writer" / "metadata.json").read_text())["write_count"]
+    horizon = capacity // len(energy)                                 # rows per episode slot
+    n_stored, n_written = int(meta["len"]) // horizon, int(writes) // horizon
+    p = energy[:n_stored] + eps
+    p = p / p.sum()
+    if uniform > 0:
+        p = (1.0 - uniform) * p + uniform / n_stored
+    order = torch.tensor([(n_written - 1 - i) % n_stored for i in range(n_stored)])   # newest first (FIFO slots)
+    groups = {"newest": order[:newest], "older": order[newest:]}
+    out = {"checkpoint": str(ckpt), "stored_episodes": n_stored, "uniform": uniform}
+    for name, idx in groups.items():
+        e = energy[idx]
+        out[name] = {"episodes": len(idx), "buffer_share": round(len(idx) / n_stored, 4),
+                     "mean_energy": round(e.mean().item(), 4) if len(idx) else None,
+                     "zero_energy_share": round((e < 1e-9).double().mean().item(), 4) if len(idx) else None,
+                     "sampling_share": round(p[idx].sum().item(), 4)}
+    return out
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("checkpoint", type=Path, help="a checkpoint folder with its replay buffer (latest-<cycle>)")
+    ap.add_argument("--newest", type=int, required=True, help="how many of the newest episodes form the first group")
+    ap.add_argument("--uniform", type=float, default=0.0, help="the sampler's uniform share (energy_uniform)")
+    args = ap.parse_args(argv)
+    out = energy_shares(args.checkpoint, args.newest, args.uniform)
+    print("| episodes | buffer share | mean energy | zero-energy share | sampling share |\n|---|---|---|---|---|")
+    for name in ("newest", "older"):
+        g = out[name]
+        print(f"| {name} {g['episodes']} | {g['buffer_share']:.3f} | {g['mean_energy']} | {g['zero_energy_share']} | "
+              f"{g['sampling_share']:.4f} |")
+    print(json.dumps(out))
+    return out
+
+
+if __name__ == "__main__":
+    main()
