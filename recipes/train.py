@@ -223,6 +223,9 @@ def main(dcfg: DictConfig) -> float:
         eta = penalty_eta(method, cycle, counters["hgg_stopped_at"])
         for p in penalties:
             p.eta = eta
+        if cfg.energy:                      # the uniform share of the energy sampling, from the start or full eta
+            rb.sampler.uniform = (cfg.energy_uniform if not cfg.energy_uniform_at_full_eta or eta <= method.eta
+                                  else 0.0)
         warm = counters["env_steps"] < cfg.warmup_steps
         if workers > 1:
             # this process draws the target pairs, matches them (HGG) and hands starts and goals to the workers
@@ -296,6 +299,7 @@ def main(dcfg: DictConfig) -> float:
                                          if hgg_goals.last_goals is not None else 0.0),
             "time/eval": t_eval, "time/wall_clock": counters["wall_clock"],
             "time/cpu": counters["cpu_time"], "train/eta": eta,
+            "train/energy_uniform": rb.sampler.uniform if cfg.energy else 0.0,
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
         }
         if hgg_goals.last_goals is not None:   # the same in HGG's own distance (the graph's, round the obstacles)

@@ -82,6 +82,7 @@ class ExperimentConfig:
     buffer_episodes: int = 10_000
     energy: bool = True
     energy_uniform: float = 0.0       # share of uniform episode draws mixed into the energy's (0: the original)
+    energy_uniform_at_full_eta: bool = False   # the share only from the first cycle at the method's full eta
     her_ratio: float = 0.8
     warmup_steps: int = 10_000
     explore_eps: float = 0.3

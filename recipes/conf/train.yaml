@@ -18,6 +18,7 @@ depth: 3
 buffer_episodes: 10000
 energy: true
 energy_uniform: 0.0   # share of uniform episode draws mixed into the energy-based ones (0: the original)
+energy_uniform_at_full_eta: false   # true: the share only once the penalty is at the method's full eta
 her_ratio: 0.8
 explore_eps: 0.3
 explore_sigma: 0.2

@@ -73,6 +73,17 @@ def test_fork_starts_a_new_run_from_a_checkpoint_with_another_config(tmp_path):
     assert p.returncode != 0 and "it is a FetchPush run" in (p.stdout + p.stderr)
 
 
+def test_energy_uniform_from_the_full_penalty(tmp_path):
+    run = tmp_path / "u"
+    train(run, "task=FetchMovingObstacle", "method=real", "method.graph_grid=30", "method.regions_episodes=2",
+          "method.eta_warmup_cycles=1", "method.eta_ramp_cycles=0", "energy_uniform=0.3",
+          "energy_uniform_at_full_eta=true")
+    logs = run / "log" / "scalars" / "train"
+    series = {k: [float(r.split(",")[1]) for r in (logs / f"{k}.csv").read_text().split()]
+              for k in ("eta", "energy_uniform")}
+    assert series == {"eta": [-1.0, -5.0], "energy_uniform": [0.0, 0.3]}    # no share before the penalty's full eta
+
+
 def test_unknown_method_is_refused(tmp_path):
     p = train(tmp_path / "x", "method.name=ppo", check=False)
     assert p.returncode != 0 and "unknown method 'ppo'" in (p.stdout + p.stderr)
