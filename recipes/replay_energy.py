@@ -3,7 +3,7 @@
 Reads a checkpoint folder's replay sampler (``<ckpt>/replay/sampler/energy_sampler.pt``) and write count, and
 prints, for the newest ``--newest`` stored episodes and for the older ones: their share of the buffer, their
 mean energy, the share of zero-energy episodes, and their share of the sampling mass (energy + eps, optionally
-mixed with ``--uniform``, as :class:`bbhgg.replay.EnergySampler` draws); then one JSON line::
+mixed with ``--uniform``: :meth:`bbhgg.replay.EnergySampler.weights`); then one JSON line::
 
     python recipes/replay_energy.py runs/FetchMovingObstacle/bbox_hgg_async/seed1/latest-000140 --newest 2100
 """
@@ -15,20 +15,22 @@ from pathlib import Path
 
 import torch
 
+from bbhgg.replay import EnergySampler
 
-def energy_shares(ckpt: Path, newest: int, uniform: float = 0.0, eps: float = 1e-6) -> dict:
+
+def energy_shares(ckpt: Path, newest: int, uniform: float = 0.0) -> dict:
     replay = ckpt / "replay"
-    energy = torch.load(replay / "sampler" / "energy_sampler.pt", weights_only=True)["episode_energy"]
-    meta = json.loads((replay / "storage" / "storage_metadata.json").read_text())
+    n_rows = json.loads((replay / "storage" / "storage_metadata.json").read_text())["len"]
     capacity = json.loads((replay / "storage" / "meta.json").read_text())["achieved_goal"]["shape"][0]
     writes = json.loads((replay / "writer" / "metadata.json").read_text())["write_count"]
-    horizon = capacity // len(energy)                                 # rows per episode slot
-    n_stored, n_written = int(meta["len"]) // horizon, int(writes) // horizon
-    p = energy[:n_stored] + eps
+    slots = len(torch.load(replay / "sampler" / "energy_sampler.pt", weights_only=True)["episode_energy"])
+    sampler = EnergySampler(horizon=capacity // slots, capacity_episodes=slots, uniform=uniform)   # as it draws
+    sampler.loads(replay / "sampler")
+    energy = sampler.episode_energy
+    n_stored, n_written = n_rows // sampler.horizon, writes // sampler.horizon
+    p = sampler.weights(n_stored)
     p = p / p.sum()
-    if uniform > 0:
-        p = (1.0 - uniform) * p + uniform / n_stored
-    order = torch.tensor([(n_written - 1 - i) % n_stored for i in range(n_stored)])   # newest first (FIFO slots)
+    order = (n_written - 1 - torch.arange(n_stored)) % n_stored      # slots, newest first (FIFO)
     groups = {"newest": order[:newest], "older": order[newest:]}
     out = {"checkpoint": str(ckpt), "stored_episodes": n_stored, "uniform": uniform}
     for name, idx in groups.items():

@@ -3,8 +3,8 @@
 For every run folder below the given paths (``config.json`` + ``log/scalars/``), from its TorchRL CSV logs and
 ``eval-<tag>.json``: cycles run, episodes, the cycle HGG's stop rule fired (``train/hgg_active`` drops to 0), the
 first cycle with a penalty (``train/eta`` < -1) and the first at the method's full eta (in a fork: only changes
-after its first cycle, the rest is in its source's logs), the best per-cycle test
-success (the SPEC §7 best checkpoint) and its cycle, the process CPU minutes and wall-clock minutes at that cycle,
+after its first cycle, the rest is in its source's logs), the best per-cycle test success (the SPEC §7 best
+checkpoint), that test's N = 0 success, and its cycle, the process CPU minutes and wall-clock minutes at that cycle,
 and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
 steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
 ``eval_async`` the worker's seconds per test). Prints a markdown table, then one JSON line with the same figures::
@@ -43,7 +43,7 @@ def summarize(run: Path, tag: str = "best") -> dict:
         "penalty_from": first(eta, lambda v: v < -1, forked=forked),
         "full_eta_from": (first(eta, lambda v: v <= cfg["method"]["eta"], forked=forked)
                           if cfg["method"]["eta"] < -1 else None),
-        "best_test": test.get(best), "best_cycle": best,
+        "best_test": test.get(best), "best_test_N0": read_scalar(run, "test/success_N0").get(best), "best_cycle": best,
         "cpu_min_to_best": round(cpu[best] / 60, 1) if best in cpu else None,
         "wall_min_to_best": round(wall[best] / 60, 1) if best in wall else None,
     }
@@ -69,7 +69,8 @@ def main() -> None:
     ap.add_argument("--tag", default="best", help="which evaluation: eval-<tag>.json")
     args = ap.parse_args()
     rows = [summarize(r, args.tag) for r in run_folders(*args.paths)]
-    cols = ["run", "cycles", "hgg_stop", "penalty_from", "full_eta_from", "best_test", "best_cycle", "cpu_min_to_best",
+    cols = ["run", "cycles", "hgg_stop", "penalty_from", "full_eta_from", "best_test", "best_test_N0", "best_cycle",
+            "cpu_min_to_best",
             "eval_cycle", "eval_success_N0", "eval_success_N2", "eval_success_N4", "eval_success", "eval_contact_steps",
             "eval_collision_steps"]
     print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))

@@ -85,14 +85,18 @@ class EnergySampler(Sampler):
         priority = torch.as_tensor(priority, dtype=torch.float64).reshape(-1).expand(index.shape)
         self.episode_energy[index // self.horizon] = priority
 
+    def weights(self, n_episodes: int) -> torch.Tensor:
+        """The draw weights of the first ``n_episodes`` stored episodes (proportional to their probabilities)."""
+        p = self.episode_energy[:n_episodes] + self.eps
+        if self.uniform > 0:
+            p = (1.0 - self.uniform) * p / p.sum() + self.uniform / n_episodes
+        return p
+
     def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
         n_ep = len(storage) // self.horizon
         if n_ep == 0:
             raise RuntimeError("cannot sample from an empty buffer")
-        p = self.episode_energy[:n_ep] + self.eps
-        if self.uniform > 0:
-            p = (1.0 - self.uniform) * p / p.sum() + self.uniform / n_ep
-        ep = torch.multinomial(p, batch_size, replacement=True)
+        ep = torch.multinomial(self.weights(n_ep), batch_size, replacement=True)
         t = torch.randint(self.horizon, (batch_size,))
         return ep * self.horizon + t, {}
 

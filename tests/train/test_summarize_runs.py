@@ -24,6 +24,7 @@ def test_summary_of_a_run(tmp_path, recipe):
     _write(run, "train/hgg_active", {1: 1.0, 2: 1.0, 3: 0.0, 4: 0.0, 5: 0.0, 6: 0.0})
     _write(run, "train/eta", {1: -1.0, 2: -1.0, 3: -1.0, 4: -1.5, 5: -2.0, 6: -2.0})
     _write(run, "test/success", {2: 0.1, 4: 0.5, 6: 0.5})          # two equal bests: the first is the checkpoint
+    _write(run, "test/success_N0", {2: 0.0, 4: 0.2, 6: 0.4})
     _write(run, "time/cpu", {c: 60.0 * c for c in range(1, 7)})
     _write(run, "time/wall_clock", {c: 120.0 * c for c in range(1, 7)})
     _write(run, "time/collect", {c: 10.0 + c for c in range(1, 7)})      # mean 13.5
@@ -33,6 +34,7 @@ def test_summary_of_a_run(tmp_path, recipe):
     s = recipe("summarize_runs").summarize(run)
     assert (s["cycles"], s["episodes"], s["hgg_stop"], s["penalty_from"], s["full_eta_from"]) == (6, 300, 3, 4, 5)
     assert (s["best_test"], s["best_cycle"], s["cpu_min_to_best"], s["wall_min_to_best"]) == (0.5, 4, 4.0, 8.0)
+    assert s["best_test_N0"] == 0.2                                     # the best test's own N = 0, not the best N = 0
     assert (s["eval_success_N0"], s["eval_collision_steps"], s["eval_cycle"]) == (0.3, 2.5, 4)
     assert (s["collect_s"], s["test_wall_s"], s["update_s"]) == (13.5, 25.0, None)   # no update log: None
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs")],
