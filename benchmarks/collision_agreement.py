@@ -13,7 +13,9 @@ phase of their motion), every frame rendered, and for the simulator's boxes and 
   where the encoder does not see the puck (``puck_unseen_rate``: its slots' presence <= 0.8, where ``collision``
   is off by definition) and the share of missed contacts that are such frames (``missed_puck_unseen``); and
   ``hold_precision`` / ``hold_recall``: the flag with the puck's last seen box held while the encoder does not see
-  it (what ``SlotsToBoxes(hold_unseen=True)`` does).
+  it (what ``SlotsToBoxes(hold_unseen=True)`` does); ``tops_*`` and ``tops_hold_*``: the same with each box
+  mapped as the footprint of an object of the task's height (``SlotsToBoxes(obstacle_tops=...)``,
+  ``method.box_heights=true``), without and with the hold.
 
 An encoder is given as ``path.pt`` (its slot indices: the shipped ones) or ``path.pt:index_dir`` (an
 index-inference folder of that encoder: the slot order is the encoder's own). Last line: one JSON object.
@@ -42,6 +44,7 @@ from bbhgg.envs import make_env  # noqa: E402
 from bbhgg.envs.fetch import ACTION_SCALE  # noqa: E402
 from bbhgg.geometry import boxes_overlap  # noqa: E402
 from bbhgg.perception.shipped import SHIPPED_INDEX_DIR  # noqa: E402
+from bbhgg.train.builder import box_heights  # noqa: E402
 from bbhgg.transforms import BboxEncoderTransform, SlotsToBoxes  # noqa: E402
 
 TASKS = ("FetchMovingObstacle", "FetchMovingCom", "FetchDoubleObstacle", "FetchSlideObstacle")
@@ -76,13 +79,15 @@ def pusher_rollout(task: str, n_envs: int, seed: int, sigma: float):
     return td, camera
 
 
-def encoder_collision(frames: TensorDict, camera, encoder: str, index_dir: Path,
-                      task: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def encoder_collision(frames: TensorDict, camera, encoder: str, index_dir: Path, task: str,
+                      heights: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The encoder-box ``collision`` flag of every frame (``frames``: ``[E, T]``, with ``pixels``), whether the
     encoder sees the puck there (presence of its slots > the threshold; ``collision`` is off where it does not),
-    and the flag with the puck's last seen box held while it is unseen (``hold``)."""
+    and the flag with the puck's last seen box held while it is unseen (``hold``); with ``heights`` the boxes are
+    the footprints of objects of the task's heights (``method.box_heights``)."""
     enc = BboxEncoderTransform(encoder)
-    slots = SlotsToBoxes.from_index_file(index_dir / f"{task}.json", camera=camera, collision_key="enc_collision")
+    slots = SlotsToBoxes.from_index_file(index_dir / f"{task}.json", camera=camera, collision_key="enc_collision",
+                                         **(box_heights(task) if heights else {}))
     shape = frames.shape
     outs = []
     with torch.no_grad():
@@ -140,6 +145,9 @@ def main() -> None:
             r["hold_precision"], r["hold_recall"] = agreement(hold, contact)
             r["precision"], r["recall"] = agreement(flag, contact)
             r["precision_sim"], r["recall_sim"] = agreement(flag, sim)
+            tops, _, tops_hold = encoder_collision(frames, camera, path, index, task, heights=True)
+            r["tops_precision"], r["tops_recall"] = agreement(tops, contact)
+            r["tops_hold_precision"], r["tops_hold_recall"] = agreement(tops_hold, contact)
             row[path] = r
         results[task] = {src: {k: round(v, 3) for k, v in r.items()} for src, r in row.items()}
         print(task, flush=True)

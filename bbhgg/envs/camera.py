@@ -87,6 +87,56 @@ class TopDownCamera:
         my = 2 * self.half_extent_y(z) / self.height * (self.height - 1) / 2
         return _cat(box, centre, box[..., 2] * mx, box[..., 3] * my)
 
+    def silhouette_box_to_world(self, box, top, z: float | None = None):
+        """The footprint (x, y, hx, hy) in metres of an upright object of height ``top`` above the plane at ``z``
+        whose image silhouette is the box ``(cx, cy, sx, sy)`` (normalised image units).
+
+        Seen from above in perspective, an object's top face spreads away from the image centre: per axis, the
+        silhouette's edge on the far side of the image centre is the top face's edge (mapped on the plane
+        ``z + top``), the edge on the near side is the foot of the side face that looks at the camera (mapped on
+        the plane ``z``). An object across the image centre shows its top face's edges on both sides.
+        ``top = 0`` gives :meth:`normalized_box_to_world`.
+
+        Args:
+            box: ``[..., 4]`` silhouette boxes.
+            top: the object's height above the plane, metres; a number or an array broadcasting with ``box[..., 0]``.
+            z: the plane the object stands on; defaults to the camera's ``plane_z``.
+
+        Examples:
+            >>> import numpy as np
+            >>> cam = TopDownCamera(pos=(0.0, 0.0, 4.0), fovy=30.0, width=64, height=64, plane_z=0.0)
+            >>> foot = np.array([0.5, 0.0, 0.1, 0.1])     # a 20 cm cube's footprint, 0.5 m off the centre in x
+            >>> # its silhouette: the near edge (x = 0.4) at the floor, the far one (x = 0.6) at the top (z = 0.2)
+            >>> near = cam.world_box_to_normalized(np.array([0.4, 0.0, 0.0, 0.0]))[0]
+            >>> far = cam.world_box_to_normalized(np.array([0.6, 0.0, 0.0, 0.0]), z=0.2)[0]
+            >>> ey = cam.world_box_to_normalized(np.array([0.0, 0.1, 0.0, 0.0]), z=0.2)[1]  # across the centre in y
+            >>> sil = np.array([(near + far) / 2, 0.0, (far - near) / 2, abs(ey)])
+            >>> np.round(cam.silhouette_box_to_world(sil, 0.2), 6)
+            array([0.5, 0. , 0.1, 0.1])
+            >>> np.round(cam.normalized_box_to_world(sil), 4)   # on the floor plane the box is too big
+            array([0.5158, 0.    , 0.1158, 0.1053])
+        """
+        z0 = self.plane_z if z is None else z
+        lo, hi = box[..., :2] - box[..., 2:], box[..., :2] + box[..., 2:]
+        # normalised units are proportional to the offset from the image centre; on the plane at height h the
+        # offset in metres is (camera height - h) * that: scale the edges on the far side by (d - top) / d
+        d = self.pos[2] - z0
+        if hasattr(box, "new_empty"):
+            import torch
+
+            t = torch.as_tensor(top, dtype=box.dtype, device=box.device)[..., None]
+            shrink = 1 - t / d
+            lo = torch.where(lo < 0, lo * shrink, lo)
+            hi = torch.where(hi > 0, hi * shrink, hi)
+        else:
+            import numpy as np
+
+            shrink = 1 - np.asarray(top, dtype=np.float64)[..., None] / d
+            lo = np.where(lo < 0, lo * shrink, lo)
+            hi = np.where(hi > 0, hi * shrink, hi)
+        return self.normalized_box_to_world(_cat(box, (lo + hi) / 2, (hi - lo)[..., 0] / 2, (hi - lo)[..., 1] / 2),
+                                            z0)
+
     def world_box_to_normalized(self, box, z: float | None = None):
         """(x, y, hx, hy) in metres on the plane at ``z`` -> (cx, cy, sx, sy) in normalised image units."""
         centre = self.pixel_to_normalized(self.world_to_pixel(box[..., :2], z))

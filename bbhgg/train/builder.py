@@ -141,7 +141,30 @@ def _perception(cfg: ExperimentConfig) -> list:
     from bbhgg.transforms import BboxEncoderTransform, SlotsToBoxes
 
     encoder, index = perception_files(cfg)
-    return [BboxEncoderTransform(encoder), SlotsToBoxes.from_index_file(index, hold_unseen=cfg.method.hold_unseen)]
+    heights = {}
+    if cfg.method.box_heights:
+        heights = box_heights(cfg.task.name)
+    return [BboxEncoderTransform(encoder),
+            SlotsToBoxes.from_index_file(index, hold_unseen=cfg.method.hold_unseen, **heights)]
+
+
+def box_heights(task: str) -> dict:
+    """``SlotsToBoxes``' ``object_top`` / ``obstacle_tops`` for a task: the puck's and the obstacles' heights.
+
+    Index inference orders the encoder's obstacle slots by slot, not as the env's obstacles, so every obstacle gets
+    the task's tallest obstacle height (FetchMovingCom's 5 cm wall is then mapped as 8 cm tall: its far edges move
+    in by at most ~0.4 cm, half a pixel; the other tasks' obstacles have one height).
+
+    Examples:
+        >>> box_heights("FetchSlideObstacle")
+        {'object_top': 0.04, 'obstacle_tops': [0.2]}
+    """
+    from bbhgg.envs.tasks import TASKS
+
+    spec = TASKS[task]
+    top = max((2 * o.half[2] for o in spec.obstacles), default=0.0)
+    return {"object_top": round(2 * spec.puck.half_height, 6),
+            "obstacle_tops": [round(top, 6)] * len(spec.obstacles)}
 
 
 def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=(), first=(),

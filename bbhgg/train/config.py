@@ -58,6 +58,9 @@ class MethodConfig:
                                       # None: the shipped ones (only with the shipped encoder)
     hold_unseen: bool = False         # boxes=encoder: an unseen puck keeps its last seen box (SlotsToBoxes; not in
                                       # the paper): a puck hidden in a tall obstacle's shadow still collides
+    box_heights: bool = False         # boxes=encoder: a box is the footprint of an object of the task's height
+                                      # whose silhouette the encoder found (SlotsToBoxes obstacle_tops; not in the
+                                      # paper): the top view spreads a tall obstacle's top face outwards
 
 
 @dataclass
@@ -136,6 +139,7 @@ def _without_unused(fingerprint: dict) -> dict:
         method.pop("encoder", None)
         method.pop("index_dir", None)
         method.pop("hold_unseen", None)
+        method.pop("box_heights", None)
     return {**fingerprint, "method": method} if "method" in fingerprint else fingerprint
 
 
@@ -206,6 +210,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"unknown boxes source {method.boxes!r}; known: {', '.join(BOX_SOURCES)}")
     if method.hold_unseen and method.boxes != "encoder":
         raise ValueError("method.hold_unseen holds the encoder's puck box: it needs method.boxes=encoder")
+    if method.box_heights and method.boxes != "encoder":
+        raise ValueError("method.box_heights maps the encoder's boxes: it needs method.boxes=encoder")
     if method.graph_obstacles not in GRAPH_OBSTACLES:
         raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta_warmup_cycles < 0:

@@ -172,6 +172,12 @@ class SlotsToBoxes(Transform):
     (``benchmarks/collision_agreement.py``). The held box is per env, set at every reset; the stateless
     ``forward`` (a tensordict without an env, e.g. from a replay buffer) does not hold.
 
+    With ``obstacle_tops`` (and ``object_top``; not in the paper; off by default) a box is the footprint of an
+    upright object of that height whose silhouette the encoder found
+    (:meth:`~bbhgg.envs.TopDownCamera.silhouette_box_to_world`): the top camera sees a tall obstacle's top face
+    spread away from the image centre (FetchSlideObstacle's 20 cm bar by up to ~2.5 cm), and on the table plane
+    its box overlaps a puck that passes beside it.
+
     Args:
         object_slot: the puck's slot, or its group of slots (index inference's ``object_slots``).
         obstacle_slots: the obstacles' slots (or groups of slots), in the order the boxes are written.
@@ -183,6 +189,9 @@ class SlotsToBoxes(Transform):
         collision_key (NestedKey, optional): where the encoder-box collision is written; None keeps the env's.
             Defaults to ``"collision"``.
         hold_unseen (bool): hold the puck's last seen box while it is unseen (env steps only). Defaults to False.
+        object_top (float): the puck's height above the plane, metres (with ``obstacle_tops``). Defaults to 0.
+        obstacle_tops (sequence of float, optional): each obstacle's height above the plane, metres, in the
+            order of ``obstacle_slots``; None (the default) maps every box on the plane.
         in_keys (list of NestedKey): defaults to ``["slot_boxes", "slot_presence"]``.
         out_keys (list of NestedKey): defaults to ``["object_box", "obstacle_boxes"]``.
 
@@ -201,8 +210,8 @@ class SlotsToBoxes(Transform):
 
     def __init__(self, object_slot: int, obstacle_slots: Sequence[int], camera: TopDownCamera | None = None, *,
                  threshold: float = 0.8, plane_z: float | None = None, collision_key: NestedKey | None = "collision",
-                 hold_unseen: bool = False, in_keys: Sequence[NestedKey] | None = None,
-                 out_keys: Sequence[NestedKey] | None = None) -> None:
+                 hold_unseen: bool = False, object_top: float = 0.0, obstacle_tops: Sequence[float] | None = None,
+                 in_keys: Sequence[NestedKey] | None = None, out_keys: Sequence[NestedKey] | None = None) -> None:
         in_keys = ["slot_boxes", "slot_presence"] if in_keys is None else list(in_keys)
         out_keys = ["object_box", "obstacle_boxes"] if out_keys is None else list(out_keys)
         if len(in_keys) != 2 or len(out_keys) != 2:
@@ -223,6 +232,13 @@ class SlotsToBoxes(Transform):
         self.plane_z = plane_z
         self.collision_key = collision_key
         self.hold_unseen = bool(hold_unseen)
+        if obstacle_tops is not None and len(obstacle_tops) != len(self.obstacle_groups):
+            raise ValueError(f"obstacle_tops needs one height per obstacle ({len(self.obstacle_groups)}), got "
+                             f"{list(obstacle_tops)}")
+        if object_top and obstacle_tops is None:
+            raise ValueError("object_top is used with obstacle_tops: give the obstacles' heights too")
+        self.object_top = float(object_top)
+        self.obstacle_tops = None if obstacle_tops is None else [float(h) for h in obstacle_tops]
         self._held: tuple[torch.Tensor, torch.Tensor] | None = None   # (last seen puck box, seen yet) per env
         self._camera = camera
 
@@ -272,7 +288,14 @@ class SlotsToBoxes(Transform):
                              f"and {tuple(slot_presence.shape)}")
         if max(self.object_slots + [x for g in self.obstacle_groups for x in g]) >= k:
             raise ValueError(f"slot indices {self.object_slots}, {self.obstacle_groups} out of range for {k} slots")
-        metres = self.camera.normalized_box_to_world(slot_boxes, self.plane_z)
+        if self.obstacle_tops is None:
+            metres = self.camera.normalized_box_to_world(slot_boxes, self.plane_z)
+        else:
+            tops = slot_boxes.new_zeros(k)
+            tops[self.object_slots] = self.object_top
+            for g, h in zip(self.obstacle_groups, self.obstacle_tops):
+                tops[g] = h
+            metres = self.camera.silhouette_box_to_world(slot_boxes, tops, self.plane_z)
         obj, visible = self._union(metres, slot_presence, self.object_slots)
         far = torch.tensor(NOT_VISIBLE_BOX, dtype=obj.dtype, device=obj.device)
         obj = torch.where(visible[..., None], obj, far)
@@ -355,4 +378,4 @@ class SlotsToBoxes(Transform):
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(object_slots={self.object_slots}, obstacle_groups={self.obstacle_groups}, "
-                f"threshold={self.threshold}, plane_z={self.plane_z})")
+                f"threshold={self.threshold}, plane_z={self.plane_z}, obstacle_tops={self.obstacle_tops})")

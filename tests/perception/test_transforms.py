@@ -198,6 +198,33 @@ def test_hold_unseen_keeps_the_last_seen_puck_box():
     assert out["object_box"].tolist() == [list(NOT_VISIBLE_BOX)] * 2 and not out["collision"].any()
 
 
+def test_obstacle_tops_map_silhouettes_to_footprints():
+    """obstacle_tops: each box is the footprint of an object of that height whose silhouette the slot holds (the
+    camera's silhouette mapping, per slot); a puck beside a tall bar's far side, where the bar's top face spreads
+    over it in the image, no longer collides; bad heights are refused."""
+    cam = TopDownCamera(pos=(1.3, 0.75, 2.5), fovy=15.0, width=64, height=64, plane_z=0.4)
+    boxes = torch.zeros(1, 3, 4, dtype=torch.float64)
+    boxes[0, 0] = torch.tensor([0.5, 0.0, 0.3, 0.1])            # a tall bar right of the centre (edges 0.2, 0.8)
+    boxes[0, 1] = torch.tensor([0.78, 0.0, 0.02, 0.02])         # the puck beside its far edge, in its top's spread
+    td = TensorDict({"slot_boxes": boxes, "slot_presence": torch.ones(1, 3)}, [1])
+    plain = SlotsToBoxes(1, [0], camera=cam)(td.clone())
+    tall = SlotsToBoxes(1, [0], camera=cam, object_top=0.04, obstacle_tops=[0.2])(td.clone())
+    torch.testing.assert_close(tall["obstacle_boxes"][:, 0], cam.silhouette_box_to_world(boxes[:, 0], 0.2))
+    torch.testing.assert_close(tall["object_box"], cam.silhouette_box_to_world(boxes[:, 1], 0.04))
+    torch.testing.assert_close(plain["obstacle_boxes"][:, 0], cam.normalized_box_to_world(boxes[:, 0]))
+    assert plain["collision"].all() and not tall["collision"].any()
+    # the bar's near edge stays, its far edge moves in
+    near = lambda b: b[..., 0] - b[..., 2]   # noqa: E731
+    torch.testing.assert_close(near(tall["obstacle_boxes"]), near(plain["obstacle_boxes"]))
+    assert (tall["obstacle_boxes"][..., 2] < plain["obstacle_boxes"][..., 2]).all()
+    zero = SlotsToBoxes(1, [0], camera=cam, obstacle_tops=[0.0])(td.clone())
+    torch.testing.assert_close(zero["obstacle_boxes"], plain["obstacle_boxes"])
+    with pytest.raises(ValueError, match="one height per obstacle"):
+        SlotsToBoxes(1, [0, 2], camera=cam, obstacle_tops=[0.2])
+    with pytest.raises(ValueError, match="object_top is used with obstacle_tops"):
+        SlotsToBoxes(1, [0], camera=cam, object_top=0.04)
+
+
 def test_hold_unseen_on_a_pixel_env(encoder):
     base = make_env("FetchMovingObstacle", 2, from_pixels=True, seed=0)
     env = TransformedEnv(base, Compose(BboxEncoderTransform(encoder), SlotsToBoxes(4, [0], hold_unseen=True),

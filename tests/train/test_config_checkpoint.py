@@ -190,6 +190,25 @@ def test_hold_unseen_reaches_the_envs_transform():
     assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, cfg.fingerprint())
 
 
+def test_box_heights_reach_the_envs_transform():
+    from bbhgg.train.builder import make_task_env
+    from bbhgg.transforms import SlotsToBoxes
+
+    for on in (False, True):
+        cfg = parse_config({"task": {"name": "FetchSlideObstacle"},
+                            "method": {"name": "bbox_hgg", "boxes": "encoder", "box_heights": on}})
+        env = make_task_env(cfg, 1, 0)
+        (slots,) = [t for t in env.transform if isinstance(t, SlotsToBoxes)]
+        assert slots.obstacle_tops == ([0.2] if on else None) and slots.object_top == (0.04 if on else 0.0)
+        env.close()
+    old = cfg.fingerprint()
+    del old["method"]["box_heights"]
+    default = parse_config({"task": {"name": "FetchSlideObstacle"}, "method": {"name": "bbox_hgg", "boxes": "encoder"}})
+    assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, cfg.fingerprint())
+    with pytest.raises(ValueError, match="box_heights maps the encoder's boxes"):
+        parse_config({"method": {"name": "real", "box_heights": True}})
+
+
 def test_load_one_checkpoint_folder_by_name(tmp_path):
     for step in (3, 7):
         save_checkpoint(tmp_path, step, {"step": step}, tag="best", keep=2)

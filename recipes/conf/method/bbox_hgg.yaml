@@ -25,6 +25,8 @@ encoder: null      # null: the BboxEncoder shipped in bbhgg/perception/assets (P
 index_dir: null    # recipes/train_bbox_encoder.py output with its recipes/index_inference.py folder
 hold_unseen: false # true: an unseen puck keeps its last seen box (not in the paper; FetchSlideObstacle's tall bar
                    # hides a puck pressed against it, and the penalty misses those contacts: collision_agreement.py)
+box_heights: false # true: a box is the footprint of an object of the task's height whose silhouette the encoder
+                   # found (not in the paper; the top view spreads a tall obstacle's top face outwards)
 hgg_c: 3.0
 hgg_lipschitz: 5.0
 hgg_value_weight: null
