@@ -15,7 +15,9 @@ phase of their motion), every frame rendered, and for the simulator's boxes and 
   ``hold_precision`` / ``hold_recall``: the flag with the puck's last seen box held while the encoder does not see
   it (what ``SlotsToBoxes(hold_unseen=True)`` does); ``tops_*`` and ``tops_hold_*``: the same with each box
   mapped as the footprint of an object of the task's height (``SlotsToBoxes(obstacle_tops=...)``,
-  ``method.box_heights=true``), without and with the hold.
+  ``method.box_heights=true``), without and with the hold; ``false_gap_px`` / ``tops_false_gap_px``: the median
+  gap (pixels on the table plane; < 0: they overlap) between the simulator's puck and obstacle footprints on the
+  steps flagged without a contact: how near a miss a false flag is.
 
 An encoder is given as ``path.pt`` (its slot indices: the shipped ones) or ``path.pt:index_dir`` (an
 index-inference folder of that encoder: the slot order is the encoder's own). Last line: one JSON object.
@@ -105,6 +107,16 @@ def encoder_collision(frames: TensorDict, camera, encoder: str, index_dir: Path,
     return td["enc_collision"][..., 0].reshape(-1), visible.reshape(-1), hold.reshape(-1)
 
 
+def false_flag_gap_px(flag: torch.Tensor, contact: torch.Tensor, frames: TensorDict, camera) -> float:
+    """Median gap in pixels between the simulator's puck box and its nearest obstacle box where ``flag`` fires
+    without a contact (per obstacle the larger of the two axes' gaps; < 0 where the boxes overlap)."""
+    obj = frames["object_box"].reshape(-1, 1, 4)
+    obs = frames["obstacle_boxes"].reshape(obj.shape[0], -1, 4)
+    gap = ((obj[..., :2] - obs[..., :2]).abs() - obj[..., 2:] - obs[..., 2:]).amax(-1).amin(-1)
+    false = flag & ~contact
+    return gap[false].median().item() / camera.metres_per_pixel() if false.any() else float("nan")
+
+
 def agreement(flag: torch.Tensor, ref: torch.Tensor) -> tuple[float, float]:
     """(precision, recall) of ``flag`` against ``ref`` (NaN where undefined)."""
     tp = (flag & ref).sum().item()
@@ -148,6 +160,8 @@ def main() -> None:
             tops, _, tops_hold = encoder_collision(frames, camera, path, index, task, heights=True)
             r["tops_precision"], r["tops_recall"] = agreement(tops, contact)
             r["tops_hold_precision"], r["tops_hold_recall"] = agreement(tops_hold, contact)
+            r["false_gap_px"] = false_flag_gap_px(flag, contact, frames, camera)
+            r["tops_false_gap_px"] = false_flag_gap_px(tops, contact, frames, camera)
             row[path] = r
         results[task] = {src: {k: round(v, 3) for k, v in r.items()} for src, r in row.items()}
         print(task, flush=True)
