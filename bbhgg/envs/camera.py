@@ -120,20 +120,8 @@ class TopDownCamera:
         lo, hi = box[..., :2] - box[..., 2:], box[..., :2] + box[..., 2:]
         # normalised units are proportional to the offset from the image centre; on the plane at height h the
         # offset in metres is (camera height - h) * that: scale the edges on the far side by (d - top) / d
-        d = self.pos[2] - z0
-        if hasattr(box, "new_empty"):
-            import torch
-
-            t = torch.as_tensor(top, dtype=box.dtype, device=box.device)[..., None]
-            shrink = 1 - t / d
-            lo = torch.where(lo < 0, lo * shrink, lo)
-            hi = torch.where(hi > 0, hi * shrink, hi)
-        else:
-            import numpy as np
-
-            shrink = 1 - np.asarray(top, dtype=np.float64)[..., None] / d
-            lo = np.where(lo < 0, lo * shrink, lo)
-            hi = np.where(hi > 0, hi * shrink, hi)
+        shrink = 1 - _as_array(box, top)[..., None] / (self.pos[2] - z0)
+        lo, hi = _where(box, lo < 0, lo * shrink, lo), _where(box, hi > 0, hi * shrink, hi)
         return self.normalized_box_to_world(_cat(box, (lo + hi) / 2, (hi - lo)[..., 0] / 2, (hi - lo)[..., 1] / 2),
                                             z0)
 
@@ -163,3 +151,23 @@ def _cat(like, centre, a, b):
     import numpy as np
 
     return np.concatenate([centre, np.stack([a, b], axis=-1)], axis=-1)
+
+
+def _as_array(like, x):
+    if hasattr(like, "new_empty"):
+        import torch
+
+        return torch.as_tensor(x, dtype=like.dtype, device=like.device)
+    import numpy as np
+
+    return np.asarray(x, dtype=np.float64)
+
+
+def _where(like, cond, a, b):
+    if hasattr(like, "new_empty"):
+        import torch
+
+        return torch.where(cond, a, b)
+    import numpy as np
+
+    return np.where(cond, a, b)
