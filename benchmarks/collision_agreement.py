@@ -81,24 +81,26 @@ def pusher_rollout(task: str, n_envs: int, seed: int, sigma: float):
     return td, camera
 
 
-def encoder_collision(frames: TensorDict, camera, encoder: str, index_dir: Path, task: str,
+def encode(frames: TensorDict, encoder: str) -> TensorDict:
+    """The encoder's ``slot_boxes`` / ``slot_presence`` of every frame (``frames``: ``[E, T]``, with ``pixels``)."""
+    enc = BboxEncoderTransform(encoder)
+    with torch.no_grad():
+        outs = [enc(TensorDict({"pixels": c["pixels"]}, c.batch_size)).select("slot_boxes", "slot_presence")
+                for c in frames.reshape(-1).split(256)]
+    return torch.cat(outs).reshape(frames.shape)
+
+
+def encoder_collision(slots_td: TensorDict, camera, index_dir: Path, task: str,
                       heights: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The encoder-box ``collision`` flag of every frame (``frames``: ``[E, T]``, with ``pixels``), whether the
-    encoder sees the puck there (presence of its slots > the threshold; ``collision`` is off where it does not),
+    """The encoder-box ``collision`` flag of every frame (``slots_td``: :func:`encode`'s ``[E, T]`` output), whether
+    the encoder sees the puck there (presence of its slots > the threshold; ``collision`` is off where it does not),
     and the flag with the puck's last seen box held while it is unseen (``hold``); with ``heights`` the boxes are
     the footprints of objects of the task's heights (``method.box_heights``)."""
-    enc = BboxEncoderTransform(encoder)
     slots = SlotsToBoxes.from_index_file(index_dir / f"{task}.json", camera=camera, collision_key="enc_collision",
                                          **(box_heights(task) if heights else {}))
-    shape = frames.shape
-    outs = []
-    with torch.no_grad():
-        for chunk in frames.reshape(-1).split(256):
-            td = slots(enc(TensorDict({"pixels": chunk["pixels"]}, chunk.batch_size)))
-            td["visible"] = (td["slot_presence"][..., slots.object_slots] > slots.threshold).any(-1)
-            outs.append(td.select("enc_collision", "visible", "object_box", "obstacle_boxes"))
-    td = torch.cat(outs).reshape(shape)
-    visible = td["visible"]
+    shape = slots_td.shape
+    td = slots(slots_td.clone())
+    visible = (td["slot_presence"][..., slots.object_slots] > slots.threshold).any(-1)
     t = torch.arange(shape[1]).expand(shape)
     last = torch.where(visible, t, torch.zeros_like(t)).cummax(dim=1).values      # the last frame it was seen
     seen = visible.gather(1, last)
@@ -149,7 +151,8 @@ def main() -> None:
                "sim_boxes": {"rate": sim.float().mean().item(), "per_episode": sim.sum().item() / n}}
         row["sim_boxes"]["precision"], row["sim_boxes"]["recall"] = agreement(sim, contact)
         for path, index in encoders:
-            flag, visible, hold = encoder_collision(frames, camera, path, index, task)
+            encoded = encode(frames, path)
+            flag, visible, hold = encoder_collision(encoded, camera, index, task)
             r = {"rate": flag.float().mean().item(), "per_episode": flag.sum().item() / n}
             missed = contact & ~flag                   # contacts the penalty does not see: is the puck unseen there?
             r["missed_puck_unseen"] = (missed & ~visible).sum().item() / max(1, missed.sum().item())
@@ -157,7 +160,7 @@ def main() -> None:
             r["hold_precision"], r["hold_recall"] = agreement(hold, contact)
             r["precision"], r["recall"] = agreement(flag, contact)
             r["precision_sim"], r["recall_sim"] = agreement(flag, sim)
-            tops, _, tops_hold = encoder_collision(frames, camera, path, index, task, heights=True)
+            tops, _, tops_hold = encoder_collision(encoded, camera, index, task, heights=True)
             r["tops_precision"], r["tops_recall"] = agreement(tops, contact)
             r["tops_hold_precision"], r["tops_hold_recall"] = agreement(tops_hold, contact)
             r["false_gap_px"] = false_flag_gap_px(flag, contact, frames, camera)

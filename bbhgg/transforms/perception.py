@@ -239,6 +239,10 @@ class SlotsToBoxes(Transform):
             raise ValueError("object_top is used with obstacle_tops: give the obstacles' heights too")
         self.object_top = float(object_top)
         self.obstacle_tops = None if obstacle_tops is None else [float(h) for h in obstacle_tops]
+        self._tops = torch.zeros(max(slots) + 1, dtype=torch.float64)    # per slot, built once
+        self._tops[self.object_slots] = self.object_top
+        for g, h in zip(self.obstacle_groups, self.obstacle_tops or []):
+            self._tops[g] = h
         self._held: tuple[torch.Tensor, torch.Tensor] | None = None   # (last seen puck box, seen yet) per env
         self._camera = camera
 
@@ -291,11 +295,9 @@ class SlotsToBoxes(Transform):
         if self.obstacle_tops is None:
             metres = self.camera.normalized_box_to_world(slot_boxes, self.plane_z)
         else:
-            tops = slot_boxes.new_zeros(k)
-            tops[self.object_slots] = self.object_top
-            for g, h in zip(self.obstacle_groups, self.obstacle_tops):
-                tops[g] = h
-            metres = self.camera.silhouette_box_to_world(slot_boxes, tops, self.plane_z)
+            m = self._tops.numel()             # the slots up to the last one used: the others are never read
+            metres = self.camera.silhouette_box_to_world(slot_boxes[..., :m, :], self._tops.to(slot_boxes),
+                                                         self.plane_z)
         obj, visible = self._union(metres, slot_presence, self.object_slots)
         far = torch.tensor(NOT_VISIBLE_BOX, dtype=obj.dtype, device=obj.device)
         obj = torch.where(visible[..., None], obj, far)
