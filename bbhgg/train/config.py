@@ -47,7 +47,8 @@ class MethodConfig:
     hgg_noise: float = 0.05
     hgg_stop: float = 0.3
     eta: float = -1.0                 # collision penalty of eq. 14; -1 = no reward extension
-    eta_warmup_cycles: int = 0        # the penalty is -1 (none) for this many cycles, then eta (not in the paper)
+    eta_warmup_cycles: int = 0        # the penalty is -1 for this many cycles, then eta (not in the paper); unlike
+                                      # eta = -1 (no transform) a collision step at the goal still costs -1, not 0
     eta_after_hgg_stop: int | None = None  # with HGG: the penalty also waits until HGG's curriculum has been
                                       # stopped for this many cycles (None: no such wait; not in the paper)
     eta_ramp_cycles: int = 0          # once on, the penalty goes linearly from -1 to eta over this many cycles
