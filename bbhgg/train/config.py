@@ -53,6 +53,9 @@ class MethodConfig:
                                       # stopped for this many cycles (None: no such wait; not in the paper)
     eta_ramp_cycles: int = 0          # once on, the penalty goes linearly from -1 to eta over this many cycles
                                       # (0: a step to eta; not in the paper)
+    eta_final: float | None = None    # a second, harsher penalty: a step from eta to this once the penalty has
+                                      # been at eta for eta_final_after cycles (None: eta to the end; not in the paper)
+    eta_final_after: int = 0
     boxes: str = "simulator"          # where object_box / obstacle_boxes come from: simulator | encoder (pixels)
     encoder: str | None = None        # boxes=encoder: a recipes/train_bbox_encoder.py output; None: the shipped one
     index_dir: str | None = None      # boxes=encoder: recipes/index_inference.py's <task>.json files for that encoder;
@@ -223,6 +226,13 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"method.eta_ramp_cycles must be >= 0, got {method.eta_ramp_cycles}")
     if method.eta > -1:
         raise ValueError(f"eta must be <= -1 (a penalty at least as bad as a step away from the goal), got {method.eta}")
+    if method.eta_final is not None:
+        if method.eta == -1:
+            raise ValueError("method.eta_final needs the penalty transform: set method.eta below -1 as well")
+        if method.eta_final > -1:
+            raise ValueError(f"method.eta_final must be <= -1, got {method.eta_final}")
+    if method.eta_final_after < 0:
+        raise ValueError(f"method.eta_final_after must be >= 0, got {method.eta_final_after}")
     for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",
                  "eval_episodes", "eval_every", "threads", "collector_workers"):
         if getattr(exp, name) <= 0:
@@ -253,7 +263,7 @@ def penalty_is_scheduled(method: MethodConfig) -> bool:
     """
     if method.eta == -1.0:
         return False
-    return bool(method.eta_warmup_cycles or method.eta_ramp_cycles
+    return bool(method.eta_warmup_cycles or method.eta_ramp_cycles or method.eta_final is not None
                 or (method.hgg and method.eta_after_hgg_stop is not None))
 
 
@@ -265,8 +275,10 @@ def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) ->
     until HGG has run that many cycles on the targets after its stop rule fired (at the end of cycle
     ``hgg_stopped_at``). Once both have passed, the penalty steps to ``method.eta`` or, with
     ``method.eta_ramp_cycles`` = R > 0, goes linearly from -1 to ``eta`` over R cycles (the first penalised cycle
-    runs at -1 + (eta + 1) / R). None of this is in the paper: a penalty switched on while the curriculum still has
-    to cross an obstacle's lane teaches the agent to park in front of it (docs/results.md).
+    runs at -1 + (eta + 1) / R). With ``method.eta_final`` set, once the penalty has been at ``eta`` for
+    ``method.eta_final_after`` cycles it steps to ``eta_final``. None of this is in the paper: a penalty switched
+    on while the curriculum still has to cross an obstacle's lane teaches the agent to park in front of it, and a
+    mild eta that keeps the push leaves collisions cheap (FetchDoubleObstacle: -2, then -5; docs/results.md).
 
     Examples:
         >>> m = MethodConfig(name="real", hgg=True, eta=-5.0, eta_warmup_cycles=30, eta_after_hgg_stop=10)
@@ -277,6 +289,9 @@ def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) ->
         >>> r = MethodConfig(eta=-5.0, eta_warmup_cycles=10, eta_ramp_cycles=4)
         >>> [penalty_eta(r, c, None) for c in range(9, 15)]
         [-1.0, -2.0, -3.0, -4.0, -5.0, -5.0]
+        >>> f = MethodConfig(eta=-2.0, eta_warmup_cycles=10, eta_ramp_cycles=2, eta_final=-5.0, eta_final_after=3)
+        >>> [penalty_eta(f, c, None) for c in range(9, 16)]    # full eta from cycle 11: 11, 12, 13 at -2
+        [-1.0, -1.5, -2.0, -2.0, -2.0, -5.0, -5.0]
     """
     if cycle < method.eta_warmup_cycles:
         return -1.0
@@ -285,6 +300,9 @@ def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) ->
         if hgg_stopped_at is None or cycle <= hgg_stopped_at + method.eta_after_hgg_stop:
             return -1.0
         start = max(start, hgg_stopped_at + method.eta_after_hgg_stop + 1)
+    full = start + max(method.eta_ramp_cycles, 1) - 1       # the first cycle at eta
+    if method.eta_final is not None and cycle >= full + method.eta_final_after:
+        return float(method.eta_final)
     if method.eta_ramp_cycles > 0:
         share = min(1.0, (cycle - start + 1) / method.eta_ramp_cycles)
         return float(-1.0 + share * (method.eta + 1.0))

@@ -165,10 +165,48 @@ class TestPenaltySchedule:
         with pytest.raises(ValueError, match="eta_ramp_cycles"):
             parse_config({"method": {"name": "real", "eta_ramp_cycles": -1}})
 
+    def test_final_eta_after_the_ramp(self):
+        from bbhgg.train.config import penalty_eta, penalty_is_scheduled
+
+        # FetchDoubleObstacle's -2 then -5: HGG stopped at the end of cycle 55, ramp over 56..75, -2 for 45 cycles
+        m = self._method(eta=-2.0, eta_warmup_cycles=30, eta_after_hgg_stop=0, eta_ramp_cycles=20, eta_final=-5.0,
+                         eta_final_after=45)
+        assert penalty_is_scheduled(m)
+        assert [penalty_eta(m, c, 55) for c in (55, 74, 75, 119, 120, 300)] == [-1.0, pytest.approx(-1.95), -2.0,
+                                                                                 -2.0, -5.0, -5.0]
+        assert penalty_eta(m, 300, None) == -1.0                        # HGG never stopped: never penalised
+        # no ramp: the step to eta is the first cycle at eta
+        s = self._method(eta=-2.0, eta_warmup_cycles=10, eta_final=-5.0, eta_final_after=2)
+        assert [penalty_eta(s, c, None) for c in (9, 10, 11, 12)] == [-1.0, -2.0, -2.0, -5.0]
+        # eta_final_after = 0: straight on to eta_final once eta would be reached
+        z = self._method(eta=-2.0, eta_final=-5.0)
+        assert penalty_eta(z, 0, None) == -5.0
+
+    @pytest.mark.parametrize("method, match", [
+        ({"eta": -1.0, "eta_final": -5.0}, "needs the penalty transform"),
+        ({"eta": -2.0, "eta_final": -0.5}, "eta_final must be <= -1"),
+        ({"eta": -2.0, "eta_final": -5.0, "eta_final_after": -1}, "eta_final_after must be >= 0"),
+    ])
+    def test_bad_final_eta_is_refused(self, method, match):
+        with pytest.raises(ValueError, match=match):
+            parse_config({"method": {"name": "real", **method}})
+
+    def test_final_eta_sets_the_default_q_clip(self):
+        from bbhgg.train.builder import make_agent, make_task_env
+
+        cfg = parse_config({"task": {"name": "FetchMovingObstacle"},
+                            "method": {"name": "real", "eta": -2.0, "eta_final": -5.0}})
+        env = make_task_env(cfg, 1, seed=0)
+        try:    # [min(eta, eta_final, -1) / (1 - gamma), 0]: the harsher penalty's returns stay reachable
+            assert make_agent(cfg, env).loss.q_min == pytest.approx(-5.0 / (1 - cfg.gamma))
+        finally:
+            env.close()
+
     def test_old_checkpoints_stay_resumable(self):
         cfg = parse_config({"method": {"name": "real"}})
         old = cfg.fingerprint()
         del old["method"]["eta_after_hgg_stop"], old["method"]["eta_ramp_cycles"]
+        del old["method"]["eta_final"], old["method"]["eta_final_after"]
         assert fingerprints_match(old, cfg.fingerprint())
 
 

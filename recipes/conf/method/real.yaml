@@ -14,6 +14,8 @@ eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (no
                        # without it the penalty stops the curriculum at the bar (docs/results.md)
 eta_after_hgg_stop: null  # or N: the penalty also waits N cycles after HGG's stop rule fired (bbox_hgg: 0, with eta_ramp_cycles: 20)
 eta_ramp_cycles: 0     # once on, eta goes from -1 to its value linearly over this many cycles (0: a step)
+eta_final: null        # or a harsher eta, stepped to once the penalty has been at eta for eta_final_after cycles
+eta_final_after: 0
 hgg_c: 3.0
 hgg_lipschitz: 5.0
 hgg_value_weight: null
