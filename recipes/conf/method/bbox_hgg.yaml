@@ -22,7 +22,7 @@ eta_ramp_cycles: 20     # once on, eta goes from -1 to its value linearly over 2
                         # (docs/results.md, 2026-12-15)
 eta_final: null         # or a harsher eta, stepped to once the penalty has been at eta for eta_final_after cycles
 eta_final_after: 0      # (not in the paper): on FetchDoubleObstacle eta -2 keeps the push but leaves collisions
-                        # cheap; -2, then -5 meets the paper at N = 0 (docs/results.md, 2026-12-17)
+                        # cheap; -2, then -5 (as forks) met the paper on 2 seeds of 3 (docs/results.md, 2026-12-17)
 boxes: encoder
 encoder: null      # null: the BboxEncoder shipped in bbhgg/perception/assets (PROVENANCE.md); or a
 index_dir: null    # recipes/train_bbox_encoder.py output with its recipes/index_inference.py folder
