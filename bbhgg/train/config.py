@@ -53,7 +53,7 @@ class MethodConfig:
                                       # stopped for this many cycles (None: no such wait; not in the paper)
     eta_ramp_cycles: int = 0          # once on, the penalty goes linearly from -1 to eta over this many cycles
                                       # (0: a step to eta; not in the paper)
-    eta_final: float | None = None    # a second, harsher penalty: a step from eta to this once the penalty has
+    eta_final: float | None = None    # a second, harsher penalty (<= eta): a step from eta to this once the penalty has
                                       # been at eta for eta_final_after cycles (None: eta to the end; not in the paper)
     eta_final_after: int = 0
     boxes: str = "simulator"          # where object_box / obstacle_boxes come from: simulator | encoder (pixels)
@@ -229,8 +229,9 @@ def parse_config(cfg: Any) -> ExperimentConfig:
     if method.eta_final is not None:
         if method.eta == -1:
             raise ValueError("method.eta_final needs the penalty transform: set method.eta below -1 as well")
-        if method.eta_final > -1:
-            raise ValueError(f"method.eta_final must be <= -1, got {method.eta_final}")
+        if method.eta_final > method.eta:
+            raise ValueError(f"method.eta_final must be <= method.eta (a harsher penalty), got {method.eta_final} "
+                             f"after {method.eta}")
     if method.eta_final_after < 0:
         raise ValueError(f"method.eta_final_after must be >= 0, got {method.eta_final_after}")
     for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",
@@ -300,9 +301,10 @@ def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) ->
         if hgg_stopped_at is None or cycle <= hgg_stopped_at + method.eta_after_hgg_stop:
             return -1.0
         start = max(start, hgg_stopped_at + method.eta_after_hgg_stop + 1)
-    full = start + max(method.eta_ramp_cycles, 1) - 1       # the first cycle at eta
-    if method.eta_final is not None and cycle >= full + method.eta_final_after:
-        return float(method.eta_final)
+    if method.eta_final is not None:
+        full = start + max(method.eta_ramp_cycles, 1) - 1   # the first cycle at eta
+        if cycle >= full + method.eta_final_after:
+            return float(method.eta_final)
     if method.eta_ramp_cycles > 0:
         share = min(1.0, (cycle - start + 1) / method.eta_ramp_cycles)
         return float(-1.0 + share * (method.eta + 1.0))

@@ -184,7 +184,8 @@ class TestPenaltySchedule:
 
     @pytest.mark.parametrize("method, match", [
         ({"eta": -1.0, "eta_final": -5.0}, "needs the penalty transform"),
-        ({"eta": -2.0, "eta_final": -0.5}, "eta_final must be <= -1"),
+        ({"eta": -2.0, "eta_final": -0.5}, "eta_final must be <= method.eta"),
+        ({"eta": -5.0, "eta_final": -2.0}, "eta_final must be <= method.eta"),
         ({"eta": -2.0, "eta_final": -5.0, "eta_final_after": -1}, "eta_final_after must be >= 0"),
     ])
     def test_bad_final_eta_is_refused(self, method, match):
