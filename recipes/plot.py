@@ -103,7 +103,7 @@ def main(pcfg: DictConfig) -> dict:
                                 for k in keys}
                 summary.setdefault(task, {}).setdefault(method, {})["eval"] = bars[method]
         if bars:
-            fig, ax = plt.subplots(figsize=(6, 4))
+            fig, ax = plt.subplots(figsize=(8.5, 4))
             keys = sorted({k for v in bars.values() for k in v}, key=lambda k: int(k[9:]))
             width = 0.8 / len(bars)
             for i, (method, v) in enumerate(sorted(bars.items())):
@@ -121,7 +121,8 @@ def main(pcfg: DictConfig) -> dict:
             ax.set_ylabel("test success")
             ax.set_ylim(0, 1.05)
             ax.set_title(f"{task}: success with at most N contact steps")
-            ax.legend(fontsize=8)
+            # outside the axes, so that it covers neither a bar nor a paper mark
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
             fig.tight_layout()
             fig.savefig(out / f"bars-{task}.png", dpi=120)
             plt.close(fig)

@@ -45,7 +45,7 @@ def _extensions(cfg: ExperimentConfig, base: FetchObstacleEnv) -> list:
     if cfg.method.state_extension:
         from bbhgg.transforms import ObstacleStateExtension
 
-        out.append(ObstacleStateExtension(dt=base.control_dt))
+        out.append(ObstacleStateExtension(dt=base.control_dt, max_distance=cfg.method.max_obstacle_distance))
     if cfg.method.eta < -1:
         from bbhgg.transforms import CollisionPenaltyReward
 

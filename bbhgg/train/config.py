@@ -40,6 +40,9 @@ class MethodConfig:
     regions_episodes: int = 5         # random-action rollouts that estimate the always-occupied regions
     regions_steps: int = 50
     state_extension: bool = False     # obstacle_features (eq. 13) as policy inputs
+    max_obstacle_distance: float | None = None  # state extension: cap of its distances, metres (None: uncapped, as
+                                      # the paper); an unseen puck's ~140 m sentinel otherwise blows up their
+                                      # normalisation (ObstacleStateExtension max_distance; not in the paper)
     hgg_c: float = 3.0
     hgg_lipschitz: float = 5.0
     hgg_value_weight: float | None = None   # None: the authors' (1 - gamma) * max_dis / L
@@ -216,6 +219,12 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError("method.hold_unseen holds the encoder's puck box: it needs method.boxes=encoder")
     if method.box_heights and method.boxes != "encoder":
         raise ValueError("method.box_heights maps the encoder's boxes: it needs method.boxes=encoder")
+    if method.max_obstacle_distance is not None:
+        if not method.state_extension:
+            raise ValueError("method.max_obstacle_distance caps the state extension's distances: it needs "
+                             "method.state_extension=true")
+        if not method.max_obstacle_distance > 0:
+            raise ValueError(f"method.max_obstacle_distance must be positive or null, got {method.max_obstacle_distance}")
     if method.graph_obstacles not in GRAPH_OBSTACLES:
         raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta_warmup_cycles < 0:

@@ -13,7 +13,14 @@ Differences from the authors' ``ObsExtPAV`` (reference note §4.2), all delibera
 * the angle is ``(sin, cos)`` by default: the raw degrees jump from 359 to 0 when an obstacle passes to the
   right of the puck;
 * there is no "puck not visible" code (distances 1000, angle -1): an invisible puck is the perception's
-  business, before ``object_box`` is written.
+  business, before ``object_box`` is written (:class:`~bbhgg.transforms.SlotsToBoxes` puts it at
+  ``NOT_VISIBLE_BOX``, ~140 m from every obstacle);
+* optionally (``max_distance``, not in the paper) the five distances are capped. A sentinel ~140 m away (or the
+  authors' 1000) in even a few per cent of the frames (a puck pushed off the table) makes the running
+  normaliser's std of every distance ~30 m, so that the distances of the frames that matter, a few
+  centimetres to a few decimetres, all normalise to the same number; with a cap of about the table's size an
+  unseen puck reads as "far from everything" and the std stays on the scale of the table
+  (``benchmarks/state_agreement.py``).
 """
 from __future__ import annotations
 
@@ -73,7 +80,7 @@ def _corner_signs(like: torch.Tensor) -> torch.Tensor:
 
 
 def _features_torch(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: torch.Tensor,
-              angle: str) -> torch.Tensor:
+                    angle: str, max_distance: float | None = None) -> torch.Tensor:
     # The ops of bbhgg.geometry (box_distance, corner_distances, bearing), fused into a few tensor ops (the
     # tests check it against the geometry helpers). Used off the CPU or with autograd; see _features.
     pos, half = obstacle_boxes.split(2, dim=-1)                           # [*B, k, 2] each
@@ -83,6 +90,8 @@ def _features_torch(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velo
     corners = rel.unsqueeze(-2) + _corner_signs(rel) * half.unsqueeze(-2)  # [*B, k, 4, 2] puck -> corners
     v = torch.cat([gap.unsqueeze(-2), corners], dim=-2)                   # [*B, k, 5, 2]
     dists = torch.hypot(*v.unbind(-1))                                    # [*B, k, 5]: d_i, then the corners
+    if max_distance is not None:
+        dists = dists.clamp_max(max_distance)
     dx, dy = rel.unbind(-1)
     a = torch.atan2(dy, dx)                                               # [*B, k]
     if angle == "sincos":
@@ -97,7 +106,7 @@ _CORNER_SIGNS_NP = np.array([[-1.0, 1.0], [-1.0, -1.0], [1.0, 1.0], [1.0, -1.0]]
 
 
 def _features_numpy(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: torch.Tensor,
-                    angle: str) -> torch.Tensor:
+                    angle: str, max_distance: float | None = None) -> torch.Tensor:
     # The same ops as _features_torch on numpy views of the (CPU) tensors: on the env's small per-step
     # arrays ([32, k, 4]) numpy's per-op cost is a fraction of torch's, and this runs on every env step.
     o, b, v = object_box.numpy(), obstacle_boxes.numpy(), velocity.numpy()
@@ -107,6 +116,8 @@ def _features_numpy(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velo
     corners = rel[..., None, :] + _CORNER_SIGNS_NP.astype(rel.dtype) * half[..., None, :]
     vecs = np.concatenate([gap[..., None, :], corners], axis=-2)
     dists = np.hypot(vecs[..., 0], vecs[..., 1])
+    if max_distance is not None:
+        dists = np.minimum(dists, np.asarray(max_distance, dtype=dists.dtype))
     a = np.arctan2(rel[..., 1], rel[..., 0])
     if angle == "sincos":
         ang = np.stack([np.sin(a), np.cos(a)], axis=-1)
@@ -118,18 +129,18 @@ def _features_numpy(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velo
 
 
 def _features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor, velocity: torch.Tensor,
-              angle: str) -> torch.Tensor:
+              angle: str, max_distance: float | None = None) -> torch.Tensor:
     """eq. 13's features: the numpy path for plain CPU tensors (the env's), else the torch ops."""
     tensors = (object_box, obstacle_boxes, velocity)
     if all(t.device.type == "cpu" and not t.requires_grad and t.dtype in (torch.float32, torch.float64)
            for t in tensors) and len({t.dtype for t in tensors}) == 1:
-        return _features_numpy(object_box, obstacle_boxes, velocity, angle)
-    return _features_torch(object_box, obstacle_boxes, velocity, angle)
+        return _features_numpy(object_box, obstacle_boxes, velocity, angle, max_distance)
+    return _features_torch(object_box, obstacle_boxes, velocity, angle, max_distance)
 
 
 def obstacle_features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor,
                       prev_obstacle_boxes: torch.Tensor | None = None, dt: float | None = None, *,
-                      angle: str = "sincos") -> torch.Tensor:
+                      angle: str = "sincos", max_distance: float | None = None) -> torch.Tensor:
     """The stateless state extension: ``[*B, n_obstacles * F]`` features of boxes with any batch shape ``B``.
 
     The velocity is ``(obstacle_boxes - prev_obstacle_boxes)[..., :2] / dt``; without ``prev_obstacle_boxes``
@@ -143,10 +154,12 @@ def obstacle_features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor,
 
     Keyword Args:
         angle (str): ``"sincos"`` (11 numbers per obstacle) or ``"degrees"`` (10). Defaults to ``"sincos"``.
+        max_distance (float, optional): cap of the five distances (``min_dist``, ``corner_dist``), in the boxes'
+            units; None (the default, as the paper) leaves them as they are.
 
     Raises:
-        ValueError: bad ``angle``, a missing or non-positive ``dt`` with ``prev_obstacle_boxes``, or shapes
-            that do not match.
+        ValueError: bad ``angle`` or ``max_distance``, a missing or non-positive ``dt`` with
+            ``prev_obstacle_boxes``, or shapes that do not match.
 
     Examples:
         >>> puck = torch.tensor([0.0, 0.0, 0.1, 0.1])
@@ -156,8 +169,12 @@ def obstacle_features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor,
         (tensor([1., 0.]), tensor(0.7000))
         >>> obstacle_features(puck, torch.zeros(0, 4)).shape   # no obstacle: an empty feature
         torch.Size([0])
+        >>> unseen = torch.tensor([100.0, 100.0, 0.0, 0.0])     # SlotsToBoxes' puck that is not visible
+        >>> obstacle_features(unseen, bar)[4:9].round(), obstacle_features(unseen, bar, max_distance=1.0)[4:9]
+        (tensor([141., 141., 141., 141., 141.]), tensor([1., 1., 1., 1., 1.]))
     """
     feature_size(angle)  # validates ``angle``
+    max_distance = _check_max_distance(max_distance)
     if object_box.shape[-1] != 4 or obstacle_boxes.shape[-1] != 4 or obstacle_boxes.dim() < 2 \
             or obstacle_boxes.shape[:-2] != object_box.shape[:-1]:
         raise ValueError(f"expected object_box [*B, 4] and obstacle_boxes [*B, k, 4], got "
@@ -170,7 +187,16 @@ def obstacle_features(object_box: torch.Tensor, obstacle_boxes: torch.Tensor,
             raise ValueError(f"prev_obstacle_boxes {tuple(prev_obstacle_boxes.shape)} does not match "
                              f"obstacle_boxes {tuple(obstacle_boxes.shape)}")
         velocity = (pos - prev_obstacle_boxes[..., :2]) / _check_dt(dt)
-    return _features(object_box, obstacle_boxes, velocity, angle)
+    return _features(object_box, obstacle_boxes, velocity, angle, max_distance)
+
+
+def _check_max_distance(max_distance: float | None) -> float | None:
+    if max_distance is None:
+        return None
+    max_distance = float(max_distance)
+    if not (math.isfinite(max_distance) and max_distance > 0):
+        raise ValueError(f"max_distance must be a positive finite distance or None, got {max_distance}")
+    return max_distance
 
 
 def _check_dt(dt: float | None) -> float:
@@ -217,6 +243,10 @@ class ObstacleStateExtension(Transform):
     Keyword Args:
         angle (str): ``"sincos"`` (11 numbers per obstacle) or ``"degrees"`` (the paper's raw angle mod 360,
             10 numbers). Defaults to ``"sincos"``.
+        max_distance (float, optional): cap of the five distances per obstacle, in the boxes' units (not in the
+            paper): an unseen puck (``NOT_VISIBLE_BOX``) then reads as this far from everything instead of
+            ~140 m, which keeps the running normaliser's std on the table's scale. None (the default) leaves
+            the distances as they are.
         in_keys (list of NestedKey): the puck box and obstacle boxes keys. Defaults to
             ``["object_box", "obstacle_boxes"]``.
         out_keys (list of NestedKey): the feature key. Defaults to ``["obstacle_features"]``.
@@ -237,8 +267,9 @@ class ObstacleStateExtension(Transform):
         True
     """
 
-    def __init__(self, dt: float | None = None, *, angle: str = "sincos", in_keys: list[NestedKey] | None = None,
-                 out_keys: list[NestedKey] | None = None, prev_key: NestedKey = "prev_obstacle_boxes") -> None:
+    def __init__(self, dt: float | None = None, *, angle: str = "sincos", max_distance: float | None = None,
+                 in_keys: list[NestedKey] | None = None, out_keys: list[NestedKey] | None = None,
+                 prev_key: NestedKey = "prev_obstacle_boxes") -> None:
         in_keys = ["object_box", "obstacle_boxes"] if in_keys is None else list(in_keys)
         out_keys = ["obstacle_features"] if out_keys is None else list(out_keys)
         if len(in_keys) != 2 or len(out_keys) != 1:
@@ -248,6 +279,7 @@ class ObstacleStateExtension(Transform):
         self.angle = angle
         self.feature_size = feature_size(angle)
         self.dt = None if dt is None else _check_dt(dt)
+        self.max_distance = _check_max_distance(max_distance)
         self.prev_key = prev_key
         self._env_dt_cache: float | None = None
         self.register_buffer("_prev_pos", None, persistent=False)
@@ -278,7 +310,7 @@ class ObstacleStateExtension(Transform):
 
     def _write(self, td: TensorDictBase, velocity: torch.Tensor) -> TensorDictBase:
         obj_key, boxes_key = self.in_keys
-        td.set(self.out_keys[0], _features(td[obj_key], td[boxes_key], velocity, self.angle))
+        td.set(self.out_keys[0], _features(td[obj_key], td[boxes_key], velocity, self.angle, self.max_distance))
         return td
 
     # ------------------------------------------------------------------------------------- env (stateful)
@@ -317,11 +349,12 @@ class ObstacleStateExtension(Transform):
         if has_next:
             n = tensordict["next"]
             n.set(out_key, obstacle_features(n[obj_key], n[boxes_key], root_boxes, self._dt_if(root_boxes),
-                                             angle=self.angle))
+                                             angle=self.angle, max_distance=self.max_distance))
         if has_root:
             prev = tensordict.get(self.prev_key, None)
             tensordict.set(out_key, obstacle_features(tensordict[obj_key], tensordict[boxes_key], prev,
-                                                      self._dt_if(prev), angle=self.angle))
+                                                      self._dt_if(prev), angle=self.angle,
+                                                      max_distance=self.max_distance))
         return tensordict
 
     def _dt_if(self, prev: torch.Tensor | None) -> float | None:
@@ -338,5 +371,5 @@ class ObstacleStateExtension(Transform):
         return spec
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(dt={self.dt}, angle={self.angle!r}, in_keys={self.in_keys}, " \
-               f"out_keys={self.out_keys})"
+        return f"{type(self).__name__}(dt={self.dt}, angle={self.angle!r}, max_distance={self.max_distance}, " \
+               f"in_keys={self.in_keys}, out_keys={self.out_keys})"

@@ -257,3 +257,24 @@ def test_load_one_checkpoint_folder_by_name(tmp_path):
     with pytest.raises(CheckpointError, match="best-000003 cannot be read"):   # no silent fallback to another
         load_checkpoint(tmp_path, "best-000003")
     assert load_checkpoint(tmp_path, "best")[0]["step"] == 7
+
+
+def test_max_obstacle_distance_reaches_the_envs_transform():
+    from bbhgg.train.builder import make_task_env
+    from bbhgg.transforms import ObstacleStateExtension
+
+    for cap in (None, 1.0):
+        cfg = parse_config({"task": {"name": "FetchMovingObstacle"},
+                            "method": {"name": "real", "state_extension": True, "max_obstacle_distance": cap}})
+        env = make_task_env(cfg, 1, 0)
+        (ext,) = [t for t in env.transform if isinstance(t, ObstacleStateExtension)]
+        assert ext.max_distance == cap
+        env.close()
+    old = cfg.fingerprint()
+    del old["method"]["max_obstacle_distance"]
+    default = parse_config({"task": {"name": "FetchMovingObstacle"}, "method": {"name": "real", "state_extension": True}})
+    assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, cfg.fingerprint())
+    with pytest.raises(ValueError, match="needs method.state_extension=true"):
+        parse_config({"method": {"name": "hgg", "max_obstacle_distance": 1.0}})
+    with pytest.raises(ValueError, match="max_obstacle_distance must be positive"):
+        parse_config({"method": {"name": "real", "state_extension": True, "max_obstacle_distance": 0.0}})

@@ -151,6 +151,29 @@ class TestObstacleFeatures:
             ObstacleStateExtension(dt=0.0)
         with pytest.raises(ValueError, match="shape|expected"):
             obstacle_features(torch.zeros(2, 4), torch.zeros(3, 1, 4))
+        for cap in (0.0, -1.0, float("inf"), float("nan")):
+            with pytest.raises(ValueError, match="max_distance"):
+                obstacle_features(torch.zeros(4), torch.zeros(1, 4), max_distance=cap)
+            with pytest.raises(ValueError, match="max_distance"):
+                ObstacleStateExtension(max_distance=cap)
+
+    @pytest.mark.parametrize("angle", ["sincos", "degrees"])
+    def test_max_distance_caps_only_the_distances(self, angle):
+        from bbhgg.transforms.perception import NOT_VISIBLE_BOX
+
+        g = torch.Generator().manual_seed(3)
+        puck = torch.rand(64, 4, generator=g, dtype=F64) * torch.tensor([2.0, 2.0, 0.05, 0.05], dtype=F64)
+        puck[::4] = torch.tensor(NOT_VISIBLE_BOX, dtype=F64)        # every fourth puck unseen, ~140 m away
+        obst = torch.rand(64, 2, 4, generator=g, dtype=F64) * torch.tensor([2.0, 2.0, 0.2, 0.2], dtype=F64)
+        prev = obst + 0.01
+        free = split(obstacle_features(puck, obst, prev, dt=0.04, angle=angle), 2, angle)
+        capped = split(obstacle_features(puck, obst, prev, dt=0.04, angle=angle, max_distance=0.5), 2, angle)
+        dist = slice(4, 9)
+        torch.testing.assert_close(capped[..., dist], free[..., dist].clamp_max(0.5))
+        keep = [i for i in range(feature_size(angle)) if not 4 <= i < 9]   # positions, velocities, angle: as they were
+        torch.testing.assert_close(capped[..., keep], free[..., keep])
+        assert (free[::4, :, dist] > 100).all() and (capped[::4, :, dist] == 0.5).all()
+        assert 0 < (capped[..., dist] < 0.5).float().mean() < 1                # and the near ones stay exact
 
 
 # --------------------------------------------------------------------------------- property tests
@@ -225,6 +248,18 @@ class TestObstacleStateExtension:
         assert spec.shape == (2, 11 * k) and spec.dtype == torch.float32
         assert env.transform.dt is None and env.transform._env_dt() == env.base_env.control_dt  # from the env
         assert env.reset()["obstacle_features"].shape == (2, 11 * k)
+
+    def test_max_distance_on_an_env_and_offline(self):
+        """On an env the cap holds at reset and at every step, and the stateless path recomputes the same features."""
+        env = env_of("FetchMovingObstacle", 4, max_distance=0.15)
+        check_env_specs(env)
+        data = env.rollout(20, break_when_any_done=False)
+        dist = split(data["next", "obstacle_features"], 1)[..., 4:9]
+        assert (dist <= 0.15).all() and (dist == 0.15).any() and (dist < 0.15).any()
+        assert (split(data["obstacle_features"], 1)[..., 4:9] <= 0.15).all()
+        again = ObstacleStateExtension(dt=env.base_env.control_dt, max_distance=0.15)(data.exclude("obstacle_features"))
+        torch.testing.assert_close(again["next", "obstacle_features"], data["next", "obstacle_features"])
+        assert "max_distance=0.15" in repr(env.transform)
 
     def test_degrees_spec(self):
         env = env_of("FetchMovingCom", angle="degrees")
@@ -381,9 +416,10 @@ def test_numpy_path_equals_torch_ops(angle, shape, k):
     puck = torch.rand(*shape, 4, generator=g)
     obst = torch.rand(*shape, k, 4, generator=g)
     vel = torch.randn(*shape, k, 2, generator=g)
-    a, b = _features_numpy(puck, obst, vel, angle), _features_torch(puck, obst, vel, angle)
-    assert a.shape == b.shape and a.dtype == b.dtype
-    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-4 if angle == "degrees" else 1e-6)
+    for cap in (None, 0.5):
+        a, b = _features_numpy(puck, obst, vel, angle, cap), _features_torch(puck, obst, vel, angle, cap)
+        assert a.shape == b.shape and a.dtype == b.dtype
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-4 if angle == "degrees" else 1e-6)
     # autograd inputs take the torch ops, so gradients flow
     p = puck.clone().requires_grad_(True)
     _features(p, obst, vel, angle).sum().backward()

@@ -13,6 +13,8 @@ graph_obstacles: regions
 regions_episodes: 5
 regions_steps: 50
 state_extension: true
+max_obstacle_distance: null  # or a cap of the state extension's distances, metres (not in the paper): an unseen
+                             # puck's ~140 m sentinel otherwise sets their normalisation (state_agreement.py)
 eta: -5.0          # as Real (the paper: -5 tests better than -3; the authors' README used -2 for pixels)
 eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off):
                        # without it the penalty stops the curriculum at the bar (docs/results.md)
