@@ -14,9 +14,9 @@ frame rendered, and per feature group of :data:`~bbhgg.transforms.state.OBSTACLE
 * ``cm_in_std_units``: what one centimetre of distance is after the normaliser (``0.01 / std``), uncapped and
   capped: the resolution the policy has on the puck-obstacle gaps.
 
-The encoder's obstacles are matched to the env's first (``obstacle_order``; an index file may list them in another
-order, which the policy does not mind). Also the share of frames where the encoder does not see the puck (``puck_unseen_rate``) and the share of those
-with the puck still on the table (``unseen_on_table``). With ``--checkpoint`` (a run's ``latest-*``/``best-*``
+The encoder's obstacles are matched to the env's first (``obstacle_order``; an index file may list them in
+another order, which the policy does not mind). Also the share of frames where the encoder does not see the puck
+(``puck_unseen_rate``) and the share of those with the puck still on the table (``unseen_on_table``). With ``--checkpoint`` (a run's ``latest-*``/``best-*``
 folder) it prints that run's normaliser std of the distance features, the same quantity in a real run. Last line:
 one JSON object.
 
@@ -91,7 +91,6 @@ def main() -> None:
         dt = get_task(task).control_dt
         slots = SlotsToBoxes.from_index_file(SHIPPED_INDEX_DIR / f"{task}.json", camera=camera, collision_key=None)
         enc = slots(encode(frames, "bbhgg/perception/assets/bbox_encoder.pt"))
-        enc["achieved_goal"] = frames["achieved_goal"]
         visible = (enc["slot_presence"][..., slots.object_slots] > slots.threshold).any(-1)
         # the index file's obstacle order need not be the env's (FetchMovingCom's is a permutation of it): match
         # the encoder's obstacles to the simulator's by their median centre distance

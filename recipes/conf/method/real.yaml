@@ -9,8 +9,8 @@ graph_obstacles: regions
 regions_episodes: 5
 regions_steps: 50
 state_extension: true
-max_obstacle_distance: null  # or a cap of the state extension's distances, metres (not in the paper): an unseen
-                             # puck's ~140 m sentinel otherwise sets their normalisation (state_agreement.py)
+max_obstacle_distance: null  # or a cap of the state extension's distances, metres (not in the paper); it matters
+                             # for the encoder's boxes (bbox_hgg.yaml): the simulator's stay on the table's scale
 eta: -5.0          # the paper's ablation: -5 tests better than -3 (the authors' README used -3)
 eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off):
                        # without it the penalty stops the curriculum at the bar (docs/results.md)
