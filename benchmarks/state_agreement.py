@@ -62,6 +62,8 @@ def checkpoint_distance_std(folder: Path) -> dict:
     state = torch.load(folder / "state.pt", map_location="cpu", weights_only=False)
     std, mean = state["loss"]["normalizer.norm.std"], state["loss"]["normalizer.norm.mean"]
     cfg = json.loads((folder.parent / "config.json").read_text())
+    if not cfg["method"].get("state_extension"):
+        raise ValueError(f"{folder}: the run has no state extension (method.state_extension is false)")
     k = len(get_task(cfg["task"]["name"]).obstacles)
     f = std[-k * feature_size():].reshape(k, -1)[:, DISTANCES]
     m = mean[-k * feature_size():].reshape(k, -1)[:, DISTANCES]

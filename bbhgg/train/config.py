@@ -6,6 +6,7 @@ message, before anything is built.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -223,8 +224,9 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         if not method.state_extension:
             raise ValueError("method.max_obstacle_distance caps the state extension's distances: it needs "
                              "method.state_extension=true")
-        if not method.max_obstacle_distance > 0:
-            raise ValueError(f"method.max_obstacle_distance must be positive or null, got {method.max_obstacle_distance}")
+        if not (math.isfinite(method.max_obstacle_distance) and method.max_obstacle_distance > 0):
+            raise ValueError(f"method.max_obstacle_distance must be positive and finite or null, got "
+                             f"{method.max_obstacle_distance}")
     if method.graph_obstacles not in GRAPH_OBSTACLES:
         raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta_warmup_cycles < 0:

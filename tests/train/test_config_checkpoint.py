@@ -276,5 +276,6 @@ def test_max_obstacle_distance_reaches_the_envs_transform():
     assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, cfg.fingerprint())
     with pytest.raises(ValueError, match="needs method.state_extension=true"):
         parse_config({"method": {"name": "hgg", "max_obstacle_distance": 1.0}})
-    with pytest.raises(ValueError, match="max_obstacle_distance must be positive"):
-        parse_config({"method": {"name": "real", "state_extension": True, "max_obstacle_distance": 0.0}})
+    for bad in (0.0, float("inf")):      # refused when parsed, not later by the transform
+        with pytest.raises(ValueError, match="max_obstacle_distance must be positive"):
+            parse_config({"method": {"name": "real", "state_extension": True, "max_obstacle_distance": bad}})
