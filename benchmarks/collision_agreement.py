@@ -17,7 +17,9 @@ phase of their motion), every frame rendered, and for the simulator's boxes and 
   mapped as the footprint of an object of the task's height (``SlotsToBoxes(obstacle_tops=...)``,
   ``method.box_heights=true``), without and with the hold; ``false_gap_px`` / ``tops_false_gap_px``: the median
   gap (pixels on the table plane; < 0: they overlap) between the simulator's puck and obstacle footprints on the
-  steps flagged without a contact: how near a miss a false flag is.
+  steps flagged without a contact: how near a miss a false flag is; with ``--margins-px``, ``tops_hold_m<m>_*``:
+  the ``tops_hold`` flag when the boxes must overlap by more than ``m`` pixels on both axes (a flag that ignores
+  sub-pixel near misses, at the price of grazing contacts).
 
 An encoder is given as ``path.pt`` (its slot indices: the shipped ones) or ``path.pt:index_dir`` (an
 index-inference folder of that encoder: the slot order is the encoder's own). Last line: one JSON object.
@@ -91,11 +93,12 @@ def encode(frames: TensorDict, encoder: str) -> TensorDict:
 
 
 def encoder_collision(slots_td: TensorDict, camera, index_dir: Path, task: str,
-                      heights: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                      heights: bool = False, margin: float = 0.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The encoder-box ``collision`` flag of every frame (``slots_td``: :func:`encode`'s ``[E, T]`` output), whether
     the encoder sees the puck there (presence of its slots > the threshold; ``collision`` is off where it does not),
     and the flag with the puck's last seen box held while it is unseen (``hold``); with ``heights`` the boxes are
-    the footprints of objects of the task's heights (``method.box_heights``)."""
+    the footprints of objects of the task's heights (``method.box_heights``); with ``margin`` (metres) > 0 both
+    flags need an overlap deeper than ``margin`` on both axes."""
     slots = SlotsToBoxes.from_index_file(index_dir / f"{task}.json", camera=camera, collision_key="enc_collision",
                                          **(box_heights(task) if heights else {}))
     shape = slots_td.shape
@@ -105,8 +108,16 @@ def encoder_collision(slots_td: TensorDict, camera, index_dir: Path, task: str,
     last = torch.where(visible, t, torch.zeros_like(t)).cummax(dim=1).values      # the last frame it was seen
     seen = visible.gather(1, last)
     held = td["object_box"].gather(1, last[..., None].expand(*shape, 4))
-    hold = boxes_overlap(held.unsqueeze(-2), td["obstacle_boxes"]).any(-1) & seen
-    return td["enc_collision"][..., 0].reshape(-1), visible.reshape(-1), hold.reshape(-1)
+    if margin > 0:
+        def overlap(a, b):
+            return ((a[..., :2] - b[..., :2]).abs() <= a[..., 2:4] + b[..., 2:4] - margin).all(-1)
+    else:
+        overlap = boxes_overlap
+    hold = overlap(held.unsqueeze(-2), td["obstacle_boxes"]).any(-1) & seen
+    flag = overlap(td["object_box"].unsqueeze(-2), td["obstacle_boxes"]).any(-1) & visible
+    if margin == 0:
+        assert torch.equal(flag, td["enc_collision"][..., 0]), "the transform's flag is the boxes' overlap"
+    return flag.reshape(-1), visible.reshape(-1), hold.reshape(-1)
 
 
 def false_flag_gap_px(flag: torch.Tensor, contact: torch.Tensor, frames: TensorDict, camera) -> float:
@@ -134,6 +145,8 @@ def main() -> None:
     ap.add_argument("--n-envs", type=int, default=32)
     ap.add_argument("--sigma", type=float, default=0.3, help="action noise of the pusher on x, y")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--margins-px", type=float, nargs="*", default=[],
+                    help="also the tops_hold flag needing an overlap deeper than these many pixels")
     args = ap.parse_args()
     torch.set_num_threads(1)
     encoders = []
@@ -165,6 +178,10 @@ def main() -> None:
             r["tops_hold_precision"], r["tops_hold_recall"] = agreement(tops_hold, contact)
             r["false_gap_px"] = false_flag_gap_px(flag, contact, frames, camera)
             r["tops_false_gap_px"] = false_flag_gap_px(tops, contact, frames, camera)
+            for m in args.margins_px:
+                _, _, held = encoder_collision(encoded, camera, index, task, heights=True,
+                                               margin=m * camera.metres_per_pixel())
+                r[f"tops_hold_m{m:g}_precision"], r[f"tops_hold_m{m:g}_recall"] = agreement(held, contact)
             row[path] = r
         results[task] = {src: {k: round(v, 3) for k, v in r.items()} for src, r in row.items()}
         print(task, flush=True)
