@@ -108,13 +108,10 @@ def encoder_collision(slots_td: TensorDict, camera, index_dir: Path, task: str,
     last = torch.where(visible, t, torch.zeros_like(t)).cummax(dim=1).values      # the last frame it was seen
     seen = visible.gather(1, last)
     held = td["object_box"].gather(1, last[..., None].expand(*shape, 4))
-    if margin > 0:
-        def overlap(a, b):
-            return ((a[..., :2] - b[..., :2]).abs() <= a[..., 2:4] + b[..., 2:4] - margin).all(-1)
-    else:
-        overlap = boxes_overlap
-    hold = overlap(held.unsqueeze(-2), td["obstacle_boxes"]).any(-1) & seen
-    flag = overlap(td["object_box"].unsqueeze(-2), td["obstacle_boxes"]).any(-1) & visible
+    obstacles = td["obstacle_boxes"].clone()
+    obstacles[..., 2:4] -= margin                  # |dc| <= h_a + h_b - margin: an overlap deeper than margin
+    hold = boxes_overlap(held.unsqueeze(-2), obstacles).any(-1) & seen
+    flag = boxes_overlap(td["object_box"].unsqueeze(-2), obstacles).any(-1) & visible
     if margin == 0:
         assert torch.equal(flag, td["enc_collision"][..., 0]), "the transform's flag is the boxes' overlap"
     return flag.reshape(-1), visible.reshape(-1), hold.reshape(-1)
