@@ -16,9 +16,9 @@ frame rendered, and per feature group of :data:`~bbhgg.transforms.state.OBSTACLE
 
 The encoder's obstacles are matched to the env's first (``obstacle_order``; an index file may list them in
 another order, which the policy does not mind). Also the share of frames where the encoder does not see the puck
-(``puck_unseen_rate``) and the share of those with the puck still on the table (``unseen_on_table``). With ``--checkpoint`` (a run's ``latest-*``/``best-*``
-folder) it prints that run's normaliser std of the distance features, the same quantity in a real run. Last line:
-one JSON object.
+(``puck_unseen_rate``) and the share of those with the puck still on the table (``unseen_on_table``). With
+``--checkpoint`` (a run's ``latest-*``/``best-*`` folder) it prints that run's normaliser std of the distance
+features, the same quantity in a real run. Last line: one JSON object.
 
     MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/state_agreement.py [--tasks FetchSlideObstacle ...] \\
         [--n-envs 32] [--max-distance 1.0] [--checkpoint runs/<task>/<label>/seed0/latest-000003]

@@ -17,9 +17,9 @@ Differences from the authors' ``ObsExtPAV`` (reference note §4.2), all delibera
   ``NOT_VISIBLE_BOX``, ~140 m from every obstacle);
 * optionally (``max_distance``, not in the paper) the five distances are capped. A sentinel ~140 m away (or the
   authors' 1000) in even a few per cent of the frames (a puck pushed off the table) makes the running
-  normaliser's std of every distance tens of metres (40-70 m measured), so that the distances of the frames that matter, a few
-  centimetres to a few decimetres, all normalise to the same number; with a cap of about the table's size an
-  unseen puck reads as "far from everything" and the std stays on the scale of the table
+  normaliser's std of every distance tens of metres (40-70 m measured), so that the distances of the frames that
+  matter, a few centimetres to a few decimetres, all normalise to the same number; with a cap of about the
+  table's size an unseen puck reads as "far from everything" and the std stays on the scale of the table
   (``benchmarks/state_agreement.py``).
 """
 from __future__ import annotations
