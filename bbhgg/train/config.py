@@ -108,6 +108,9 @@ class ExperimentConfig:
     resume: bool = True
     save_replay: bool = True
     keep_best: int = 5                # "best" checkpoints kept (the newest; ~6 MB each, no replay buffer)
+    best_at_final_eta: bool = False   # "best" only among the tests of cycles trained at the method's final eta
+                                      # (eta_final if set, else eta): the pick is a policy of the penalty reported,
+                                      # not of a milder one before a step (not in SPEC §7's rule; a fork does the same)
     fork_from: str | None = None      # start a new run_dir from another run's checkpoint (a run folder: its latest,
                                       # or one checkpoint folder), with this config; ignored once run_dir has its own
 

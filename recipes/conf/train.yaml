@@ -31,6 +31,7 @@ device: cpu      # networks, replay storage and updates: cpu | cuda | cuda:<k> |
 resume: true
 save_replay: true
 keep_best: 5     # the newest "best" checkpoints kept (best-<cycle>/, ~6 MB each): evaluate.py tag=best-000092
+best_at_final_eta: false   # true: "best" only among the tests of cycles at the method's final eta (eta_final, else eta)
 fork_from: null   # a run folder (its latest checkpoint) or checkpoint folder to start this new run_dir from
 run_dir: runs/${task.name}/${method.name}/seed${seed}
 

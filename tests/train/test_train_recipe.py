@@ -84,6 +84,23 @@ def test_energy_uniform_from_the_full_penalty(tmp_path):
     assert series == {"eta": [-1.0, -5.0], "energy_uniform": [0.0, 0.3]}    # no share before the penalty's full eta
 
 
+def test_best_at_final_eta_picks_only_tests_at_the_final_penalty(tmp_path):
+    """eta -1 in cycle 1, -5 in cycles 2-3: with best_at_final_eta the "best" checkpoints are of cycles 2-3 only,
+    whatever cycle 1 scored; without it, cycle 1's test is a candidate (the first test always sets the record)."""
+    common = ["task=FetchMovingObstacle", "method=real", "method.graph_grid=30", "method.regions_episodes=2",
+              "method.eta_warmup_cycles=1", "method.eta_ramp_cycles=0", "cycles=3"]
+    run = tmp_path / "final"
+    train(run, *common, "best_at_final_eta=true")
+    eta = [float(r.split(",")[1]) for r in (run / "log" / "scalars" / "train" / "eta.csv").read_text().split()]
+    assert eta == [-1.0, -5.0, -5.0]
+    bests = sorted(int(b.name.split("-")[1]) for b in run.glob("best-[0-9]*"))
+    assert bests and bests[0] == 2, bests                                # cycle 1 (eta -1) is never picked
+    assert json.loads((run / "config.json").read_text())["best_at_final_eta"] is True
+    plain = tmp_path / "plain"
+    train(plain, *common)
+    assert sorted(plain.glob("best-[0-9]*"))[0].name == "best-000001"    # the default rule: every test competes
+
+
 def test_unknown_method_is_refused(tmp_path):
     p = train(tmp_path / "x", "method.name=ppo", check=False)
     assert p.returncode != 0 and "unknown method 'ppo'" in (p.stdout + p.stderr)
