@@ -215,7 +215,6 @@ def main(dcfg: DictConfig) -> float:
 
     # --- training ------------------------------------------------------------------------------------------
     total_cycles = epochs * cfg.cycles
-    final_eta = method.eta if method.eta_final is None else method.eta_final   # best_at_final_eta: tests of cycles at it
     t_start = time.perf_counter() - counters["wall_clock"]
     cpu_start = time.process_time() - counters["cpu_time"]
     while counters["cycle"] < total_cycles:
@@ -320,7 +319,8 @@ def main(dcfg: DictConfig) -> float:
                 for k, v in {**_test_metrics(result), "time/test_wall": result["seconds"],
                              "time/test_cpu": result["cpu_seconds"]}.items():
                     logger.log_scalar(k, v, step=step)
-            if cfg.best_at_final_eta and penalty_eta(method, step - 1, counters["hgg_stopped_at"]) > final_eta:
+            if cfg.best_at_final_eta and (penalty_eta(method, step - 1, counters["hgg_stopped_at"])
+                                          > method.final_eta + 1e-6):
                 continue                        # a test of a cycle trained under a milder penalty than the final one
             if result["success"] > counters["best_success"]:
                 counters["best_success"] = result["success"]

@@ -222,8 +222,7 @@ def make_agent(cfg: ExperimentConfig, env: EnvBase) -> Agent:
     spec = env.observation_spec
     normalizer = InputNormalizer(keys, [spec[k].shape[-1] for k in keys])
     policy, actor, critic = make_actor_critic(normalizer, env.action_spec.shape[-1], hidden=cfg.hidden, depth=cfg.depth)
-    harshest = cfg.method.eta if cfg.method.eta_final is None else cfg.method.eta_final   # eta_final <= eta <= -1
-    q_min = min(harshest, -1.0) / (1.0 - cfg.gamma) if cfg.q_min is None else cfg.q_min
+    q_min = min(cfg.method.final_eta, -1.0) / (1.0 - cfg.gamma) if cfg.q_min is None else cfg.q_min
     loss = HERDDPGLoss(actor, critic, normalizer, gamma=cfg.gamma, action_l2=cfg.action_l2, q_min=q_min)
     return Agent(normalizer, policy, actor, critic, loss)
 

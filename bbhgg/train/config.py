@@ -70,6 +70,16 @@ class MethodConfig:
                                       # whose silhouette the encoder found (SlotsToBoxes obstacle_tops; not in the
                                       # paper): the top view spreads a tall obstacle's top face outwards
 
+    @property
+    def final_eta(self) -> float:
+        """The harshest penalty the schedule reaches (``eta_final`` if set, else ``eta``; <= eta <= -1).
+
+        Examples:
+            >>> MethodConfig(eta=-2.0, eta_final=-5.0).final_eta, MethodConfig(eta=-3.0).final_eta
+            (-5.0, -3.0)
+        """
+        return float(self.eta if self.eta_final is None else self.eta_final)
+
 
 @dataclass
 class ExperimentConfig:
