@@ -12,6 +12,8 @@ at a checkpoint are in :meth:`AsyncTester.state_dict`, to be queued again by :me
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import threading
 import time
 from collections import deque
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -35,9 +37,21 @@ def eval_seed(seed: int, step: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(step)]).generate_state(1, np.uint32)[0])
 
 
-def _init_worker(cfg, n_envs: int, threads: int) -> None:
+def _exit_with_parent(parent_pid: int, period: float) -> None:
+    """Ends the worker once its learner is gone: a learner killed outright (SIGKILL, the OOM killer, a
+    ``pkill`` of the run) never shuts its pool down, and the worker, blocked on its queue, would otherwise stay,
+    idle, holding its envs and renderer, until the machine restarts."""
+    while True:
+        time.sleep(period)
+        if os.getppid() != parent_pid:      # re-parented: the learner has died
+            os._exit(0)
+
+
+def _init_worker(cfg, n_envs: int, threads: int, parent_pid: int | None = None, watch_period: float = 1.0) -> None:
     from bbhgg.train.builder import make_agent, make_task_env
 
+    if parent_pid is not None:
+        threading.Thread(target=_exit_with_parent, args=(parent_pid, watch_period), daemon=True).start()
     torch.set_num_threads(threads)
     env = make_task_env(cfg, n_envs, 0, nthread=1)
     _WORKER.update(env=env, policy=make_agent(cfg, env).policy)
@@ -57,7 +71,8 @@ def _run_test(weights: dict[str, torch.Tensor], seed: int) -> dict[str, float]:
 class AsyncTester:
     """Runs the per-cycle tests of a run in a worker process, first in, first out.
 
-    The worker builds the run's test envs (``make_task_env(cfg, n_envs, ...)``, one MuJoCo thread) and policy
+    The worker ends by itself within a second of its learner's death, however the learner died (a killed run
+    resumes with a fresh worker; no idle worker is left behind). The worker builds the run's test envs (``make_task_env(cfg, n_envs, ...)``, one MuJoCo thread) and policy
     once; each :meth:`submit` sends the acting policy's weights (the normaliser and the actor, a few hundred kB)
     and returns at once. :meth:`ready` hands back the finished tests in the order they were submitted, each with
     the ``payload`` given at submission (e.g. what a "best" checkpoint of that step needs). A result is
@@ -84,7 +99,7 @@ class AsyncTester:
     def __init__(self, cfg, n_envs: int, seed: int, *, threads: int = 1) -> None:
         self.seed = int(seed)
         self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_init_worker,
-                                         initargs=(cfg, int(n_envs), int(threads)))
+                                         initargs=(cfg, int(n_envs), int(threads), os.getpid()))
         self._queue: deque[tuple[int, dict, Any, Future]] = deque()
 
     def submit(self, step: int, policy: torch.nn.Module | dict, payload: Any = None) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -88,6 +89,46 @@ def _train(run_dir, *overrides):
                        capture_output=True, text=True, env=ENV, timeout=600)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
     return p
+
+
+LEARNER = """
+import os, sys
+from bbhgg.train import AsyncTester, parse_config
+cfg = parse_config({"task": {"name": "FetchPush"}, "method": {"name": "her"}, "hidden": 16})
+tester = AsyncTester(cfg, n_envs=1, seed=0)
+print(tester._pool.submit(os.getpid).result(), flush=True)   # the worker, initialised
+sys.stdin.read()                                             # wait to be killed
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:                                    # a zombie (exited, not yet reaped by its new parent) counts as gone
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_worker_exits_when_its_learner_is_killed():
+    """A learner killed with SIGKILL cannot shut its pool down; its worker must not outlive it."""
+    learner = subprocess.Popen([sys.executable, "-c", LEARNER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               text=True, env=ENV, cwd=ROOT)
+    try:
+        worker = int(learner.stdout.readline())
+        assert worker != learner.pid and _alive(worker)
+    finally:
+        learner.kill()
+        learner.wait()
+    deadline = time.monotonic() + 20
+    while _alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    orphan = _alive(worker)
+    if orphan:
+        os.kill(worker, 9)                  # leave no orphan behind, even when failing
+    assert not orphan, "the test worker outlived its killed learner"
 
 
 def test_async_recipe_trains_as_the_sync_one_and_resumes(tmp_path):
