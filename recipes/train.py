@@ -246,7 +246,7 @@ def main(dcfg: DictConfig) -> float:
                 batch = env.rollout(horizon, random_policy if warm else explore, auto_reset=True,
                                     break_when_any_done=False)               # [episodes, T]
         t_collect = time.perf_counter() - t0
-        rb.extend_episodes(batch.select(*stored, ("next", "reward"), ("next", "done"), ("next", "terminated"),
+        new_rows = rb.extend_episodes(batch.select(*stored, ("next", "reward"), ("next", "done"), ("next", "terminated"),
                                         *[("next", k) for k in stored if k != "action"], strict=False))
         counters["env_steps"] += batch.numel()
         counters["episodes"] += cfg.episodes
@@ -300,6 +300,8 @@ def main(dcfg: DictConfig) -> float:
             "time/eval": t_eval, "time/wall_clock": counters["wall_clock"],
             "time/cpu": counters["cpu_time"], "train/eta": eta,
             "train/energy_uniform": rb.sampler.uniform if cfg.energy else 0.0,
+            "train/energy_newest_ratio": (rb.sampler.sampling_ratio(new_rows // horizon, rb.n_episodes) if cfg.energy
+                                          else 1.0),   # this cycle's episodes' draw share / buffer share
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
         }
         if hgg_goals.last_goals is not None:   # the same in HGG's own distance (the graph's, round the obstacles)

@@ -92,6 +92,32 @@ class EnergySampler(Sampler):
             p = (1.0 - self.uniform) * p / p.sum() + self.uniform / n_episodes
         return p
 
+    def sampling_ratio(self, episodes: torch.Tensor, n_episodes: int) -> float:
+        """How often the stored episodes ``episodes`` are drawn, relative to their share of the buffer.
+
+        ``(sum of their draw probabilities) / (len(episodes) / n_episodes)``: 1 where they are drawn as often as
+        under uniform sampling, near 0 where the energy starves them (a policy that has stopped moving the puck:
+        its own episodes are then hardly learned from). Logged per cycle for the cycle's new episodes as
+        ``train/energy_newest_ratio``.
+
+        Args:
+            episodes: slots of stored episodes (each below ``n_episodes``).
+            n_episodes (int): the number of stored episodes.
+
+        Examples:
+            >>> s = EnergySampler(horizon=1, capacity_episodes=4)
+            >>> s.update_priority(torch.arange(4), torch.tensor([1.0, 1.0, 1.0, 0.0]))
+            >>> round(s.sampling_ratio(torch.tensor([3]), 4), 4)    # a puck that never moved: almost never drawn
+            0.0
+            >>> round(s.sampling_ratio(torch.tensor([0, 1]), 4), 4)
+            1.3333
+        """
+        episodes = torch.as_tensor(episodes).reshape(-1).long().unique()
+        if len(episodes) == 0:
+            raise ValueError("no episodes given")
+        p = self.weights(n_episodes)
+        return float(p[episodes].sum() / p.sum() * n_episodes / len(episodes))
+
     def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
         n_ep = len(storage) // self.horizon
         if n_ep == 0:

@@ -162,6 +162,25 @@ def test_buffer_energy_uniform_draws_still_episodes():
         HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=8, energy=False, energy_uniform=0.2)
 
 
+def test_energy_sampler_sampling_ratio_matches_the_draws():
+    """The ratio of the episodes a buffer's last extend wrote (what train.py logs) equals their measured draw
+    share over their buffer share: near 0 for still pucks (starved), and lifted by the uniform share."""
+    torch.manual_seed(4)
+    for uniform in (0.0, 0.3):
+        rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=8, energy=True, energy_uniform=uniform,
+                                   batch_size=6000, her_ratio=0.0)
+        rb.extend_episodes(episodes(4))
+        rows = rb.extend_episodes(episodes(2, first_id=4, moving=torch.tensor([False, False])))   # pucks still
+        newest = rows // T
+        assert torch.equal(newest.unique(), torch.tensor([4, 5]))
+        ratio = rb.sampler.sampling_ratio(newest, rb.n_episodes)
+        assert abs(ratio - uniform) < 1e-4, (uniform, ratio)     # the still episodes hold the uniform part alone
+        drawn = (rb.sample()["episode"] >= 4).double().mean().item()
+        assert abs(drawn / (2 / 6) - ratio) < 0.1                # the draws agree: share / buffer share
+    with pytest.raises(ValueError, match="no episodes"):
+        rb.sampler.sampling_ratio(torch.tensor([], dtype=torch.long), 6)
+
+
 def test_replay_dumps_and_loads(tmp_path):
     rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=True)
     rb.extend_episodes(episodes(3, moving=torch.tensor([True, False, True])))

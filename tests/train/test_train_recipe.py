@@ -80,8 +80,11 @@ def test_energy_uniform_from_the_full_penalty(tmp_path):
           "energy_uniform_at_full_eta=true")
     logs = run / "log" / "scalars" / "train"
     series = {k: [float(r.split(",")[1]) for r in (logs / f"{k}.csv").read_text().split()]
-              for k in ("eta", "energy_uniform")}
+              for k in ("eta", "energy_uniform", "energy_newest_ratio")}
+    ratio = series.pop("energy_newest_ratio")
     assert series == {"eta": [-1.0, -5.0], "energy_uniform": [0.0, 0.3]}    # no share before the penalty's full eta
+    assert len(ratio) == 2 and all(0.0 <= r for r in ratio)      # the cycle's episodes' draw share / buffer share
+    assert ratio[0] == pytest.approx(1.0)                        # cycle 1: its episodes are the whole buffer
 
 
 def test_best_at_final_eta_picks_only_tests_at_the_final_penalty(tmp_path):
