@@ -139,6 +139,8 @@ def main(dcfg: DictConfig) -> float:
     init_keys = [k for k in policy_keys(cfg) if k != "desired_goal"]   # s_0 of the pool's trajectories
     target_rng = TargetRNG(np.random.default_rng([cfg.seed, 7]))     # target pairs drawn here (collector_workers > 1)
 
+    if cfg.energy_uniform_below > 0 and not (cfg.energy and cfg.energy_uniform > 0):
+        raise SystemExit("energy_uniform_below needs energy_uniform > 0 (and energy=true): it says when the share starts")
     # --- replay: whole episodes, HER "future" on ag_{t+1..T}, energy-based prioritisation -------------------
     stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
     rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
@@ -157,7 +159,7 @@ def main(dcfg: DictConfig) -> float:
 
     # --- resume --------------------------------------------------------------------------------------------
     counters = {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0,
-                "cpu_time": 0.0, "hgg_stopped_at": None}
+                "cpu_time": 0.0, "hgg_stopped_at": None, "energy_starved_at": None}
     digest = perception_digest(cfg)
     resuming = cfg.resume and (run_dir / "latest").exists()
     if resuming or cfg.fork_from:
@@ -223,9 +225,10 @@ def main(dcfg: DictConfig) -> float:
         eta = penalty_eta(method, cycle, counters["hgg_stopped_at"])
         for p in penalties:
             p.eta = eta
-        if cfg.energy:                      # the uniform share of the energy sampling, from the start or full eta
-            rb.sampler.uniform = (cfg.energy_uniform if not cfg.energy_uniform_at_full_eta or eta <= method.eta
-                                  else 0.0)
+        if cfg.energy:                      # the uniform share of the energy sampling: from the start, from full
+            share_on = ((not cfg.energy_uniform_at_full_eta or eta <= method.eta)        # eta, or once starved
+                        and (cfg.energy_uniform_below <= 0 or counters["energy_starved_at"] is not None))
+            rb.sampler.uniform = cfg.energy_uniform if share_on else 0.0
         warm = counters["env_steps"] < cfg.warmup_steps
         if workers > 1:
             # this process draws the target pairs, matches them (HGG) and hands starts and goals to the workers
@@ -292,6 +295,10 @@ def main(dcfg: DictConfig) -> float:
         counters["wall_clock"] = time.perf_counter() - t_start              # after the last cycle's test
         counters["cpu_time"] = time.process_time() - cpu_start              # this process's CPU seconds, all threads
         train_success = batch["next", "is_success"][:, -1].float().mean().item()
+        # how often this cycle's episodes are drawn against their buffer share (near 0: starved, a parked policy)
+        newest_ratio = rb.sampler.sampling_ratio(new_rows // horizon, rb.n_episodes) if cfg.energy else 1.0
+        if cfg.energy_uniform_below > 0 and counters["energy_starved_at"] is None and newest_ratio < cfg.energy_uniform_below:
+            counters["energy_starved_at"] = cycle                           # the share from the next cycle on
         metrics = {
             "train/success": train_success, "train/hgg_active": float(method.hgg and sampler.active),
             "train/pool": float(len(pool)), "time/collect": t_collect, "time/update": t_update,
@@ -300,8 +307,7 @@ def main(dcfg: DictConfig) -> float:
             "time/eval": t_eval, "time/wall_clock": counters["wall_clock"],
             "time/cpu": counters["cpu_time"], "train/eta": eta,
             "train/energy_uniform": rb.sampler.uniform if cfg.energy else 0.0,
-            "train/energy_newest_ratio": (rb.sampler.sampling_ratio(new_rows // horizon, rb.n_episodes) if cfg.energy
-                                          else 1.0),   # this cycle's episodes' draw share / buffer share
+            "train/energy_newest_ratio": newest_ratio,
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
         }
         if hgg_goals.last_goals is not None:   # the same in HGG's own distance (the graph's, round the obstacles)

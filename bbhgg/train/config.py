@@ -104,6 +104,9 @@ class ExperimentConfig:
     energy: bool = True
     energy_uniform: float = 0.0       # share of uniform episode draws mixed into the energy's (0: the original)
     energy_uniform_at_full_eta: bool = False   # the share only from the first cycle at the method's full eta
+    energy_uniform_below: float = 0.0  # > 0: the share only once a cycle's new episodes were drawn below this
+                                       # ratio of their buffer share (train/energy_newest_ratio; a parked
+                                       # policy's episodes starved by the energy), then for good; 0: off
     her_ratio: float = 0.8
     warmup_steps: int = 10_000
     explore_eps: float = 0.3

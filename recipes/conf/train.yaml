@@ -19,6 +19,8 @@ buffer_episodes: 10000
 energy: true
 energy_uniform: 0.0   # share of uniform episode draws mixed into the energy-based ones (0: the original)
 energy_uniform_at_full_eta: false   # true: the share only once the penalty is at the method's full eta
+energy_uniform_below: 0.0   # > 0: the share only from the cycle after one whose new episodes were drawn below this
+                            # ratio of their buffer share (train/energy_newest_ratio: a parked policy), then for good
 her_ratio: 0.8
 explore_eps: 0.3
 explore_sigma: 0.2

@@ -87,6 +87,22 @@ def test_energy_uniform_from_the_full_penalty(tmp_path):
     assert ratio[0] == pytest.approx(1.0)                        # cycle 1: its episodes are the whole buffer
 
 
+def test_energy_uniform_once_the_newest_episodes_are_starved(tmp_path):
+    """energy_uniform_below: the share is off until a cycle's new episodes are drawn below that ratio of their
+    buffer share, then on for good, across a resume. Cycle 1's episodes are the whole buffer (ratio 1), so a
+    threshold of 2 fires there and the share is on from cycle 2; a threshold of 0 never fires."""
+    run = tmp_path / "starved"
+    train(run, "method=hgg", "energy_uniform=0.3", "energy_uniform_below=2.0")
+    train(run, "method=hgg", "energy_uniform=0.3", "energy_uniform_below=2.0", "task.epochs=2")    # resumed
+    logs = run / "log" / "scalars" / "train"
+    read = lambda k: [float(r.split(",")[1]) for r in (logs / f"{k}.csv").read_text().split()]
+    assert read("energy_uniform") == [0.0, 0.3, 0.3, 0.3]
+    assert read("energy_newest_ratio")[0] == pytest.approx(1.0)
+    assert json.loads((run / "result.json").read_text())["energy_starved_at"] == 0       # fired in cycle 1, kept
+    p = train(tmp_path / "bad", "method=hgg", "energy_uniform_below=0.1", check=False)
+    assert p.returncode != 0 and "energy_uniform_below needs energy_uniform" in (p.stdout + p.stderr)
+
+
 def test_best_at_final_eta_picks_only_tests_at_the_final_penalty(tmp_path):
     """eta -1 in cycle 1, -5 in cycles 2-3: with best_at_final_eta the "best" checkpoints are of cycles 2-3 only,
     whatever cycle 1 scored; without it, cycle 1's test is a candidate (the first test always sets the record)."""
