@@ -47,11 +47,11 @@ def _exit_with_parent(parent_pid: int, period: float) -> None:
             os._exit(0)
 
 
-def _init_worker(cfg, n_envs: int, threads: int, parent_pid: int | None = None, watch_period: float = 1.0) -> None:
+def _init_worker(cfg, n_envs: int, threads: int, parent_pid: int | None = None) -> None:
     from bbhgg.train.builder import make_agent, make_task_env
 
     if parent_pid is not None:
-        threading.Thread(target=_exit_with_parent, args=(parent_pid, watch_period), daemon=True).start()
+        threading.Thread(target=_exit_with_parent, args=(parent_pid, 1.0), daemon=True).start()
     torch.set_num_threads(threads)
     env = make_task_env(cfg, n_envs, 0, nthread=1)
     _WORKER.update(env=env, policy=make_agent(cfg, env).policy)
@@ -71,10 +71,10 @@ def _run_test(weights: dict[str, torch.Tensor], seed: int) -> dict[str, float]:
 class AsyncTester:
     """Runs the per-cycle tests of a run in a worker process, first in, first out.
 
-    The worker ends by itself within a second of its learner's death, however the learner died (a killed run
-    resumes with a fresh worker; no idle worker is left behind). The worker builds the run's test envs (``make_task_env(cfg, n_envs, ...)``, one MuJoCo thread) and policy
-    once; each :meth:`submit` sends the acting policy's weights (the normaliser and the actor, a few hundred kB)
-    and returns at once. :meth:`ready` hands back the finished tests in the order they were submitted, each with
+    The worker builds the run's test envs (``make_task_env(cfg, n_envs, ...)``, one MuJoCo thread) and policy
+    once, and ends by itself within a second of its learner's death, however the learner died (a killed run
+    resumes with a fresh worker; no idle worker is left behind). Each :meth:`submit` sends the acting policy's
+    weights (the normaliser and the actor, a few hundred kB) and returns at once. :meth:`ready` hands back the finished tests in the order they were submitted, each with
     the ``payload`` given at submission (e.g. what a "best" checkpoint of that step needs). A result is
     :func:`~bbhgg.train.evaluate`'s dict plus the test's ``seconds`` and the worker's ``cpu_seconds``.
 

@@ -90,7 +90,7 @@ def test_energy_uniform_from_the_full_penalty(tmp_path):
 def test_energy_uniform_once_the_newest_episodes_are_starved(tmp_path):
     """energy_uniform_below: the share is off until a cycle's new episodes are drawn below that ratio of their
     buffer share, then on for good, across a resume. Cycle 1's episodes are the whole buffer (ratio 1), so a
-    threshold of 2 fires there and the share is on from cycle 2; a threshold of 0 never fires."""
+    threshold of 2 fires there and the share is on from cycle 2; without energy_uniform the option is refused."""
     run = tmp_path / "starved"
     train(run, "method=hgg", "energy_uniform=0.3", "energy_uniform_below=2.0")
     train(run, "method=hgg", "energy_uniform=0.3", "energy_uniform_below=2.0", "task.epochs=2")    # resumed
