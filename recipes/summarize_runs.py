@@ -7,9 +7,10 @@ after its first cycle, the rest is in its source's logs), the best per-cycle tes
 checkpoint), that test's N = 0 success, and its cycle, the process CPU minutes and wall-clock minutes at that cycle,
 and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
 steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
-``eval_async`` the worker's seconds per test). Prints a markdown table, then one JSON line with the same figures::
+``eval_async`` the worker's seconds per test; ``--cycles A B``: only over logged cycles A..B, e.g. a stretch where
+the run had the machine to itself). Prints a markdown table, then one JSON line with the same figures::
 
-    python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best]
+    python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best] [--cycles 50 90]
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ def first(series: dict[int, float], pred, *, forked: bool = False) -> int | None
     return None if forked and k is not None and k == min(series) else k
 
 
-def summarize(run: Path, tag: str = "best") -> dict:
+def summarize(run: Path, tag: str = "best", cycles: tuple[int, int] | None = None) -> dict:
     cfg = json.loads((run / "config.json").read_text())
     test, cpu, wall = read_scalar(run, "test/success"), read_scalar(run, "time/cpu"), read_scalar(run, "time/wall_clock")
     eta, hgg = read_scalar(run, "train/eta"), read_scalar(run, "train/hgg_active")
@@ -49,6 +50,8 @@ def summarize(run: Path, tag: str = "best") -> dict:
     }
     for stage in ("collect", "update", "eval", "test_wall", "test_cpu"):     # the loop's breakdown: mean seconds
         series = read_scalar(run, f"time/{stage}")                            # per logged cycle (per test for test_*)
+        if cycles is not None:
+            series = {k: v for k, v in series.items() if cycles[0] <= k <= cycles[1]}
         out[f"{stage}_s"] = round(sum(series.values()) / len(series), 2) if series else None
     ev = run / f"eval-{tag}.json"
     if ev.exists():
@@ -67,8 +70,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("paths", nargs="+", type=Path, help="run folders or folders holding them")
     ap.add_argument("--tag", default="best", help="which evaluation: eval-<tag>.json")
+    ap.add_argument("--cycles", nargs=2, type=int, metavar=("A", "B"),
+                    help="the loop's breakdown (collect_s, update_s, ..._s) only over logged cycles A..B")
     args = ap.parse_args()
-    rows = [summarize(r, args.tag) for r in run_folders(*args.paths)]
+    rows = [summarize(r, args.tag, tuple(args.cycles) if args.cycles else None) for r in run_folders(*args.paths)]
     cols = ["run", "cycles", "hgg_stop", "penalty_from", "full_eta_from", "best_test", "best_test_N0", "best_cycle",
             "cpu_min_to_best",
             "eval_cycle", "eval_success_N0", "eval_success_N2", "eval_success_N4", "eval_success", "eval_contact_steps",

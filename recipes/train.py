@@ -139,8 +139,6 @@ def main(dcfg: DictConfig) -> float:
     init_keys = [k for k in policy_keys(cfg) if k != "desired_goal"]   # s_0 of the pool's trajectories
     target_rng = TargetRNG(np.random.default_rng([cfg.seed, 7]))     # target pairs drawn here (collector_workers > 1)
 
-    if cfg.energy_uniform_below > 0 and not (cfg.energy and cfg.energy_uniform > 0):
-        raise SystemExit("energy_uniform_below needs energy_uniform > 0 (and energy=true): it says when the share starts")
     # --- replay: whole episodes, HER "future" on ag_{t+1..T}, energy-based prioritisation -------------------
     stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
     rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,

@@ -243,6 +243,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         if not (math.isfinite(method.max_obstacle_distance) and method.max_obstacle_distance > 0):
             raise ValueError(f"method.max_obstacle_distance must be positive and finite or null, got "
                              f"{method.max_obstacle_distance}")
+    if exp.energy_uniform_below > 0 and not (exp.energy and exp.energy_uniform > 0):
+        raise ValueError("energy_uniform_below needs energy_uniform > 0 (and energy=true): it says when the share starts")
     if method.graph_obstacles not in GRAPH_OBSTACLES:
         raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta_warmup_cycles < 0:

@@ -37,6 +37,8 @@ def test_summary_of_a_run(tmp_path, recipe):
     assert s["best_test_N0"] == 0.2                                     # the best test's own N = 0, not the best N = 0
     assert (s["eval_success_N0"], s["eval_collision_steps"], s["eval_cycle"]) == (0.3, 2.5, 4)
     assert (s["collect_s"], s["test_wall_s"], s["update_s"]) == (13.5, 25.0, None)   # no update log: None
+    w = recipe("summarize_runs").summarize(run, cycles=(3, 4))            # the breakdown over cycles 3..4 only
+    assert (w["collect_s"], w["test_wall_s"], w["best_cycle"]) == (13.5, 30.0, 4)     # (13 + 14) / 2; the rest as before
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs")],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
