@@ -2,7 +2,7 @@
 
 Run folders (``config.json`` + ``log/scalars/``, as ``recipes/train.py`` writes them) live under the git-ignored
 ``runs/``; their checkpoints are tens of MB. This copies, for every run folder below ``src``, its ``config.json``,
-``log/scalars/**/*.csv`` and ``eval-*.json`` to the same relative path below ``dst``, so that
+``starts.jsonl`` (each start's machine and versions), ``log/scalars/**/*.csv`` and ``eval-*.json`` to the same relative path below ``dst``, so that
 ``recipes/plot.py runs=[<dst>]`` redraws the figures from what is committed::
 
     python recipes/archive_runs.py runs/FetchMovingObstacle/bbox_hgg_ramp20 --dst results/runs
@@ -17,7 +17,7 @@ from pathlib import Path
 
 from bbhgg.train.run_logs import run_folders
 
-PATTERNS = ("config.json", "eval-*.json", "log/scalars/**/*.csv")
+PATTERNS = ("config.json", "starts.jsonl", "eval-*.json", "log/scalars/**/*.csv")
 
 
 def archive(src: Path, dst: Path, root: Path) -> list[Path]:

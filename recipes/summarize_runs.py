@@ -8,7 +8,8 @@ checkpoint), that test's N = 0 success, and its cycle, the process CPU minutes a
 and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
 steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
 ``eval_async`` the worker's seconds per test; ``--cycles A B``: only over logged cycles A..B, e.g. a stretch where
-the run had the machine to itself). Prints a markdown table, then one JSON line with the same figures::
+the run had the machine to itself), and the machines its starts ran on (``starts.jsonl``: CPU model and torch's
+CPU capability; runs on two CPU types do not repeat each other bit for bit). Prints a markdown table, then one JSON line with the same figures::
 
     python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best] [--cycles 50 90]
 """
@@ -18,6 +19,7 @@ import argparse
 import json
 from pathlib import Path
 
+from bbhgg.train.provenance import machine_label, read_starts
 from bbhgg.train.run_logs import read_scalar, run_folders
 
 
@@ -47,6 +49,7 @@ def summarize(run: Path, tag: str = "best", cycles: tuple[int, int] | None = Non
         "best_test": test.get(best), "best_test_N0": read_scalar(run, "test/success_N0").get(best), "best_cycle": best,
         "cpu_min_to_best": round(cpu[best] / 60, 1) if best in cpu else None,
         "wall_min_to_best": round(wall[best] / 60, 1) if best in wall else None,
+        "machines": "; ".join(dict.fromkeys(machine_label(r) for r in read_starts(run))) or None,   # in start order
     }
     for stage in ("collect", "update", "eval", "test_wall", "test_cpu"):     # the loop's breakdown: mean seconds
         series = read_scalar(run, f"time/{stage}")                            # per logged cycle (per test for test_*)
@@ -77,7 +80,7 @@ def main() -> None:
     cols = ["run", "cycles", "hgg_stop", "penalty_from", "full_eta_from", "best_test", "best_test_N0", "best_cycle",
             "cpu_min_to_best",
             "eval_cycle", "eval_success_N0", "eval_success_N2", "eval_success_N4", "eval_success", "eval_contact_steps",
-            "eval_collision_steps"]
+            "eval_collision_steps", "machines"]
     print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
     for r in rows:
         print("| " + " | ".join(_cell(r.get(c)) for c in cols) + " |")

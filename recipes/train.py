@@ -42,6 +42,7 @@ from bbhgg.train.config import fingerprints_match, penalty_eta, penalty_is_sched
 from bbhgg.train.builder import (WorkerEnvFactory, check_perception_digest, make_agent, make_distance,  # noqa: E402
                                  make_task_env, perception_digest, policy_keys, reward_fn)
 from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
+from bbhgg.train.provenance import record_start  # noqa: E402
 from bbhgg.transforms import AssignmentTable, CollisionPenaltyReward, HGGGoalTransform  # noqa: E402
 
 
@@ -211,6 +212,8 @@ def main(dcfg: DictConfig) -> float:
 
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+    record_start(run_dir, start="resumed" if resuming else "forked" if cfg.fork_from else "new",   # machine, versions,
+                 cycle=counters["cycle"])                                                         # commit: starts.jsonl
     logger = CSVLogger(exp_name="log", log_dir=str(run_dir))
 
     # --- training ------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ def runs(tmp_path):
     (run / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"}}))
     (run / "log" / "scalars" / "test" / "success.csv").write_text("1,0.0\n2,0.5\n")
     (run / "eval-best.json").write_text(json.dumps({"success_N0": 0.5}))
+    (run / "starts.jsonl").write_text(json.dumps({"start": "new", "cycle": 0, "cpu": "x"}) + "\n")
     (run / "checkpoint.pt").write_bytes(b"x" * 1000)
     (tmp_path / "runs" / "not_a_run").mkdir()
     (tmp_path / "runs" / "not_a_run" / "config.json").write_text("{}")   # no log/: skipped
@@ -24,7 +25,8 @@ def test_copies_logs_configs_and_evals_not_checkpoints(runs, recipe):
     copied = archive.archive(runs / "runs" / "FetchMovingObstacle", runs / "results", runs / "runs")
     got = {p.relative_to(runs / "results").as_posix() for p in copied}
     base = "FetchMovingObstacle/bbox_hgg/seed0"
-    assert got == {f"{base}/config.json", f"{base}/eval-best.json", f"{base}/log/scalars/test/success.csv"}
+    assert got == {f"{base}/config.json", f"{base}/starts.jsonl", f"{base}/eval-best.json",
+                   f"{base}/log/scalars/test/success.csv"}
     assert not (runs / "results" / base / "checkpoint.pt").exists()
     assert (runs / "results" / base / "log/scalars/test/success.csv").read_text() == "1,0.0\n2,0.5\n"
 

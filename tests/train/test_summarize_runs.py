@@ -31,7 +31,12 @@ def test_summary_of_a_run(tmp_path, recipe):
     _write(run, "time/test_wall", {2: 20.0, 4: 30.0})
     (run / "eval-best.json").write_text(json.dumps({"cycle": 4, "success": 0.48, "success_N0": 0.3, "success_N2": 0.4,
                                                     "success_N4": 0.45, "contact_steps": 1.25, "collision_steps": 2.5}))
+    (run / "starts.jsonl").write_text("".join(json.dumps({"start": k, "cycle": c, "cpu": cpu, "cpu_capability": cap}) + "\n"
+                                              for k, c, cpu, cap in [("new", 0, "Xeon", "AVX512"),
+                                                                     ("resumed", 3, "EPYC", "AVX2"),
+                                                                     ("resumed", 5, "Xeon", "AVX512")]))
     s = recipe("summarize_runs").summarize(run)
+    assert s["machines"] == "Xeon (AVX512); EPYC (AVX2)"                 # each machine once, in start order
     assert (s["cycles"], s["episodes"], s["hgg_stop"], s["penalty_from"], s["full_eta_from"]) == (6, 300, 3, 4, 5)
     assert (s["best_test"], s["best_cycle"], s["cpu_min_to_best"], s["wall_min_to_best"]) == (0.5, 4, 4.0, 8.0)
     assert s["best_test_N0"] == 0.2                                     # the best test's own N = 0, not the best N = 0
@@ -60,3 +65,4 @@ def test_summary_of_a_fork_leaves_the_sources_onsets_out(tmp_path, recipe):
     s = recipe("summarize_runs").summarize(run)
     assert (s["hgg_stop"], s["penalty_from"], s["full_eta_from"]) == (None, None, None)
     assert s["forked_from"].endswith("latest-000140") and s["best_cycle"] == 142
+    assert s["machines"] is None                                        # a run from before starts.jsonl

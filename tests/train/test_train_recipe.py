@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from bbhgg.train.provenance import read_starts
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["experiment=small", "task=FetchPush", "cycles=2", "episodes=4", "updates_per_episode=2", "warmup_steps=100",
         "eval_episodes=4", "batch_size=32", "buffer_episodes=20", "hidden=32", "threads=1"]
@@ -53,6 +55,11 @@ def test_train_resume_and_refuse(tmp_path, method):
     # another config into the same folder is refused with a clear message
     p = train(run, *m, "seed=5", check=False)
     assert p.returncode != 0 and "checkpoint of another config" in (p.stdout + p.stderr)
+    # each start that trained left its machine and versions; the refused one none
+    starts = read_starts(run)
+    assert [(r["start"], r["cycle"]) for r in starts] == [("new", 0), ("resumed", 2)]
+    assert all(r["cpu_capability"] == torch.backends.cpu.get_cpu_capability() for r in starts)
+    assert starts[1]["argv"][-1] == "task.epochs=2" and starts[0]["versions"]["torchrl"] is not None
 
 
 def test_fork_starts_a_new_run_from_a_checkpoint_with_another_config(tmp_path):
@@ -69,6 +76,7 @@ def test_fork_starts_a_new_run_from_a_checkpoint_with_another_config(tmp_path):
     assert (fork / "best").exists() and not (src / "latest-000004").exists()    # the source is left as it was
     p = train(fork, "method=hgg", f"fork_from={src / 'latest-000001'}", "energy_uniform=0.3", "task.epochs=3")
     assert "resumed from" in p.stdout and json.loads((fork / "result.json").read_text())["cycle"] == 6
+    assert [(r["start"], r["cycle"]) for r in read_starts(fork)] == [("forked", 1), ("resumed", 4)]
     p = train(tmp_path / "other", "method=hgg", "task=FetchMovingObstacle", f"fork_from={src}", check=False)
     assert p.returncode != 0 and "it is a FetchPush run" in (p.stdout + p.stderr)
 
