@@ -2,8 +2,8 @@
 
 Run folders (``config.json`` + ``log/scalars/``, as ``recipes/train.py`` writes them) live under the git-ignored
 ``runs/``; their checkpoints are tens of MB. This copies, for every run folder below ``src``, its ``config.json``,
-``starts.jsonl`` (each start's machine and versions), ``log/scalars/**/*.csv`` and ``eval-*.json`` to the same relative path below ``dst``, so that
-``recipes/plot.py runs=[<dst>]`` redraws the figures from what is committed::
+``starts.jsonl`` (each start's machine and versions), ``log/scalars/**/*.csv`` and ``eval-*.json`` to the same
+relative path below ``dst``, so that ``recipes/plot.py runs=[<dst>]`` redraws the figures from what is committed::
 
     python recipes/archive_runs.py runs/FetchMovingObstacle/bbox_hgg_ramp20 --dst results/runs
 

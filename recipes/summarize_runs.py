@@ -9,7 +9,8 @@ and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo c
 steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
 ``eval_async`` the worker's seconds per test; ``--cycles A B``: only over logged cycles A..B, e.g. a stretch where
 the run had the machine to itself), and the machines its starts ran on (``starts.jsonl``: CPU model and torch's
-CPU capability; runs on two CPU types do not repeat each other bit for bit). Prints a markdown table, then one JSON line with the same figures::
+CPU capability; runs on two CPU types do not repeat each other bit for bit). Prints a markdown table, then one
+JSON line with the same figures::
 
     python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best] [--cycles 50 90]
 """

@@ -1,8 +1,8 @@
 """Where and with what a run ran: one JSON line per start of ``recipes/train.py`` in ``<run_dir>/starts.jsonl``.
 
 A run repeats bit for bit on one CPU type with one software stack, so that a resume or a fork continues exactly
-the run it comes from. Across CPU types it does not: torch picks its kernels by the CPU's vector width
-(``torch.backends.cpu.get_cpu_capability()``, e.g. ``AVX2`` on this project's AMD EPYC draw), and the first
+the run it comes from. Across CPU types it does not: torch dispatches its CPU kernels by the CPU's vector
+width (``torch.backends.cpu.get_cpu_capability()``, e.g. ``AVX2`` on this project's AMD EPYC draw), and the first
 update of FetchMovingObstacle seed 1 logged ``loss/loss_value`` 0.023910 on the Xeon (AVX-512) draw against
 0.023954 on the AMD EPYC draw, with the same code; the two runs' train success parts from cycle 3
 (docs/results.md). So every start (new, resumed, forked) appends what it ran on: the CPU model and the vector
