@@ -13,12 +13,15 @@ CPU capability; runs on two CPU types do not repeat each other bit for bit). Pri
 JSON line with the same figures::
 
     python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best] [--cycles 50 90]
+    python recipes/summarize_runs.py <run folders> --tag latest-000128 best --mean   # + the seeds' mean (std)
 """
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
+
+import numpy as np
 
 from bbhgg.train.provenance import machine_label, read_starts
 from bbhgg.train.run_logs import read_scalar, run_folders
@@ -31,7 +34,7 @@ def first(series: dict[int, float], pred, *, forked: bool = False) -> int | None
     return None if forked and k is not None and k == min(series) else k
 
 
-def summarize(run: Path, tag: str = "best", cycles: tuple[int, int] | None = None) -> dict:
+def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int, int] | None = None) -> dict:
     cfg = json.loads((run / "config.json").read_text())
     test, cpu, wall = read_scalar(run, "test/success"), read_scalar(run, "time/cpu"), read_scalar(run, "time/wall_clock")
     eta, hgg = read_scalar(run, "train/eta"), read_scalar(run, "train/hgg_active")
@@ -57,12 +60,25 @@ def summarize(run: Path, tag: str = "best", cycles: tuple[int, int] | None = Non
         if cycles is not None:
             series = {k: v for k, v in series.items() if cycles[0] <= k <= cycles[1]}
         out[f"{stage}_s"] = round(sum(series.values()) / len(series), 2) if series else None
-    ev = run / f"eval-{tag}.json"
-    if ev.exists():
+    tags = (tag,) if isinstance(tag, str) else tag                    # the first of them with an evaluation
+    ev = next((run / f"eval-{t}.json" for t in tags if (run / f"eval-{t}.json").exists()), None)
+    if ev is not None:
         e = json.loads(ev.read_text())
+        out["eval_tag"] = ev.stem.removeprefix("eval-")
         out.update({f"eval_{k}": round(e[k], 3) for k in ("success_N0", "success_N2", "success_N4", "success",
                                                          "contact_steps", "collision_steps") if k in e})
         out["eval_cycle"] = e.get("cycle")
+    return out
+
+
+def mean_of_evals(rows: list[dict]) -> dict:
+    """Mean and population std of the Fig. 9 figures over the rows that have an evaluation (the tables' seeds row)."""
+    evald = [r for r in rows if "eval_success_N0" in r]
+    out = {"runs": len(evald)}
+    for k in ("eval_success_N0", "eval_success_N2", "eval_success_N4"):
+        v = np.array([r[k] for r in evald], dtype=float)
+        out[k] = round(float(v.mean()), 3) if len(v) else None
+        out[k.replace("eval_", "std_")] = round(float(v.std()), 3) if len(v) else None
     return out
 
 
@@ -73,19 +89,30 @@ def _cell(v) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("paths", nargs="+", type=Path, help="run folders or folders holding them")
-    ap.add_argument("--tag", default="best", help="which evaluation: eval-<tag>.json")
+    ap.add_argument("--tag", nargs="+", default=["best"],
+                    help="which evaluation: eval-<tag>.json, the first of these tags a run has")
+    ap.add_argument("--mean", action="store_true",
+                    help="add the mean (population std) of N = 0 / 2 / 4 over the evaluated runs")
     ap.add_argument("--cycles", nargs=2, type=int, metavar=("A", "B"),
                     help="the loop's breakdown (collect_s, update_s, ..._s) only over logged cycles A..B")
     args = ap.parse_args()
-    rows = [summarize(r, args.tag, tuple(args.cycles) if args.cycles else None) for r in run_folders(*args.paths)]
+    rows = [summarize(r, tuple(args.tag), tuple(args.cycles) if args.cycles else None)
+            for r in run_folders(*args.paths)]
     cols = ["run", "cycles", "hgg_stop", "penalty_from", "full_eta_from", "best_test", "best_test_N0", "best_cycle",
             "cpu_min_to_best",
             "eval_cycle", "eval_success_N0", "eval_success_N2", "eval_success_N4", "eval_success", "eval_contact_steps",
-            "eval_collision_steps", "machines"]
+            "eval_collision_steps", "eval_tag", "machines"]
     print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
     for r in rows:
         print("| " + " | ".join(_cell(r.get(c)) for c in cols) + " |")
-    print(json.dumps(rows))
+    if args.mean:
+        m = mean_of_evals(rows)
+        print(f"\nmean (population std) over {m['runs']} evaluated runs: " + " / ".join(
+            "-" if m[f"eval_success_N{n}"] is None else f"{m[f'eval_success_N{n}']:.2f} ({m[f'std_success_N{n}']:.2f})"
+            for n in (0, 2, 4)))
+        print(json.dumps({"runs": rows, "mean": m}))
+    else:
+        print(json.dumps(rows))
 
 
 if __name__ == "__main__":

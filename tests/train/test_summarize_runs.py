@@ -66,3 +66,26 @@ def test_summary_of_a_fork_leaves_the_sources_onsets_out(tmp_path, recipe):
     assert (s["hgg_stop"], s["penalty_from"], s["full_eta_from"]) == (None, None, None)
     assert s["forked_from"].endswith("latest-000140") and s["best_cycle"] == 142
     assert s["machines"] is None                                        # a run from before starts.jsonl
+
+
+def test_the_first_tag_a_run_has_and_the_mean_over_runs(tmp_path, recipe):
+    """--tag A B: each run's first evaluation among the tags; --mean: the seeds' mean (population std) row."""
+    for seed, files in ((0, {"latest-000010": 0.2, "best": 0.9}), (1, {"best": 0.6})):
+        run = tmp_path / f"seed{seed}"
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps({"task": {"name": "FetchPush"}, "seed": seed, "episodes": 50,
+                                                     "method": {"name": "her", "eta": -1.0, "hgg": False}}))
+        _write(run, "test/success", {1: 0.5})
+        for tag, n0 in files.items():
+            (run / f"eval-{tag}.json").write_text(json.dumps({"success_N0": n0, "success_N2": n0 + 0.1,
+                                                              "success_N4": n0 + 0.2}))
+    s = recipe("summarize_runs")
+    rows = [s.summarize(tmp_path / f"seed{k}", ("latest-000010", "best")) for k in (0, 1)]
+    assert [(r["eval_tag"], r["eval_success_N0"]) for r in rows] == [("latest-000010", 0.2), ("best", 0.6)]
+    m = s.mean_of_evals(rows + [s.summarize(tmp_path / "seed0", "missing")])      # a run without it is left out
+    assert m["runs"] == 2 and (m["eval_success_N0"], m["std_success_N0"], m["eval_success_N4"]) == (0.4, 0.2, 0.6)
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path), "--tag",
+                        "latest-000010", "best", "--mean"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert "over 2 evaluated runs: 0.40 (0.20) / 0.50 (0.20) / 0.60 (0.20)" in p.stdout
+    assert json.loads(p.stdout.strip().splitlines()[-1])["mean"]["eval_success_N2"] == 0.5
