@@ -74,8 +74,9 @@ class AsyncTester:
     The worker builds the run's test envs (``make_task_env(cfg, n_envs, ...)``, one MuJoCo thread) and policy
     once, and ends by itself within a second of its learner's death, however the learner died (a killed run
     resumes with a fresh worker; no idle worker is left behind). Each :meth:`submit` sends the acting policy's
-    weights (the normaliser and the actor, a few hundred kB) and returns at once. :meth:`ready` hands back the finished tests in the order they were submitted, each with
-    the ``payload`` given at submission (e.g. what a "best" checkpoint of that step needs). A result is
+    weights (the normaliser and the actor, a few hundred kB) and returns at once. :meth:`ready` hands back the
+    finished tests in the order they were submitted, each with the ``payload`` given at submission (e.g. what a
+    "best" checkpoint of that step needs). A result is
     :func:`~bbhgg.train.evaluate`'s dict plus the test's ``seconds`` and the worker's ``cpu_seconds``.
 
     Args:
