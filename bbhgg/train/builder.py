@@ -145,7 +145,8 @@ def _perception(cfg: ExperimentConfig) -> list:
     if cfg.method.box_heights:
         heights = box_heights(cfg.task.name)
     return [BboxEncoderTransform(encoder),
-            SlotsToBoxes.from_index_file(index, hold_unseen=cfg.method.hold_unseen, **heights)]
+            SlotsToBoxes.from_index_file(index, hold_unseen=cfg.method.hold_unseen, **heights,
+                                         collision_key=None if cfg.method.simulator_collision else "collision")]
 
 
 def box_heights(task: str) -> dict:

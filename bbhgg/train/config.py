@@ -69,6 +69,8 @@ class MethodConfig:
     box_heights: bool = False         # boxes=encoder: a box is the footprint of an object of the task's height
                                       # whose silhouette the encoder found (SlotsToBoxes obstacle_tops; not in the
                                       # paper): the top view spreads a tall obstacle's top face outwards
+    simulator_collision: bool = False # boxes=encoder: the collision flag (penalty, eq. 14) from the simulator's boxes,
+                                      # the rest from the encoder's (a diagnostic ablation, not in the paper)
 
     @property
     def final_eta(self) -> float:
@@ -164,6 +166,7 @@ def _without_unused(fingerprint: dict) -> dict:
         method.pop("index_dir", None)
         method.pop("hold_unseen", None)
         method.pop("box_heights", None)
+        method.pop("simulator_collision", None)
     return {**fingerprint, "method": method} if "method" in fingerprint else fingerprint
 
 
@@ -236,6 +239,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError("method.hold_unseen holds the encoder's puck box: it needs method.boxes=encoder")
     if method.box_heights and method.boxes != "encoder":
         raise ValueError("method.box_heights maps the encoder's boxes: it needs method.boxes=encoder")
+    if method.simulator_collision and method.boxes != "encoder":
+        raise ValueError("method.simulator_collision replaces the encoder's collision flag: it needs method.boxes=encoder")
     if method.max_obstacle_distance is not None:
         if not method.state_extension:
             raise ValueError("method.max_obstacle_distance caps the state extension's distances: it needs "

@@ -279,3 +279,32 @@ def test_max_obstacle_distance_reaches_the_envs_transform():
     for bad in (0.0, float("inf")):      # refused when parsed, not later by the transform
         with pytest.raises(ValueError, match="max_obstacle_distance must be positive"):
             parse_config({"method": {"name": "real", "state_extension": True, "max_obstacle_distance": bad}})
+
+
+def test_simulator_collision_keeps_the_envs_flag_under_the_encoders_boxes():
+    """simulator_collision: the encoder's boxes reach the agent, the collision flag stays the simulator's (the
+    Real method's flag step for step); by default the encoder's boxes make the flag."""
+    from bbhgg.train.builder import make_task_env
+
+    actions = torch.rand(40, 4, 4, generator=torch.Generator().manual_seed(0)) * 2 - 1
+    runs = {}
+    for label, method in [("real", {"name": "real"}),
+                          ("sim_flag", {"name": "bbox_hgg", "boxes": "encoder", "simulator_collision": True}),
+                          ("encoder", {"name": "bbox_hgg", "boxes": "encoder"})]:
+        env = make_task_env(parse_config({"task": {"name": "FetchSlideObstacle"}, "method": method}), 4, 0)
+        steps = iter(actions)
+        td = env.rollout(40, lambda td: td.set("action", next(steps)), break_when_any_done=False)
+        runs[label] = td["next", "collision"], td["next", "object_box"]
+        env.close()
+    assert runs["real"][0].any()
+    assert torch.equal(runs["sim_flag"][0], runs["real"][0])
+    assert not torch.equal(runs["encoder"][0], runs["real"][0])          # the encoder's boxes flag other steps
+    assert not torch.equal(runs["sim_flag"][1], runs["real"][1])         # ... and are what the agent reads
+    torch.testing.assert_close(runs["sim_flag"][1], runs["encoder"][1])
+    old = parse_config({"task": {"name": "FetchSlideObstacle"},
+                        "method": {"name": "bbox_hgg", "boxes": "encoder"}}).fingerprint()
+    del old["method"]["simulator_collision"]
+    default = parse_config({"task": {"name": "FetchSlideObstacle"}, "method": {"name": "bbox_hgg", "boxes": "encoder"}})
+    assert fingerprints_match(old, default.fingerprint())
+    with pytest.raises(ValueError, match="simulator_collision replaces the encoder's collision flag"):
+        parse_config({"method": {"name": "real", "simulator_collision": True}})
