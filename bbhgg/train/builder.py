@@ -135,7 +135,8 @@ def check_perception_digest(saved: dict | None, current: dict | None, where) -> 
 
 
 def _perception(cfg: ExperimentConfig) -> list:
-    """``pixels -> slot boxes -> object_box / obstacle_boxes / collision`` when the method's boxes come from images."""
+    """``pixels -> slot boxes -> object_box / obstacle_boxes / collision`` when the method's boxes come from images
+    (``collision`` left as the simulator's with ``method.simulator_collision``)."""
     if cfg.method.boxes != "encoder":
         return []
     from bbhgg.transforms import BboxEncoderTransform, SlotsToBoxes
@@ -173,7 +174,8 @@ def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=(), fi
     """The task env with the method's transforms, ``first`` ones before them and ``extra`` ones after.
 
     In order: ``first`` (e.g. :class:`~bbhgg.transforms.AssignedStartGoal`), the perception (``boxes=encoder``: the BboxEncoder on the env's ``pixels``, then the slots mapped to
-    the simulator's box keys, which it overwrites, and ``collision`` from the encoder's boxes), the state
+    the simulator's box keys, which it overwrites, and ``collision`` from the encoder's boxes, or the simulator's with
+    ``method.simulator_collision``), the state
     extension, the collision reward, then ``extra``.
     """
     base = make_env(cfg.task.name, n_envs, seed=seed, from_pixels=cfg.method.boxes == "encoder", nthread=nthread)
