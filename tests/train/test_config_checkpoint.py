@@ -211,6 +211,16 @@ class TestPenaltySchedule:
         assert fingerprints_match(old, cfg.fingerprint())
 
 
+def _assert_older_checkpoints_resume_at_the_default(task: str, method: dict, field: str, value) -> None:
+    """A checkpoint written before ``method.<field>`` existed resumes a run that leaves the field at its default,
+    and not one that sets it to ``value``."""
+    default = parse_config({"task": {"name": task}, "method": method})
+    changed = parse_config({"task": {"name": task}, "method": {**method, field: value}})
+    old = changed.fingerprint()
+    del old["method"][field]
+    assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, changed.fingerprint())
+
+
 def test_hold_unseen_reaches_the_envs_transform():
     from bbhgg.train.builder import make_task_env
     from bbhgg.transforms import SlotsToBoxes
@@ -222,11 +232,8 @@ def test_hold_unseen_reaches_the_envs_transform():
         (slots,) = [t for t in env.transform if isinstance(t, SlotsToBoxes)]
         assert slots.hold_unseen is hold
         env.close()
-    # an older checkpoint (before the field) resumes a run that leaves it at its default
-    old = cfg.fingerprint()
-    del old["method"]["hold_unseen"]
-    default = parse_config({"task": {"name": "FetchSlideObstacle"}, "method": {"name": "bbox_hgg", "boxes": "encoder"}})
-    assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, cfg.fingerprint())
+    _assert_older_checkpoints_resume_at_the_default("FetchSlideObstacle", {"name": "bbox_hgg", "boxes": "encoder"},
+                                                    "hold_unseen", True)
 
 
 def test_box_heights_reach_the_envs_transform():
@@ -240,10 +247,8 @@ def test_box_heights_reach_the_envs_transform():
         (slots,) = [t for t in env.transform if isinstance(t, SlotsToBoxes)]
         assert slots.obstacle_tops == ([0.2] if on else None) and slots.object_top == (0.04 if on else 0.0)
         env.close()
-    old = cfg.fingerprint()
-    del old["method"]["box_heights"]
-    default = parse_config({"task": {"name": "FetchSlideObstacle"}, "method": {"name": "bbox_hgg", "boxes": "encoder"}})
-    assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, cfg.fingerprint())
+    _assert_older_checkpoints_resume_at_the_default("FetchSlideObstacle", {"name": "bbox_hgg", "boxes": "encoder"},
+                                                    "box_heights", True)
     with pytest.raises(ValueError, match="box_heights maps the encoder's boxes"):
         parse_config({"method": {"name": "real", "box_heights": True}})
 
@@ -270,10 +275,8 @@ def test_max_obstacle_distance_reaches_the_envs_transform():
         (ext,) = [t for t in env.transform if isinstance(t, ObstacleStateExtension)]
         assert ext.max_distance == cap
         env.close()
-    old = cfg.fingerprint()
-    del old["method"]["max_obstacle_distance"]
-    default = parse_config({"task": {"name": "FetchMovingObstacle"}, "method": {"name": "real", "state_extension": True}})
-    assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, cfg.fingerprint())
+    _assert_older_checkpoints_resume_at_the_default("FetchMovingObstacle", {"name": "real", "state_extension": True},
+                                                    "max_obstacle_distance", 1.0)
     with pytest.raises(ValueError, match="needs method.state_extension=true"):
         parse_config({"method": {"name": "hgg", "max_obstacle_distance": 1.0}})
     for bad in (0.0, float("inf")):      # refused when parsed, not later by the transform
@@ -301,10 +304,7 @@ def test_simulator_collision_keeps_the_envs_flag_under_the_encoders_boxes():
     assert not torch.equal(runs["encoder"][0], runs["real"][0])          # the encoder's boxes flag other steps
     assert not torch.equal(runs["sim_flag"][1], runs["real"][1])         # ... and are what the agent reads
     torch.testing.assert_close(runs["sim_flag"][1], runs["encoder"][1])
-    old = parse_config({"task": {"name": "FetchSlideObstacle"},
-                        "method": {"name": "bbox_hgg", "boxes": "encoder"}}).fingerprint()
-    del old["method"]["simulator_collision"]
-    default = parse_config({"task": {"name": "FetchSlideObstacle"}, "method": {"name": "bbox_hgg", "boxes": "encoder"}})
-    assert fingerprints_match(old, default.fingerprint())
+    _assert_older_checkpoints_resume_at_the_default("FetchSlideObstacle", {"name": "bbox_hgg", "boxes": "encoder"},
+                                                    "simulator_collision", True)
     with pytest.raises(ValueError, match="simulator_collision replaces the encoder's collision flag"):
         parse_config({"method": {"name": "real", "simulator_collision": True}})
