@@ -136,7 +136,8 @@ def check_perception_digest(saved: dict | None, current: dict | None, where) -> 
 
 def _perception(cfg: ExperimentConfig) -> list:
     """``pixels -> slot boxes -> object_box / obstacle_boxes / collision`` when the method's boxes come from images
-    (``collision`` left as the simulator's with ``method.simulator_collision``)."""
+    (``collision`` left as the simulator's with ``method.simulator_collision``; ``object_box`` left as the
+    simulator's with ``method.simulator_puck``)."""
     if cfg.method.boxes != "encoder":
         return []
     from bbhgg.transforms import BboxEncoderTransform, SlotsToBoxes
@@ -147,6 +148,7 @@ def _perception(cfg: ExperimentConfig) -> list:
         heights = box_heights(cfg.task.name)
     return [BboxEncoderTransform(encoder),
             SlotsToBoxes.from_index_file(index, hold_unseen=cfg.method.hold_unseen, **heights,
+                                         keep_object_box=cfg.method.simulator_puck,
                                          collision_key=None if cfg.method.simulator_collision else "collision")]
 
 

@@ -71,6 +71,9 @@ class MethodConfig:
                                       # paper): the top view spreads a tall obstacle's top face outwards
     simulator_collision: bool = False # boxes=encoder: the collision flag (penalty, eq. 14) from the simulator's boxes,
                                       # the rest from the encoder's (a diagnostic ablation, not in the paper)
+    simulator_puck: bool = False      # boxes=encoder: the puck's box from the simulator (its centre is in the
+                                      # observation anyway), only the obstacles' from the encoder (SlotsToBoxes
+                                      # keep_object_box; not in the paper, which loses the puck where it is hidden)
 
     @property
     def final_eta(self) -> float:
@@ -167,6 +170,7 @@ def _without_unused(fingerprint: dict) -> dict:
         method.pop("hold_unseen", None)
         method.pop("box_heights", None)
         method.pop("simulator_collision", None)
+        method.pop("simulator_puck", None)
     return {**fingerprint, "method": method} if "method" in fingerprint else fingerprint
 
 
@@ -241,6 +245,10 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError("method.box_heights maps the encoder's boxes: it needs method.boxes=encoder")
     if method.simulator_collision and method.boxes != "encoder":
         raise ValueError("method.simulator_collision replaces the encoder's collision flag: it needs method.boxes=encoder")
+    if method.simulator_puck and method.boxes != "encoder":
+        raise ValueError("method.simulator_puck replaces the encoder's puck box: it needs method.boxes=encoder")
+    if method.simulator_puck and method.hold_unseen:
+        raise ValueError("method.hold_unseen holds the encoder's puck box, which method.simulator_puck replaces")
     if method.max_obstacle_distance is not None:
         if not method.state_extension:
             raise ValueError("method.max_obstacle_distance caps the state extension's distances: it needs "

@@ -178,6 +178,12 @@ class SlotsToBoxes(Transform):
     spread away from the image centre (FetchSlideObstacle's 20 cm bar by up to ~2.5 cm), and on the table plane
     its box overlaps a puck that passes beside it.
 
+    With ``keep_object_box=True`` (not in the paper; off by default) only the obstacles come from the image: the
+    env's ``object_box`` (the puck's simulated centre, which the agent's observation holds anyway, and its known
+    half size) is left as it is, the puck counts as always seen, and ``collision`` is that box against the
+    encoder's obstacle boxes. The paper takes the puck's box from the image too, and loses it wherever the puck is
+    hidden or leaves the picture (``benchmarks/state_agreement.py``: 12-49 % of a scripted pusher's frames).
+
     Args:
         object_slot: the puck's slot, or its group of slots (index inference's ``object_slots``).
         obstacle_slots: the obstacles' slots (or groups of slots), in the order the boxes are written.
@@ -189,6 +195,8 @@ class SlotsToBoxes(Transform):
         collision_key (NestedKey, optional): where the encoder-box collision is written; None keeps the env's.
             Defaults to ``"collision"``.
         hold_unseen (bool): hold the puck's last seen box while it is unseen (env steps only). Defaults to False.
+        keep_object_box (bool): keep the tensordict's ``object_box`` (the env's) and map only the obstacles' slots.
+            Defaults to False.
         object_top (float): the puck's height above the plane, metres (with ``obstacle_tops``). Defaults to 0.
         obstacle_tops (sequence of float, optional): each obstacle's height above the plane, metres, in the
             order of ``obstacle_slots``; None (the default) maps every box on the plane.
@@ -210,8 +218,8 @@ class SlotsToBoxes(Transform):
 
     def __init__(self, object_slot: int, obstacle_slots: Sequence[int], camera: TopDownCamera | None = None, *,
                  threshold: float = 0.8, plane_z: float | None = None, collision_key: NestedKey | None = "collision",
-                 hold_unseen: bool = False, object_top: float = 0.0, obstacle_tops: Sequence[float] | None = None,
-                 in_keys: Sequence[NestedKey] | None = None, out_keys: Sequence[NestedKey] | None = None) -> None:
+                 hold_unseen: bool = False, keep_object_box: bool = False, object_top: float = 0.0,
+                 obstacle_tops: Sequence[float] | None = None, in_keys: Sequence[NestedKey] | None = None, out_keys: Sequence[NestedKey] | None = None) -> None:
         in_keys = ["slot_boxes", "slot_presence"] if in_keys is None else list(in_keys)
         out_keys = ["object_box", "obstacle_boxes"] if out_keys is None else list(out_keys)
         if len(in_keys) != 2 or len(out_keys) != 2:
@@ -232,6 +240,9 @@ class SlotsToBoxes(Transform):
         self.plane_z = plane_z
         self.collision_key = collision_key
         self.hold_unseen = bool(hold_unseen)
+        self.keep_object_box = bool(keep_object_box)
+        if self.keep_object_box and self.hold_unseen:
+            raise ValueError("hold_unseen holds the encoder's puck box, and keep_object_box does not use it")
         if obstacle_tops is not None and len(obstacle_tops) != len(self.obstacle_groups):
             raise ValueError(f"obstacle_tops needs one height per obstacle ({len(self.obstacle_groups)}), got "
                              f"{list(obstacle_tops)}")
@@ -320,6 +331,12 @@ class SlotsToBoxes(Transform):
 
     def _boxes(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         obj, obstacles = self.to_metres(td[self.in_keys[0]], td[self.in_keys[1]])
+        if self.keep_object_box:
+            kept = td.get(self.out_keys[0], None)
+            if kept is None:
+                raise KeyError(f"keep_object_box=True keeps {self.out_keys[0]!r}, but the tensordict has none")
+            return kept.to(obstacles.dtype), obstacles, torch.ones(kept.shape[:-1], dtype=torch.bool,
+                                                                     device=kept.device)
         visible = (td[self.in_keys[1]][..., self.object_slots] > self.threshold).any(-1)
         return obj, obstacles, visible
 
@@ -371,7 +388,8 @@ class SlotsToBoxes(Transform):
     def transform_observation_spec(self, observation_spec: TensorSpec) -> TensorSpec:
         boxes = observation_spec[self.in_keys[0]]
         lead, dev = tuple(boxes.shape[:-2]), boxes.device
-        observation_spec[self.out_keys[0]] = Unbounded((*lead, 4), dtype=torch.float32, device=dev)
+        if not self.keep_object_box:
+            observation_spec[self.out_keys[0]] = Unbounded((*lead, 4), dtype=torch.float32, device=dev)
         observation_spec[self.out_keys[1]] = Unbounded((*lead, len(self.obstacle_groups), 4), dtype=torch.float32,
                                                        device=dev)
         if self.collision_key is not None:
@@ -380,4 +398,5 @@ class SlotsToBoxes(Transform):
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(object_slots={self.object_slots}, obstacle_groups={self.obstacle_groups}, "
-                f"threshold={self.threshold}, plane_z={self.plane_z}, obstacle_tops={self.obstacle_tops})")
+                f"threshold={self.threshold}, plane_z={self.plane_z}, obstacle_tops={self.obstacle_tops}, "
+                f"keep_object_box={self.keep_object_box})")

@@ -198,6 +198,55 @@ def test_hold_unseen_keeps_the_last_seen_puck_box():
     assert out["object_box"].tolist() == [list(NOT_VISIBLE_BOX)] * 2 and not out["collision"].any()
 
 
+def test_keep_object_box_maps_only_the_obstacles():
+    """keep_object_box: the tensordict's puck box stays (and collides with the encoder's obstacle boxes, seen or
+    not by the encoder), the obstacles come from their slots; a tensordict without the box and the hold are
+    refused."""
+    cam = TopDownCamera(pos=(1.3, 0.75, 2.5), fovy=15.0, width=64, height=64, plane_z=0.4)
+    boxes = torch.zeros(2, 3, 4)
+    boxes[:, 0] = torch.tensor([0.25, 0.0, 0.2, 0.2])            # the obstacle's slot
+    boxes[:, 1] = torch.tensor([-0.8, 0.8, 0.1, 0.1])            # the puck's slot: far from the obstacle
+    bar = cam.normalized_box_to_world(boxes[:1, 0])[0]
+    puck = torch.tensor([[float(bar[0]), float(bar[1]), 0.02, 0.02],      # env 0: on the bar
+                         [float(bar[0]) + 0.2, float(bar[1]), 0.02, 0.02]])  # env 1: clear of it
+    pres = torch.tensor([[1.0, 0.1, 0.0], [1.0, 1.0, 0.0]])      # the encoder misses env 0's puck
+    td = TensorDict({"slot_boxes": boxes, "slot_presence": pres, "object_box": puck.clone()}, [2])
+    kept = SlotsToBoxes(1, [0], camera=cam, keep_object_box=True)
+    for out in (kept(td.clone()), kept._call(td.clone()), kept._reset(None, td.clone())):
+        assert torch.equal(out["object_box"], puck)
+        torch.testing.assert_close(out["obstacle_boxes"][:, 0], cam.normalized_box_to_world(boxes[:, 0]))
+        assert out["collision"].squeeze(-1).tolist() == [True, False]
+    plain = SlotsToBoxes(1, [0], camera=cam)(td.clone())          # the default: the puck's slot, unseen in env 0
+    assert plain["object_box"][0].tolist() == list(NOT_VISIBLE_BOX) and not plain["collision"].any()
+    with pytest.raises(KeyError, match="keep_object_box=True keeps 'object_box'"):
+        kept(td.exclude("object_box"))
+    with pytest.raises(ValueError, match="keep_object_box does not use it"):
+        SlotsToBoxes(1, [0], camera=cam, keep_object_box=True, hold_unseen=True)
+
+
+def test_keep_object_box_on_a_pixel_env(encoder):
+    """On a pixel env the kept puck box is the simulator's (the specs unchanged) and the obstacles the encoder's."""
+    def rollout(keep):
+        base = make_env("FetchSlideObstacle", 2, from_pixels=True, seed=0)
+        env = TransformedEnv(base, Compose(BboxEncoderTransform(encoder),
+                                           SlotsToBoxes(4, [0], keep_object_box=keep), ObstacleStateExtension()))
+        check_env_specs(env, seed=0)
+        torch.manual_seed(0)
+        td = env.rollout(6, break_when_any_done=False)
+        env.close()
+        return td
+
+    sim = make_env("FetchSlideObstacle", 2, from_pixels=True, seed=0)
+    check_env_specs(sim, seed=0)                                  # the same env draws as the stacks' checks
+    torch.manual_seed(0)
+    truth = sim.rollout(6, break_when_any_done=False)
+    sim.close()
+    kept, plain = rollout(True), rollout(False)
+    torch.testing.assert_close(kept["next", "object_box"], truth["next", "object_box"])
+    torch.testing.assert_close(kept["next", "obstacle_boxes"], plain["next", "obstacle_boxes"])
+    assert not torch.allclose(kept["next", "obstacle_boxes"], truth["next", "obstacle_boxes"])
+
+
 def test_obstacle_tops_map_silhouettes_to_footprints():
     """obstacle_tops: each box is the footprint of an object of that height whose silhouette the slot holds (the
     camera's silhouette mapping, per slot); a puck beside a tall bar's far side, where the bar's top face spreads

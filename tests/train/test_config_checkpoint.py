@@ -308,3 +308,34 @@ def test_simulator_collision_keeps_the_envs_flag_under_the_encoders_boxes():
                                                     "simulator_collision", True)
     with pytest.raises(ValueError, match="simulator_collision replaces the encoder's collision flag"):
         parse_config({"method": {"name": "real", "simulator_collision": True}})
+
+
+def test_simulator_puck_keeps_the_simulators_puck_box_under_the_encoders_obstacles():
+    """simulator_puck: the agent reads the simulator's puck box (the Real method's step for step) and the
+    encoder's obstacle boxes, and the flag is their overlap; refused without the encoder and with the hold."""
+    from bbhgg.geometry import boxes_overlap
+    from bbhgg.train.builder import make_task_env
+
+    actions = torch.rand(40, 4, 4, generator=torch.Generator().manual_seed(0)) * 2 - 1
+    runs = {}
+    for label, method in [("real", {"name": "real"}),
+                          ("sim_puck", {"name": "bbox_hgg", "boxes": "encoder", "simulator_puck": True}),
+                          ("encoder", {"name": "bbox_hgg", "boxes": "encoder"})]:
+        env = make_task_env(parse_config({"task": {"name": "FetchSlideObstacle"}, "method": method}), 4, 0)
+        steps = iter(actions)
+        td = env.rollout(40, lambda td: td.set("action", next(steps)), break_when_any_done=False)
+        runs[label] = td["next"].select("collision", "object_box", "obstacle_boxes")
+        env.close()
+    sim_puck, real, encoder = runs["sim_puck"], runs["real"], runs["encoder"]
+    torch.testing.assert_close(sim_puck["object_box"], real["object_box"])
+    assert not torch.equal(encoder["object_box"], real["object_box"])
+    torch.testing.assert_close(sim_puck["obstacle_boxes"], encoder["obstacle_boxes"])
+    flag = boxes_overlap(sim_puck["object_box"].unsqueeze(-2), sim_puck["obstacle_boxes"]).any(-1, keepdim=True)
+    assert torch.equal(sim_puck["collision"], flag) and flag.any()
+    _assert_older_checkpoints_resume_at_the_default("FetchSlideObstacle", {"name": "bbox_hgg", "boxes": "encoder"},
+                                                    "simulator_puck", True)
+    with pytest.raises(ValueError, match="simulator_puck replaces the encoder's puck box"):
+        parse_config({"method": {"name": "real", "simulator_puck": True}})
+    with pytest.raises(ValueError, match="which method.simulator_puck replaces"):
+        parse_config({"method": {"name": "bbox_hgg", "boxes": "encoder", "simulator_puck": True,
+                                 "hold_unseen": True}})

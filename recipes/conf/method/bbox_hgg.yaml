@@ -32,6 +32,8 @@ hold_unseen: false # true: an unseen puck keeps its last seen box (not in the pa
                    # hides a puck pressed against it, and the penalty misses those contacts: collision_agreement.py)
 box_heights: false # true: a box is the footprint of an object of the task's height whose silhouette the encoder
                    # found (not in the paper; the top view spreads a tall obstacle's top face outwards)
+simulator_puck: false       # true: the puck's box from the simulator (its centre is in the observation anyway),
+                            # only the obstacles from the encoder (not in the paper: an image loses a hidden puck)
 simulator_collision: false  # true: the collision flag and penalty from the simulator's boxes, all else from the
                             # encoder's (a diagnostic ablation, not in the paper: is the flag what costs a task?)
 hgg_c: 3.0
