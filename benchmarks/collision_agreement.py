@@ -19,7 +19,9 @@ phase of their motion), every frame rendered, and for the simulator's boxes and 
   gap (pixels on the table plane; < 0: they overlap) between the simulator's puck and obstacle footprints on the
   steps flagged without a contact: how near a miss a false flag is; with ``--margins-px``, ``tops_hold_m<m>_*``:
   the ``tops_hold`` flag when the boxes must overlap by more than ``m`` pixels on both axes (a flag that ignores
-  sub-pixel near misses, at the price of grazing contacts).
+  sub-pixel near misses, at the price of grazing contacts); ``simpuck_*`` and ``tops_simpuck_*``: the flag of the
+  simulator's puck box against the encoder's obstacle boxes (``method.simulator_puck=true``,
+  ``SlotsToBoxes(keep_object_box=True)``), without and with the heights, and ``simpuck_false_gap_px``.
 
 An encoder is given as ``path.pt`` (its slot indices: the shipped ones) or ``path.pt:index_dir`` (an
 index-inference folder of that encoder: the slot order is the encoder's own). Last line: one JSON object.
@@ -117,6 +119,16 @@ def encoder_collision(slots_td: TensorDict, camera, index_dir: Path, task: str,
     return flag.reshape(-1), visible.reshape(-1), hold.reshape(-1)
 
 
+def simulator_puck_collision(slots_td: TensorDict, frames: TensorDict, camera, index_dir: Path, task: str,
+                             heights: bool = False) -> torch.Tensor:
+    """The flag of the simulator's puck box (``frames``' ``object_box``) against the encoder's obstacle boxes, as
+    ``SlotsToBoxes(keep_object_box=True)`` writes it (``method.simulator_puck=true``), of every frame."""
+    slots = SlotsToBoxes.from_index_file(index_dir / f"{task}.json", camera=camera, collision_key="enc_collision",
+                                         keep_object_box=True, **(box_heights(task) if heights else {}))
+    td = slots(slots_td.clone().set("object_box", frames["object_box"].clone()))
+    return td["enc_collision"][..., 0].reshape(-1)
+
+
 def false_flag_gap_px(flag: torch.Tensor, contact: torch.Tensor, frames: TensorDict, camera) -> float:
     """Median gap in pixels between the simulator's puck box and its nearest obstacle box where ``flag`` fires
     without a contact (per obstacle the larger of the two axes' gaps; < 0 where the boxes overlap)."""
@@ -175,6 +187,11 @@ def main() -> None:
             r["tops_hold_precision"], r["tops_hold_recall"] = agreement(tops_hold, contact)
             r["false_gap_px"] = false_flag_gap_px(flag, contact, frames, camera)
             r["tops_false_gap_px"] = false_flag_gap_px(tops, contact, frames, camera)
+            simpuck = simulator_puck_collision(encoded, frames, camera, index, task)
+            r["simpuck_precision"], r["simpuck_recall"] = agreement(simpuck, contact)
+            r["simpuck_false_gap_px"] = false_flag_gap_px(simpuck, contact, frames, camera)
+            tops_simpuck = simulator_puck_collision(encoded, frames, camera, index, task, heights=True)
+            r["tops_simpuck_precision"], r["tops_simpuck_recall"] = agreement(tops_simpuck, contact)
             for m in args.margins_px:
                 _, _, held = encoder_collision(encoded, camera, index, task, heights=True,
                                                margin=m * camera.metres_per_pixel())

@@ -12,7 +12,9 @@ frame rendered, and per feature group of :data:`~bbhgg.transforms.state.OBSTACLE
   an unseen puck sits at ``NOT_VISIBLE_BOX``, ~140 m from every obstacle); ``std_encoder_capped``: with the
   distances capped at ``--max-distance`` (``method.max_obstacle_distance``);
 * ``cm_in_std_units``: what one centimetre of distance is after the normaliser (``0.01 / std``), uncapped and
-  capped: the resolution the policy has on the puck-obstacle gaps.
+  capped: the resolution the policy has on the puck-obstacle gaps;
+* ``simpuck_err_median`` / ``simpuck_err_p90`` / ``std_simpuck``: the same error (on every frame) and std for the
+  features of the simulator's puck box against the encoder's obstacle boxes (``method.simulator_puck=true``).
 
 The encoder's obstacles are matched to the env's first (``obstacle_order``; an index file may list them in
 another order, which the policy does not mind). Also the share of frames where the encoder does not see the puck
@@ -102,6 +104,7 @@ def main() -> None:
         sim = features(frames, "object_box", "obstacle_boxes", dt)
         free = features(enc, "object_box", "obstacle_boxes", dt)
         capped = features(enc, "object_box", "obstacle_boxes", dt, args.max_distance)
+        simpuck = features(enc.clone().set("object_box", frames["object_box"]), "object_box", "obstacle_boxes", dt)
         table_z = frames["achieved_goal"][..., 2][visible].median()       # the puck's height on the table
         row = {"puck_unseen_rate": (~visible).float().mean().item(),
                "unseen_on_table": ((~visible) & (frames["achieved_goal"][..., 2] > table_z - 0.02)).float().sum().item()
@@ -111,6 +114,9 @@ def main() -> None:
             r = {"err_median": err.median().item(), "err_p90": err.quantile(0.9).item(),
                  "std_sim": sim[..., sl].std().item(), "std_encoder": free[..., sl].std().item(),
                  "std_encoder_capped": capped[..., sl].std().item()}
+            err_simpuck = (sim[..., sl] - simpuck[..., sl]).abs().flatten()
+            r.update(simpuck_err_median=err_simpuck.median().item(), simpuck_err_p90=err_simpuck.quantile(0.9).item(),
+                     std_simpuck=simpuck[..., sl].std().item())
             if name in ("min_dist", "corner_dist"):
                 r["cm_in_std_units"] = 0.01 / r["std_encoder"]
                 r["cm_in_std_units_capped"] = 0.01 / r["std_encoder_capped"]
