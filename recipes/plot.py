@@ -28,6 +28,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
+def colours(labels) -> dict:
+    """One colour per label, distinct up to 20 labels (tab10, or tab20 past 10): the default cycle repeats after 10,
+    and a task with a dozen ablations then draws two of them alike."""
+    labels = sorted(set(labels))
+    cmap = plt.get_cmap("tab10" if len(labels) <= 10 else "tab20")
+    return {label: cmap(i % cmap.N) for i, label in enumerate(labels)}
+
+
 def find_runs(roots) -> list[Path]:
     return run_folders(*roots)
 
@@ -44,6 +52,7 @@ def curves_figure(task: str, metric: str, groups: dict, summary: dict, path: Pat
     The primary metric's numbers go to ``summary[task][method]``, another's to ``summary[task][method][metric]``.
     """
     fig, ax = plt.subplots(figsize=(6, 4))
+    colour = colours(m for t, m in groups if t == task)
     for (t, method), runs in sorted(groups.items()):
         if t != task:
             continue
@@ -55,8 +64,8 @@ def curves_figure(task: str, metric: str, groups: dict, summary: dict, path: Pat
         steps = curves[0][0][:n] * runs[0][1]["episodes"]
         ys = np.stack([c[1][:n] for c in curves])
         med, lo, hi = np.median(ys, 0), np.percentile(ys, 25, 0), np.percentile(ys, 75, 0)
-        ax.plot(steps, med, label=f"{method} ({len(curves)} seeds)")
-        ax.fill_between(steps, lo, hi, alpha=0.25)
+        ax.plot(steps, med, label=f"{method} ({len(curves)} seeds)", color=colour[method])
+        ax.fill_between(steps, lo, hi, alpha=0.25, color=colour[method])
         numbers = {"episodes": steps.tolist(), "median": med.tolist(), "q25": lo.tolist(), "q75": hi.tolist(),
                    "seeds": len(curves)}
         entry = summary.setdefault(task, {}).setdefault(method, {})
@@ -106,9 +115,11 @@ def main(pcfg: DictConfig) -> dict:
             fig, ax = plt.subplots(figsize=(8.5, 4))
             keys = sorted({k for v in bars.values() for k in v}, key=lambda k: int(k[9:]))
             width = 0.8 / len(bars)
+            colour = colours(bars)
             for i, (method, v) in enumerate(sorted(bars.items())):
                 x = np.arange(len(keys)) + i * width
-                ax.bar(x, [v[k][0] for k in keys], width, yerr=[v[k][1] for k in keys], label=method, capsize=3)
+                ax.bar(x, [v[k][0] for k in keys], width, yerr=[v[k][1] for k in keys], label=method, capsize=3,
+                       color=colour[method])
             paper = PAPER_BBOX_HGG.get(task, {})
             marks = [(j, paper[int(k[9:])]) for j, k in enumerate(keys) if int(k[9:]) in paper]
             for m, (j, (value, rel)) in enumerate(marks):

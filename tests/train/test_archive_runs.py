@@ -53,3 +53,12 @@ def test_a_source_outside_the_root_is_refused(runs, recipe):
     archive = recipe("archive_runs")
     with pytest.raises(ValueError, match="not below"):
         archive.archive(runs / "runs", runs / "results", runs / "elsewhere")
+
+
+def test_plot_colours_stay_distinct_past_the_default_cycle(recipe):
+    """A task with a dozen ablations: every label its own colour (matplotlib's default cycle repeats after 10)."""
+    plot = recipe("plot")
+    labels = [f"ablation_{i}" for i in range(12)]
+    colour = plot.colours(reversed(labels))
+    assert set(colour) == set(labels) and len(set(colour.values())) == 12
+    assert plot.colours(labels[:3]) == plot.colours(labels[2::-1])   # by name, not by the order they come in
