@@ -284,26 +284,33 @@ def test_max_obstacle_distance_reaches_the_envs_transform():
             parse_config({"method": {"name": "real", "state_extension": True, "max_obstacle_distance": bad}})
 
 
-def test_simulator_collision_keeps_the_envs_flag_under_the_encoders_boxes():
-    """simulator_collision: the encoder's boxes reach the agent, the collision flag stays the simulator's (the
-    Real method's flag step for step); by default the encoder's boxes make the flag."""
+def _slide_rollouts(**variant) -> dict:
+    """``next`` boxes and flag of 40 seeded random actions on 4 FetchSlideObstacle envs, for the Real method
+    (``"real"``), the encoder's boxes (``"encoder"``) and the encoder's boxes with the ``variant`` method fields."""
     from bbhgg.train.builder import make_task_env
 
     actions = torch.rand(40, 4, 4, generator=torch.Generator().manual_seed(0)) * 2 - 1
     runs = {}
-    for label, method in [("real", {"name": "real"}),
-                          ("sim_flag", {"name": "bbox_hgg", "boxes": "encoder", "simulator_collision": True}),
+    for label, method in [("real", {"name": "real"}), ("variant", {"name": "bbox_hgg", "boxes": "encoder", **variant}),
                           ("encoder", {"name": "bbox_hgg", "boxes": "encoder"})]:
         env = make_task_env(parse_config({"task": {"name": "FetchSlideObstacle"}, "method": method}), 4, 0)
         steps = iter(actions)
         td = env.rollout(40, lambda td: td.set("action", next(steps)), break_when_any_done=False)
-        runs[label] = td["next", "collision"], td["next", "object_box"]
+        runs[label] = td["next"].select("collision", "object_box", "obstacle_boxes")
         env.close()
-    assert runs["real"][0].any()
-    assert torch.equal(runs["sim_flag"][0], runs["real"][0])
-    assert not torch.equal(runs["encoder"][0], runs["real"][0])          # the encoder's boxes flag other steps
-    assert not torch.equal(runs["sim_flag"][1], runs["real"][1])         # ... and are what the agent reads
-    torch.testing.assert_close(runs["sim_flag"][1], runs["encoder"][1])
+    return runs
+
+
+def test_simulator_collision_keeps_the_envs_flag_under_the_encoders_boxes():
+    """simulator_collision: the encoder's boxes reach the agent, the collision flag stays the simulator's (the
+    Real method's flag step for step); by default the encoder's boxes make the flag."""
+    runs = _slide_rollouts(simulator_collision=True)
+    sim_flag, real, encoder = runs["variant"], runs["real"], runs["encoder"]
+    assert real["collision"].any()
+    assert torch.equal(sim_flag["collision"], real["collision"])
+    assert not torch.equal(encoder["collision"], real["collision"])      # the encoder's boxes flag other steps
+    assert not torch.equal(sim_flag["object_box"], real["object_box"])   # ... and are what the agent reads
+    torch.testing.assert_close(sim_flag["object_box"], encoder["object_box"])
     _assert_older_checkpoints_resume_at_the_default("FetchSlideObstacle", {"name": "bbox_hgg", "boxes": "encoder"},
                                                     "simulator_collision", True)
     with pytest.raises(ValueError, match="simulator_collision replaces the encoder's collision flag"):
@@ -314,19 +321,9 @@ def test_simulator_puck_keeps_the_simulators_puck_box_under_the_encoders_obstacl
     """simulator_puck: the agent reads the simulator's puck box (the Real method's step for step) and the
     encoder's obstacle boxes, and the flag is their overlap; refused without the encoder and with the hold."""
     from bbhgg.geometry import boxes_overlap
-    from bbhgg.train.builder import make_task_env
 
-    actions = torch.rand(40, 4, 4, generator=torch.Generator().manual_seed(0)) * 2 - 1
-    runs = {}
-    for label, method in [("real", {"name": "real"}),
-                          ("sim_puck", {"name": "bbox_hgg", "boxes": "encoder", "simulator_puck": True}),
-                          ("encoder", {"name": "bbox_hgg", "boxes": "encoder"})]:
-        env = make_task_env(parse_config({"task": {"name": "FetchSlideObstacle"}, "method": method}), 4, 0)
-        steps = iter(actions)
-        td = env.rollout(40, lambda td: td.set("action", next(steps)), break_when_any_done=False)
-        runs[label] = td["next"].select("collision", "object_box", "obstacle_boxes")
-        env.close()
-    sim_puck, real, encoder = runs["sim_puck"], runs["real"], runs["encoder"]
+    runs = _slide_rollouts(simulator_puck=True)
+    sim_puck, real, encoder = runs["variant"], runs["real"], runs["encoder"]
     torch.testing.assert_close(sim_puck["object_box"], real["object_box"])
     assert not torch.equal(encoder["object_box"], real["object_box"])
     torch.testing.assert_close(sim_puck["obstacle_boxes"], encoder["obstacle_boxes"])
