@@ -219,7 +219,8 @@ class SlotsToBoxes(Transform):
     def __init__(self, object_slot: int, obstacle_slots: Sequence[int], camera: TopDownCamera | None = None, *,
                  threshold: float = 0.8, plane_z: float | None = None, collision_key: NestedKey | None = "collision",
                  hold_unseen: bool = False, keep_object_box: bool = False, object_top: float = 0.0,
-                 obstacle_tops: Sequence[float] | None = None, in_keys: Sequence[NestedKey] | None = None, out_keys: Sequence[NestedKey] | None = None) -> None:
+                 obstacle_tops: Sequence[float] | None = None, in_keys: Sequence[NestedKey] | None = None,
+                 out_keys: Sequence[NestedKey] | None = None) -> None:
         in_keys = ["slot_boxes", "slot_presence"] if in_keys is None else list(in_keys)
         out_keys = ["object_box", "obstacle_boxes"] if out_keys is None else list(out_keys)
         if len(in_keys) != 2 or len(out_keys) != 2:

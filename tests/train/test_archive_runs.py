@@ -61,4 +61,4 @@ def test_plot_colours_stay_distinct_past_the_default_cycle(recipe):
     labels = [f"ablation_{i}" for i in range(12)]
     colour = plot.colours(reversed(labels))
     assert set(colour) == set(labels) and len(set(colour.values())) == 12
-    assert plot.colours(labels[:3]) == plot.colours(labels[2::-1])   # by name, not by the order they come in
+    assert plot.colours(labels[:3]) == plot.colours(labels[2::-1])   # by name, not by the order given
