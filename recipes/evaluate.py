@@ -1,8 +1,9 @@
 """Evaluate a run's checkpoint with the paper's Fig. 9 protocol (SPEC §7).
 
 ``episodes`` deterministic test episodes; an episode succeeds if the puck ends within the threshold of the goal
-and had at most N steps with a puck-obstacle MuJoCo contact, for each N in ``tolerances``. Prints a table and
-writes ``<run_dir>/eval-<tag>.json``.
+and had at most N steps with a puck-obstacle MuJoCo contact, for each N in ``tolerances``; then how the episodes
+end (``outcomes``: clean and touched successes, and the failures split into untouched, wrong goal region, short of
+halfway and missed; success per goal region). Prints a table and writes ``<run_dir>/eval-<tag>.json``.
 
     python recipes/evaluate.py run_dir=runs/FetchMovingObstacle/real/seed0 [tag=best] [episodes=100]
 """
@@ -18,7 +19,8 @@ os.environ.setdefault("LP_NUM_THREADS", "0")
 import hydra  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
-from bbhgg.train import evaluate  # noqa: E402
+from bbhgg.envs import get_task  # noqa: E402
+from bbhgg.train.evaluate import deterministic_rollout, episode_metrics, episode_outcomes  # noqa: E402
 from bbhgg.train.builder import restore_run  # noqa: E402
 
 
@@ -30,10 +32,13 @@ def main(ecfg: DictConfig) -> dict:
     except ValueError as e:
         raise SystemExit(str(e)) from None
     cfg, state, folder = run.cfg, run.state, run.folder
-    result = evaluate(run.env, run.agent.policy, tolerances=tuple(ecfg.tolerances))
+    td = deterministic_rollout(run.env, run.agent.policy)
+    result = episode_metrics(td, tolerances=tuple(ecfg.tolerances))
+    outcomes = episode_outcomes(td, get_task(cfg.task.name).goal_centres)
     run.env.close()                         # its renderer and simulations, as compare_checkpoints.py does
     out = {"task": cfg.task.name, "method": cfg.method.name, "seed": cfg.seed, "checkpoint": folder.name,
-           "cycle": state["counters"]["cycle"], "episodes": ecfg.episodes, "eval_seed": ecfg.seed, **result}
+           "cycle": state["counters"]["cycle"], "episodes": ecfg.episodes, "eval_seed": ecfg.seed, **result,
+           "outcomes": outcomes}
     (run_dir / f"eval-{ecfg.tag}.json").write_text(json.dumps(out, indent=2))
     print(f"{cfg.task.name} {cfg.method.name} seed {cfg.seed} ({folder.name}, cycle {out['cycle']}), "
           f"{ecfg.episodes} episodes")
@@ -41,6 +46,7 @@ def main(ecfg: DictConfig) -> dict:
     for n in ecfg.tolerances:
         print(f"| {n} | {result[f'success_N{n}']:.2f} |")
     print(f"| no collision criterion | {result['success']:.2f} |  (mean contact steps {result['contact_steps']:.1f})")
+    print("outcomes: " + ", ".join(f"{k} {v:.2f}" for k, v in outcomes.items()))
     return out
 
 

@@ -6,7 +6,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-__all__ = ["evaluate", "deterministic_rollout", "episode_metrics"]
+__all__ = ["evaluate", "deterministic_rollout", "episode_metrics", "episode_outcomes"]
 
 
 @torch.no_grad()
@@ -30,6 +30,72 @@ def episode_metrics(td: TensorDictBase, tolerances: tuple[int, ...] = (0, 2, 4))
     }
     for k in tolerances:
         out[f"success_N{k}"] = (success & (contacts <= k)).float().mean().item()
+    return out
+
+
+def episode_outcomes(td: TensorDictBase, goal_centres, *, moved_min: float = 0.01) -> dict[str, float]:
+    """Where the test episodes of a rollout ``[n_envs, T]`` end: the failures split by what went wrong.
+
+    Each episode falls in exactly one outcome (shares of all episodes, summing to 1):
+
+    * ``clean``: ``is_success`` at the last step and no puck-obstacle ``contact`` step (success at N = 0);
+    * ``touched``: success with at least one contact step (counted at N = 2 or 4, not at N = 0);
+    * ``untouched``: failed and the puck moved less than ``moved_min`` (metres) over the episode;
+    * ``wrong_goal``: failed and the puck ended nearer another goal centre than its own goal's (tasks with several
+      goal regions, FetchSlideObstacle's two corners);
+    * ``short``: failed and the puck ended farther from the goal than half its start distance;
+    * ``overshot``: failed and the puck ended past the goal along the start-goal line;
+    * ``missed``: the other failures (more than halfway, not past the goal: stopped short of it or beside it).
+
+    ``failed_distance`` is the median final puck-goal distance of the failures in which the puck moved (NaN if
+    none).
+
+    Per goal region ``i`` (the episode's nearest centre of ``goal_centres``) also ``episodes_goal<i>`` (its share
+    of the episodes) and ``success_goal<i>`` (success without the collision criterion among them; NaN if none).
+
+    Args:
+        td: a rollout with ``achieved_goal``, ``desired_goal`` (at the root, first step = the start) and
+            ``("next", "is_success")``, ``("next", "contact")``, ``("next", "achieved_goal")``.
+        goal_centres: the task's goal centres, ``[G, 2]`` or more columns (x, y used).
+
+    Keyword Args:
+        moved_min (float): below this the puck counts as untouched. Defaults to 0.01.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> ag0 = torch.tensor([[0.0, 0.0], [0.0, 0.0]]); g = torch.tensor([[1.0, 0.0], [1.0, 0.0]])
+        >>> end = torch.tensor([[1.0, 0.0], [0.2, 0.0]])              # one at the goal, one 20 % of the way
+        >>> td = TensorDict({"achieved_goal": ag0[:, None], "desired_goal": g[:, None],
+        ...                  "next": {"achieved_goal": end[:, None], "contact": torch.zeros(2, 1, 1, dtype=torch.bool),
+        ...                           "is_success": torch.tensor([[[True]], [[False]]])}}, [2, 1])
+        >>> out = episode_outcomes(td, [(1.0, 0.0)]); out["clean"], out["short"]
+        (0.5, 0.5)
+    """
+    nxt = td["next"]
+    success = nxt["is_success"][:, -1, 0].bool()
+    touched = nxt["contact"][..., 0].any(-1)
+    start, goal = td["achieved_goal"][:, 0, :2], td["desired_goal"][:, 0, :2]
+    end = nxt["achieved_goal"][:, -1, :2]
+    centres = torch.as_tensor(goal_centres, dtype=end.dtype, device=end.device)[:, :2]
+    region = torch.cdist(goal, centres).argmin(-1)
+    nearest_end = torch.cdist(end, centres).argmin(-1)
+    moved = (end - start).norm(dim=-1) >= moved_min
+    failed = ~success
+    wrong = failed & moved & (nearest_end != region) if len(centres) > 1 else torch.zeros_like(failed)
+    line = goal - start
+    short = failed & moved & ~wrong & ((end - goal).norm(dim=-1) > 0.5 * line.norm(dim=-1))
+    past = ((end - start) * line).sum(-1) > (line * line).sum(-1)      # projected beyond the goal
+    overshot = failed & moved & ~wrong & ~short & past
+    parts = {"clean": success & ~touched, "touched": success & touched, "untouched": failed & ~moved,
+             "wrong_goal": wrong, "short": short, "overshot": overshot,
+             "missed": failed & moved & ~wrong & ~short & ~overshot}
+    out = {k: v.float().mean().item() for k, v in parts.items()}
+    gone = failed & moved
+    out["failed_distance"] = (end - goal).norm(dim=-1)[gone].median().item() if gone.any() else float("nan")
+    for i in range(len(centres)):
+        mine = region == i
+        out[f"episodes_goal{i}"] = mine.float().mean().item()
+        out[f"success_goal{i}"] = success[mine].float().mean().item() if mine.any() else float("nan")
     return out
 
 

@@ -1,0 +1,72 @@
+"""episode_outcomes: every test episode falls in one outcome, per goal region too; on a real env rollout."""
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+
+from bbhgg.envs import get_task, make_env
+from bbhgg.train.evaluate import episode_metrics, episode_outcomes
+
+CENTRES = [(1.0, 1.0), (1.0, -1.0)]      # two goal regions, as FetchSlideObstacle's corners
+PARTS = ("clean", "touched", "untouched", "wrong_goal", "short", "overshot", "missed")
+
+
+def rollout(start, goal, end, success, contact_steps, horizon=3):
+    """A synthetic ``[n, horizon]`` rollout: the puck at ``start``, then at ``end`` from the second step on."""
+    n = len(start)
+    start, goal, end = (torch.tensor(x, dtype=torch.float32) for x in (start, goal, end))
+    ag = torch.cat([start[:, None], end[:, None].expand(n, horizon - 1, 2)], 1)
+    contact = torch.zeros(n, horizon, 1, dtype=torch.bool)
+    for i, k in enumerate(contact_steps):
+        contact[i, :k] = True
+    is_success = torch.zeros(n, horizon, 1, dtype=torch.bool)
+    is_success[:, -1, 0] = torch.tensor(success)
+    return TensorDict({"achieved_goal": ag, "desired_goal": goal[:, None].expand(n, horizon, 2),
+                       "next": {"achieved_goal": torch.cat([ag[:, 1:], end[:, None]], 1), "contact": contact,
+                                "collision": contact.clone(), "is_success": is_success,
+                                "desired_goal": goal[:, None].expand(n, horizon, 2)}}, [n, horizon])
+
+
+def test_each_episode_falls_in_one_outcome():
+    td = rollout(start=[(0, 0)] * 8,
+                 goal=[(1, 1), (1, 1), (1, 1), (1, 1), (1, 1), (1, -1), (1, -1), (1, 1)],
+                 end=[(1, 1), (1, 1), (0, 0.005), (0.9, -0.8), (0.2, 0.2), (0.9, -0.5), (1, -1), (1.2, 1.1)],
+                 success=[True, True, False, False, False, False, True, False],
+                 contact_steps=[0, 2, 0, 0, 1, 0, 0, 0])
+    out = episode_outcomes(td, CENTRES)
+    assert out["clean"] == pytest.approx(2 / 8) and out["touched"] == pytest.approx(1 / 8)
+    # (0, 0.005) barely moved; (0.9, -0.8) by the other corner; 20 % of the way; 66 %, not past; past the goal
+    for k in ("untouched", "wrong_goal", "short", "missed", "overshot"):
+        assert out[k] == pytest.approx(1 / 8), k
+    assert sum(out[k] for k in PARTS) == pytest.approx(1.0)
+    assert out["episodes_goal0"] == pytest.approx(6 / 8) and out["episodes_goal1"] == pytest.approx(2 / 8)
+    assert out["success_goal0"] == pytest.approx(2 / 6) and out["success_goal1"] == pytest.approx(1 / 2)
+    # the moved failures end 1.80, 1.13, 0.51 and 0.22 m from their goals (the untouched one is left out);
+    # the median of an even count is the lower middle value, as torch's
+    assert out["failed_distance"] == pytest.approx(0.26 ** 0.5)
+    # the successes agree with the Fig. 9 figures of the same rollout
+    m = episode_metrics(td)
+    assert out["clean"] == pytest.approx(m["success_N0"])
+    assert out["clean"] + out["touched"] == pytest.approx(m["success_N2"]) == pytest.approx(m["success"])
+
+
+def test_one_goal_region_has_no_wrong_goal_and_an_empty_region_is_nan():
+    td = rollout(start=[(0, 0)], goal=[(1, 1)], end=[(1, -1)], success=[False], contact_steps=[0])
+    one = episode_outcomes(td, CENTRES[:1])
+    assert one["wrong_goal"] == 0.0 and one["short"] == 1.0          # as far from its goal as at the start
+    two = episode_outcomes(td, CENTRES)
+    assert two["wrong_goal"] == 1.0 and two["success_goal0"] == 0.0 and torch.isnan(torch.tensor(two["success_goal1"]))
+
+
+def test_on_a_slide_rollout_without_pushing():
+    """The env's rollout keys are what episode_outcomes reads; a still arm leaves the puck untouched."""
+    task = get_task("FetchSlideObstacle")
+    env = make_env(task, 6, seed=0)
+    still = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], 4), in_keys=["observation"], out_keys=["action"])
+    td = env.rollout(env.horizon, still)
+    out = episode_outcomes(td, task.goal_centres)
+    assert out["untouched"] == 1.0
+    assert out["episodes_goal0"] + out["episodes_goal1"] == pytest.approx(1.0)
+    assert 0 < out["episodes_goal0"] < 1                              # six episodes: both corners drawn (seed 0)
