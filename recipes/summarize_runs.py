@@ -9,11 +9,14 @@ and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo c
 steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
 ``eval_async`` the worker's seconds per test; ``--cycles A B``: only over logged cycles A..B, e.g. a stretch where
 the run had the machine to itself), and the machines its starts ran on (``starts.jsonl``: CPU model and torch's
-CPU capability; runs on two CPU types do not repeat each other bit for bit). Prints a markdown table, then one
+CPU capability; runs on two CPU types do not repeat each other bit for bit); with ``--outcomes``, also how the
+evaluation's episodes end (``outcomes`` of ``recipes/evaluate.py``: clean / touched successes, untouched, wrong goal
+region, short, overshot and missed failures, their median final distance). Prints a markdown table, then one
 JSON line with the same figures::
 
     python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best] [--cycles 50 90]
     python recipes/summarize_runs.py <run folders> --tag latest-000128 best --mean   # + the seeds' mean (std)
+    python recipes/summarize_runs.py results/runs/FetchSlideObstacle --outcomes      # + how the episodes end
 """
 from __future__ import annotations
 
@@ -25,6 +28,8 @@ import numpy as np
 
 from bbhgg.train.provenance import machine_label, read_starts
 from bbhgg.train.run_logs import read_scalar, run_folders
+
+OUTCOMES = ("clean", "touched", "untouched", "wrong_goal", "short", "overshot", "missed", "failed_distance")
 
 
 def first(series: dict[int, float], pred, *, forked: bool = False) -> int | None:
@@ -68,6 +73,7 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
         out.update({f"eval_{k}": round(e[k], 3) for k in ("success_N0", "success_N2", "success_N4", "success",
                                                          "contact_steps", "collision_steps") if k in e})
         out["eval_cycle"] = e.get("cycle")
+        out.update({f"out_{k}": round(v, 3) for k, v in e.get("outcomes", {}).items() if k in OUTCOMES})
     return out
 
 
@@ -93,6 +99,8 @@ def main() -> None:
                     help="which evaluation: eval-<tag>.json, the first of these tags a run has")
     ap.add_argument("--mean", action="store_true",
                     help="add the mean (population std) of N = 0 / 2 / 4 over the evaluated runs")
+    ap.add_argument("--outcomes", action="store_true",
+                    help="add how the evaluation's episodes end (evaluations made before the outcomes existed: -)")
     ap.add_argument("--cycles", nargs=2, type=int, metavar=("A", "B"),
                     help="the loop's breakdown (collect_s, update_s, ..._s) only over logged cycles A..B")
     args = ap.parse_args()
@@ -102,6 +110,8 @@ def main() -> None:
             "cpu_min_to_best",
             "eval_cycle", "eval_success_N0", "eval_success_N2", "eval_success_N4", "eval_success", "eval_contact_steps",
             "eval_collision_steps", "eval_tag", "machines"]
+    if args.outcomes:
+        cols[-1:-1] = [f"out_{k}" for k in OUTCOMES]
     print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
     for r in rows:
         print("| " + " | ".join(_cell(r.get(c)) for c in cols) + " |")

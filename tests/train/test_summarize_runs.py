@@ -30,7 +30,10 @@ def test_summary_of_a_run(tmp_path, recipe):
     _write(run, "time/collect", {c: 10.0 + c for c in range(1, 7)})      # mean 13.5
     _write(run, "time/test_wall", {2: 20.0, 4: 30.0})
     (run / "eval-best.json").write_text(json.dumps({"cycle": 4, "success": 0.48, "success_N0": 0.3, "success_N2": 0.4,
-                                                    "success_N4": 0.45, "contact_steps": 1.25, "collision_steps": 2.5}))
+                                                    "success_N4": 0.45, "contact_steps": 1.25, "collision_steps": 2.5,
+                                                    "outcomes": {"clean": 0.3, "touched": 0.18, "overshot": 0.4,
+                                                                 "missed": 0.12, "failed_distance": 0.1234,
+                                                                 "episodes_goal0": 1.0}}))
     (run / "starts.jsonl").write_text("".join(json.dumps({"start": k, "cycle": c, "cpu": cpu, "cpu_capability": cap}) + "\n"
                                               for k, c, cpu, cap in [("new", 0, "Xeon", "AVX512"),
                                                                      ("resumed", 3, "EPYC", "AVX2"),
@@ -42,6 +45,7 @@ def test_summary_of_a_run(tmp_path, recipe):
     assert s["best_test_N0"] == 0.2                                     # the best test's own N = 0, not the best N = 0
     assert (s["eval_success_N0"], s["eval_collision_steps"], s["eval_cycle"]) == (0.3, 2.5, 4)
     assert (s["collect_s"], s["test_wall_s"], s["update_s"]) == (13.5, 25.0, None)   # no update log: None
+    assert (s["out_overshot"], s["out_failed_distance"]) == (0.4, 0.123) and "out_episodes_goal0" not in s
     w = recipe("summarize_runs").summarize(run, cycles=(3, 4))            # the breakdown over cycles 3..4 only
     assert (w["collect_s"], w["test_wall_s"], w["best_cycle"]) == (13.5, 30.0, 4)     # (13 + 14) / 2; the rest as before
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs")],
@@ -50,6 +54,12 @@ def test_summary_of_a_run(tmp_path, recipe):
     table, last = p.stdout.strip().splitlines()[:-1], p.stdout.strip().splitlines()[-1]
     assert len(table) == 3 and "| 0.30 |" in table[2]
     assert json.loads(last)[0]["best_cycle"] == 4
+    assert "out_overshot" not in table[0]                               # the outcome columns only when asked
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs"),
+                        "--outcomes"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    header, row = p.stdout.splitlines()[0].split(" | "), p.stdout.splitlines()[2].split(" | ")
+    assert row[header.index("out_overshot")] == "0.40" and row[header.index("out_wrong_goal")] == "-"
 
 
 def test_summary_of_a_fork_leaves_the_sources_onsets_out(tmp_path, recipe):
