@@ -34,7 +34,8 @@ def main(ecfg: DictConfig) -> dict:
     cfg, state, folder = run.cfg, run.state, run.folder
     td = deterministic_rollout(run.env, run.agent.policy)
     result = episode_metrics(td, tolerances=tuple(ecfg.tolerances))
-    outcomes = episode_outcomes(td, get_task(cfg.task.name).goal_centres)
+    outcomes = {k: None if v != v else v                              # NaN (no such episodes) -> JSON null
+                for k, v in episode_outcomes(td, get_task(cfg.task.name).goal_centres).items()}
     run.env.close()                         # its renderer and simulations, as compare_checkpoints.py does
     out = {"task": cfg.task.name, "method": cfg.method.name, "seed": cfg.seed, "checkpoint": folder.name,
            "cycle": state["counters"]["cycle"], "episodes": ecfg.episodes, "eval_seed": ecfg.seed, **result,
@@ -46,7 +47,7 @@ def main(ecfg: DictConfig) -> dict:
     for n in ecfg.tolerances:
         print(f"| {n} | {result[f'success_N{n}']:.2f} |")
     print(f"| no collision criterion | {result['success']:.2f} |  (mean contact steps {result['contact_steps']:.1f})")
-    print("outcomes: " + ", ".join(f"{k} {v:.2f}" for k, v in outcomes.items()))
+    print("outcomes: " + ", ".join(f"{k} {'-' if v is None else f'{v:.2f}'}" for k, v in outcomes.items()))
     return out
 
 

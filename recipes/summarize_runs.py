@@ -73,7 +73,8 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
         out.update({f"eval_{k}": round(e[k], 3) for k in ("success_N0", "success_N2", "success_N4", "success",
                                                          "contact_steps", "collision_steps") if k in e})
         out["eval_cycle"] = e.get("cycle")
-        out.update({f"out_{k}": round(v, 3) for k, v in e.get("outcomes", {}).items() if k in OUTCOMES})
+        out.update({f"out_{k}": None if v is None else round(v, 3) for k, v in e.get("outcomes", {}).items()
+                    if k in OUTCOMES})
     return out
 
 

@@ -32,7 +32,7 @@ def test_summary_of_a_run(tmp_path, recipe):
     (run / "eval-best.json").write_text(json.dumps({"cycle": 4, "success": 0.48, "success_N0": 0.3, "success_N2": 0.4,
                                                     "success_N4": 0.45, "contact_steps": 1.25, "collision_steps": 2.5,
                                                     "outcomes": {"clean": 0.3, "touched": 0.18, "overshot": 0.4,
-                                                                 "missed": 0.12, "failed_distance": 0.1234,
+                                                                 "missed": 0.1234, "failed_distance": None,   # none failed
                                                                  "episodes_goal0": 1.0}}))
     (run / "starts.jsonl").write_text("".join(json.dumps({"start": k, "cycle": c, "cpu": cpu, "cpu_capability": cap}) + "\n"
                                               for k, c, cpu, cap in [("new", 0, "Xeon", "AVX512"),
@@ -45,7 +45,8 @@ def test_summary_of_a_run(tmp_path, recipe):
     assert s["best_test_N0"] == 0.2                                     # the best test's own N = 0, not the best N = 0
     assert (s["eval_success_N0"], s["eval_collision_steps"], s["eval_cycle"]) == (0.3, 2.5, 4)
     assert (s["collect_s"], s["test_wall_s"], s["update_s"]) == (13.5, 25.0, None)   # no update log: None
-    assert (s["out_overshot"], s["out_failed_distance"]) == (0.4, 0.123) and "out_episodes_goal0" not in s
+    assert (s["out_overshot"], s["out_missed"], s["out_failed_distance"]) == (0.4, 0.123, None)
+    assert "out_episodes_goal0" not in s
     w = recipe("summarize_runs").summarize(run, cycles=(3, 4))            # the breakdown over cycles 3..4 only
     assert (w["collect_s"], w["test_wall_s"], w["best_cycle"]) == (13.5, 30.0, 4)     # (13 + 14) / 2; the rest as before
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs")],
@@ -60,6 +61,7 @@ def test_summary_of_a_run(tmp_path, recipe):
     assert p.returncode == 0, p.stderr
     header, row = p.stdout.splitlines()[0].split(" | "), p.stdout.splitlines()[2].split(" | ")
     assert row[header.index("out_overshot")] == "0.40" and row[header.index("out_wrong_goal")] == "-"
+    assert row[header.index("out_failed_distance")] == "-"
 
 
 def test_summary_of_a_fork_leaves_the_sources_onsets_out(tmp_path, recipe):
