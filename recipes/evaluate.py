@@ -3,7 +3,7 @@
 ``episodes`` deterministic test episodes; an episode succeeds if the puck ends within the threshold of the goal
 and had at most N steps with a puck-obstacle MuJoCo contact, for each N in ``tolerances``; then how the episodes
 end (``outcomes``: clean and touched successes, and the failures split into untouched, wrong goal region, short of
-halfway and missed; success per goal region). Prints a table and writes ``<run_dir>/eval-<tag>.json``.
+halfway, overshot and missed; success per goal region). Prints a table and writes ``<run_dir>/eval-<tag>.json``.
 
     python recipes/evaluate.py run_dir=runs/FetchMovingObstacle/real/seed0 [tag=best] [episodes=100]
 """
@@ -34,8 +34,7 @@ def main(ecfg: DictConfig) -> dict:
     cfg, state, folder = run.cfg, run.state, run.folder
     td = deterministic_rollout(run.env, run.agent.policy)
     result = episode_metrics(td, tolerances=tuple(ecfg.tolerances))
-    outcomes = {k: None if v != v else v                              # NaN (no such episodes) -> JSON null
-                for k, v in episode_outcomes(td, get_task(cfg.task.name).goal_centres).items()}
+    outcomes = episode_outcomes(td, get_task(cfg.task.name).goal_centres)
     run.env.close()                         # its renderer and simulations, as compare_checkpoints.py does
     out = {"task": cfg.task.name, "method": cfg.method.name, "seed": cfg.seed, "checkpoint": folder.name,
            "cycle": state["counters"]["cycle"], "episodes": ecfg.episodes, "eval_seed": ecfg.seed, **result,

@@ -26,10 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bbhgg.train.evaluate import OUTCOMES as EPISODE_OUTCOMES
 from bbhgg.train.provenance import machine_label, read_starts
 from bbhgg.train.run_logs import read_scalar, run_folders
 
-OUTCOMES = ("clean", "touched", "untouched", "wrong_goal", "short", "overshot", "missed", "failed_distance")
+OUTCOMES = (*EPISODE_OUTCOMES, "failed_distance")
 
 
 def first(series: dict[int, float], pred, *, forked: bool = False) -> int | None:

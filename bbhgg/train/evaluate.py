@@ -6,7 +6,9 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-__all__ = ["evaluate", "deterministic_rollout", "episode_metrics", "episode_outcomes"]
+__all__ = ["evaluate", "deterministic_rollout", "episode_metrics", "episode_outcomes", "OUTCOMES"]
+
+OUTCOMES = ("clean", "touched", "untouched", "wrong_goal", "short", "overshot", "missed")   # episode_outcomes' parts
 
 
 @torch.no_grad()
@@ -33,7 +35,7 @@ def episode_metrics(td: TensorDictBase, tolerances: tuple[int, ...] = (0, 2, 4))
     return out
 
 
-def episode_outcomes(td: TensorDictBase, goal_centres, *, moved_min: float = 0.01) -> dict[str, float]:
+def episode_outcomes(td: TensorDictBase, goal_centres, *, moved_min: float = 0.01) -> dict[str, float | None]:
     """Where the test episodes of a rollout ``[n_envs, T]`` end: the failures split by what went wrong.
 
     Each episode falls in exactly one outcome (shares of all episodes, summing to 1):
@@ -47,11 +49,11 @@ def episode_outcomes(td: TensorDictBase, goal_centres, *, moved_min: float = 0.0
     * ``overshot``: failed and the puck ended past the goal along the start-goal line;
     * ``missed``: the other failures (more than halfway, not past the goal: stopped short of it or beside it).
 
-    ``failed_distance`` is the median final puck-goal distance of the failures in which the puck moved (NaN if
+    ``failed_distance`` is the median final puck-goal distance of the failures in which the puck moved (None if
     none).
 
     Per goal region ``i`` (the episode's nearest centre of ``goal_centres``) also ``episodes_goal<i>`` (its share
-    of the episodes) and ``success_goal<i>`` (success without the collision criterion among them; NaN if none).
+    of the episodes) and ``success_goal<i>`` (success without the collision criterion among them; None if none).
 
     Args:
         td: a rollout with ``achieved_goal``, ``desired_goal`` (at the root, first step = the start) and
@@ -86,16 +88,15 @@ def episode_outcomes(td: TensorDictBase, goal_centres, *, moved_min: float = 0.0
     short = failed & moved & ~wrong & ((end - goal).norm(dim=-1) > 0.5 * line.norm(dim=-1))
     past = ((end - start) * line).sum(-1) > (line * line).sum(-1)      # projected beyond the goal
     overshot = failed & moved & ~wrong & ~short & past
-    parts = {"clean": success & ~touched, "touched": success & touched, "untouched": failed & ~moved,
-             "wrong_goal": wrong, "short": short, "overshot": overshot,
-             "missed": failed & moved & ~wrong & ~short & ~overshot}
-    out = {k: v.float().mean().item() for k, v in parts.items()}
+    parts = (success & ~touched, success & touched, failed & ~moved, wrong, short, overshot,    # OUTCOMES' order
+             failed & moved & ~wrong & ~short & ~overshot)
+    out: dict[str, float | None] = {k: v.float().mean().item() for k, v in zip(OUTCOMES, parts)}
     gone = failed & moved
-    out["failed_distance"] = (end - goal).norm(dim=-1)[gone].median().item() if gone.any() else float("nan")
+    out["failed_distance"] = (end - goal).norm(dim=-1)[gone].median().item() if gone.any() else None
     for i in range(len(centres)):
         mine = region == i
         out[f"episodes_goal{i}"] = mine.float().mean().item()
-        out[f"success_goal{i}"] = success[mine].float().mean().item() if mine.any() else float("nan")
+        out[f"success_goal{i}"] = success[mine].float().mean().item() if mine.any() else None
     return out
 
 

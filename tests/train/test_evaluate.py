@@ -52,12 +52,12 @@ def test_each_episode_falls_in_one_outcome():
     assert out["clean"] + out["touched"] == pytest.approx(m["success_N2"]) == pytest.approx(m["success"])
 
 
-def test_one_goal_region_has_no_wrong_goal_and_an_empty_region_is_nan():
+def test_one_goal_region_has_no_wrong_goal_and_an_empty_region_is_none():
     td = rollout(start=[(0, 0)], goal=[(1, 1)], end=[(1, -1)], success=[False], contact_steps=[0])
     one = episode_outcomes(td, CENTRES[:1])
     assert one["wrong_goal"] == 0.0 and one["short"] == 1.0          # as far from its goal as at the start
     two = episode_outcomes(td, CENTRES)
-    assert two["wrong_goal"] == 1.0 and two["success_goal0"] == 0.0 and torch.isnan(torch.tensor(two["success_goal1"]))
+    assert two["wrong_goal"] == 1.0 and two["success_goal0"] == 0.0 and two["success_goal1"] is None
 
 
 def test_on_a_slide_rollout_without_pushing():
@@ -67,6 +67,6 @@ def test_on_a_slide_rollout_without_pushing():
     still = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], 4), in_keys=["observation"], out_keys=["action"])
     td = env.rollout(env.horizon, still)
     out = episode_outcomes(td, task.goal_centres)
-    assert out["untouched"] == 1.0
+    assert out["untouched"] == 1.0 and out["failed_distance"] is None   # no failure moved the puck
     assert out["episodes_goal0"] + out["episodes_goal1"] == pytest.approx(1.0)
     assert 0 < out["episodes_goal0"] < 1                              # six episodes: both corners drawn (seed 0)

@@ -32,7 +32,7 @@ def test_summary_of_a_run(tmp_path, recipe):
     (run / "eval-best.json").write_text(json.dumps({"cycle": 4, "success": 0.48, "success_N0": 0.3, "success_N2": 0.4,
                                                     "success_N4": 0.45, "contact_steps": 1.25, "collision_steps": 2.5,
                                                     "outcomes": {"clean": 0.3, "touched": 0.18, "overshot": 0.4,
-                                                                 "missed": 0.1234, "failed_distance": None,   # none failed
+                                                                 "missed": 0.1234, "failed_distance": None,  # a null
                                                                  "episodes_goal0": 1.0}}))
     (run / "starts.jsonl").write_text("".join(json.dumps({"start": k, "cycle": c, "cpu": cpu, "cpu_capability": cap}) + "\n"
                                               for k, c, cpu, cap in [("new", 0, "Xeon", "AVX512"),
