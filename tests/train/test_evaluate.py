@@ -7,7 +7,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from bbhgg.envs import get_task, make_env
-from bbhgg.train.evaluate import episode_metrics, episode_outcomes
+from bbhgg.train.evaluate import OUTCOMES, episode_metrics, episode_outcomes
 
 CENTRES = [(1.0, 1.0), (1.0, -1.0)]      # two goal regions, as FetchSlideObstacle's corners
 PARTS = ("clean", "touched", "untouched", "wrong_goal", "short", "overshot", "missed")
@@ -41,6 +41,7 @@ def test_each_episode_falls_in_one_outcome():
     for k in ("untouched", "wrong_goal", "short", "missed", "overshot"):
         assert out[k] == pytest.approx(1 / 8), k
     assert sum(out[k] for k in PARTS) == pytest.approx(1.0)
+    assert OUTCOMES == PARTS                                          # the names summarize_runs reads
     assert out["episodes_goal0"] == pytest.approx(6 / 8) and out["episodes_goal1"] == pytest.approx(2 / 8)
     assert out["success_goal0"] == pytest.approx(2 / 6) and out["success_goal1"] == pytest.approx(1 / 2)
     # the moved failures end 1.80, 1.13, 0.51 and 0.22 m from their goals (the untouched one is left out);
@@ -66,6 +67,7 @@ def test_on_a_slide_rollout_without_pushing():
     env = make_env(task, 6, seed=0)
     still = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], 4), in_keys=["observation"], out_keys=["action"])
     td = env.rollout(env.horizon, still)
+    env.close()
     out = episode_outcomes(td, task.goal_centres)
     assert out["untouched"] == 1.0 and out["failed_distance"] is None   # no failure moved the puck
     assert out["episodes_goal0"] + out["episodes_goal1"] == pytest.approx(1.0)
