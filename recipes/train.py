@@ -78,10 +78,12 @@ def set_rng_state(state: dict, envs) -> None:
 
 def _test_metrics(test: dict) -> dict:
     """The per-cycle test's figures: success (no criterion, and N = 0, 2, 4), MuJoCo contact steps, steps the
-    method's ``collision`` flag was on (the encoder's boxes for Bbox-HGG), final distance."""
+    method's ``collision`` flag was on (the encoder's boxes for Bbox-HGG), final distance, and how the episodes
+    ended (``test/outcome_<name>``, ``bbhgg.train.evaluate.episode_outcomes``; an empty one is not logged)."""
     return {"test/success": test["success"], **{f"test/success_N{k}": test[f"success_N{k}"] for k in (0, 2, 4)},
             "test/contact_steps": test["contact_steps"], "test/collision_steps": test["collision_steps"],
-            "test/final_distance": test["final_distance"]}
+            "test/final_distance": test["final_distance"],
+            **{f"test/{k}": v for k, v in test.items() if k.startswith("outcome_") and v is not None}}
 
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
@@ -281,7 +283,7 @@ def main(dcfg: DictConfig) -> float:
 
         t2 = time.perf_counter()
         tested = (cycle + 1) % cfg.eval_every == 0 or cycle + 1 == total_cycles
-        test = evaluate(eval_env, policy) if tested and tester is None else None
+        test = evaluate(eval_env, policy, goal_centres=task.goal_centres) if tested and tester is None else None
         counters["cycle"] += 1
         arrived = [(counters["cycle"], test, None)] if test is not None else []    # (step, result, best state)
         if tester is not None:
@@ -352,7 +354,9 @@ def main(dcfg: DictConfig) -> float:
         test_msg = "test -"
         if arrived:
             step, result, _ = arrived[-1]
-            test_msg = f"test {result['success']:.2f} (N0 {result['success_N0']:.2f})" + (
+            parked = result.get("outcome_untouched")                     # None for a test queued before outcomes
+            test_msg = f"test {result['success']:.2f} (N0 {result['success_N0']:.2f}" + (
+                f", untouched {parked:.2f})" if parked is not None else ")") + (
                 f" of cycle {step}" if tester is not None else "")
         best_msg = f"{counters['best_success']:.2f}" if counters["best_success"] >= 0 else "-"
         print(f"[{cfg.task.name} {method.name} s{cfg.seed}] epoch {cycle // cfg.cycles} cycle "

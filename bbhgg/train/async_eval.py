@@ -64,7 +64,7 @@ def _run_test(weights: dict[str, torch.Tensor], seed: int) -> dict[str, float]:
     t0, c0 = time.perf_counter(), time.process_time()
     policy.load_state_dict(weights)
     env.set_seed(seed, static_seed=True)
-    out = evaluate(env, policy)
+    out = evaluate(env, policy, goal_centres=env.base_env.task.goal_centres)
     return {**out, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
 
 

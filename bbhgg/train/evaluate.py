@@ -100,12 +100,36 @@ def episode_outcomes(td: TensorDictBase, goal_centres, *, moved_min: float = 0.0
     return out
 
 
-def evaluate(env: EnvBase, policy, *, tolerances: tuple[int, ...] = (0, 2, 4)) -> dict[str, float]:
+def evaluate(env: EnvBase, policy, *, tolerances: tuple[int, ...] = (0, 2, 4),
+             goal_centres=None) -> dict[str, float | None]:
     """Run one episode in each of the env's ``n_envs`` simulations with the deterministic policy.
+
+    Args:
+        env: the test env, ``batch_size=[n_envs]``.
+        policy: the acting policy (run under ``ExplorationType.DETERMINISTIC``).
+
+    Keyword Args:
+        tolerances: the N of ``success_N<k>``. Defaults to ``(0, 2, 4)``.
+        goal_centres: the task's goal centres (``TaskSpec.goal_centres``); when given, the result also holds
+            :func:`episode_outcomes` under ``outcome_<name>`` keys (``outcome_untouched``: the share of
+            parked episodes, ...). Defaults to ``None`` (no outcomes).
 
     Returns:
         ``success`` (``is_success`` at the last step, no collision criterion), ``success_N<k>`` (success and at
         most ``k`` steps with a puck-obstacle MuJoCo ``contact``, the paper's Fig. 9 protocol),
-        ``contact_steps`` and ``collision_steps`` (means per episode) and ``final_distance``.
+        ``contact_steps`` and ``collision_steps`` (means per episode) and ``final_distance``; with
+        ``goal_centres``, the ``outcome_*`` figures (an empty one is None).
+
+    Examples:
+        >>> from bbhgg.envs import FetchObstacleEnv, get_task
+        >>> env = FetchObstacleEnv("FetchSlideObstacle", n_envs=2, seed=0)
+        >>> out = evaluate(env, lambda td: td.set("action", torch.zeros(*td.batch_size, 4)),
+        ...                goal_centres=get_task("FetchSlideObstacle").goal_centres)
+        >>> out["success"], out["outcome_untouched"]                       # a still arm leaves the puck alone
+        (0.0, 1.0)
     """
-    return episode_metrics(deterministic_rollout(env, policy), tolerances)
+    td = deterministic_rollout(env, policy)
+    out: dict[str, float | None] = dict(episode_metrics(td, tolerances))
+    if goal_centres is not None:
+        out.update({f"outcome_{k}": v for k, v in episode_outcomes(td, goal_centres).items()})
+    return out

@@ -13,6 +13,7 @@ import torch
 
 from bbhgg.train import AsyncTester, evaluate, parse_config
 from bbhgg.train.async_eval import eval_seed
+from bbhgg.train.evaluate import OUTCOMES
 from bbhgg.train.builder import make_agent, make_task_env
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -49,10 +50,11 @@ def test_worker_repeats_the_test_here_in_order(setup):
     expected = {}
     for step, policy in ((2, p0), (4, p1)):
         env.set_seed(eval_seed(123, step), static_seed=True)
-        expected[step] = evaluate(env, policy)
+        expected[step] = evaluate(env, policy, goal_centres=env.base_env.task.goal_centres)   # as the worker
     for step, result, _ in out:
         assert result["seconds"] > 0 and result["cpu_seconds"] > 0
         assert {k: result[k] for k in expected[step]} == expected[step]
+        assert {f"outcome_{k}" for k in OUTCOMES} <= set(result)          # the outcomes too, as logged per test
     # the same weights at another step run other episodes
     assert out[0][1]["final_distance"] != out[1][1]["final_distance"]
 
@@ -148,3 +150,9 @@ def test_async_recipe_trains_as_the_sync_one_and_resumes(tmp_path):
     assert len(_scalars(tmp_path / "async", "time/test_cpu")) == 4
     assert len(_scalars(tmp_path / "sync", "test/collision_steps")) == len(_scalars(tmp_path / "async",
                                                                                    "test/collision_steps")) == 4
+    for run in ("sync", "async"):           # how each test's episodes ended, logged beside its success
+        shares = [_scalars(tmp_path / run, f"test/outcome_{k}") for k in OUTCOMES]
+        assert [[r[0] for r in s] for s in shares] == [[1, 2, 3, 4]] * len(OUTCOMES)
+        assert [sum(s[i][1] for s in shares) for i in range(4)] == pytest.approx([1.0] * 4)
+    assert all(_scalars(tmp_path / "async", f"test/outcome_{k}") == _scalars(tmp_path / "split", f"test/outcome_{k}")
+               for k in OUTCOMES)

@@ -1,4 +1,5 @@
-"""episode_outcomes: every test episode falls in one outcome, per goal region too; on a real env rollout."""
+"""episode_outcomes: every test episode falls in one outcome, per goal region too; on a real env rollout; in
+``evaluate``'s figures (what the training recipe logs per test)."""
 from __future__ import annotations
 
 import pytest
@@ -7,7 +8,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from bbhgg.envs import get_task, make_env
-from bbhgg.train.evaluate import OUTCOMES, episode_metrics, episode_outcomes
+from bbhgg.train.evaluate import OUTCOMES, episode_metrics, episode_outcomes, evaluate
 
 CENTRES = [(1.0, 1.0), (1.0, -1.0)]      # two goal regions, as FetchSlideObstacle's corners
 PARTS = ("clean", "touched", "untouched", "wrong_goal", "short", "overshot", "missed")
@@ -72,3 +73,17 @@ def test_on_a_slide_rollout_without_pushing():
     assert out["untouched"] == 1.0 and out["failed_distance"] is None   # no failure moved the puck
     assert out["episodes_goal0"] + out["episodes_goal1"] == pytest.approx(1.0)
     assert 0 < out["episodes_goal0"] < 1                              # six episodes: both corners drawn (seed 0)
+
+
+def test_evaluate_adds_the_outcomes_only_when_given_the_goal_centres():
+    task = get_task("FetchSlideObstacle")
+    env = make_env(task, 4, seed=0)
+    still = TensorDictModule(lambda obs: torch.zeros(*obs.shape[:-1], 4), in_keys=["observation"], out_keys=["action"])
+    plain, with_outcomes = evaluate(env, still), evaluate(env, still, goal_centres=task.goal_centres)
+    env.close()
+    assert not any(k.startswith("outcome_") for k in plain)
+    assert {k for k in with_outcomes if not k.startswith("outcome_")} == set(plain)
+    assert sum(with_outcomes[f"outcome_{k}"] for k in OUTCOMES) == pytest.approx(1.0)
+    assert with_outcomes["outcome_untouched"] == 1.0 and with_outcomes["outcome_failed_distance"] is None
+    assert with_outcomes["outcome_clean"] == with_outcomes["success_N0"] == 0.0
+    assert with_outcomes["outcome_episodes_goal0"] + with_outcomes["outcome_episodes_goal1"] == pytest.approx(1.0)
