@@ -12,7 +12,6 @@ Notation: h is the grid spacing. Two facts about an 8-neighbour (26-neighbour) g
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -304,27 +303,22 @@ def test_3d_default_grid_is_ghgg_size_and_lazy():
 
 
 # the default 2-D graph -------------------------------------------------------------------------------------
-def test_default_100x100_graph_memory_shape_and_query_time():
+def test_default_100x100_graph_memory_shape_and_queries():
+    """Sizes and answers only: the build and query times are benchmarks/hgg_cycle.py's (docs/benchmarks.md)."""
     g = GridDistance((1.3, 0.75), (0.25, 0.25))  # the push-task field, no obstacles: the largest matrix
     assert g.shape == (100, 100) and g.n_vertices == g.n_free == 10_000
     assert g.spacing == pytest.approx([0.5 / 99, 0.5 / 99])
     assert not g.is_built and g.nbytes == 10_001**2 * 4  # 400 MB in float32 (800 MB in float64)
     start, goal = np.array([1.05, 0.5, 0.42]), np.array([1.55, 1.0, 0.42])
-    t0 = time.perf_counter()
     assert g(start, goal) == pytest.approx(0.5 * SQ2, abs=1e-5)  # the first query builds the matrix
-    build_s = time.perf_counter() - t0
     assert g.is_built and g.matrix.shape == (10_001, 10_001) and g.matrix.dtype == np.float32
     assert g.matrix.nbytes == g.nbytes
     assert g(start, np.array([1.55, 0.5])) == pytest.approx(0.5, abs=1e-5)
-    # HGG's matching: 1000 trajectories x 101 points against 50 goals, well under a second
+    # HGG's matching: 1000 trajectories x 101 points against 50 goals
     rng = np.random.default_rng(5)
     pool = torch.as_tensor(rng.uniform([1.05, 0.5, 0.42], [1.55, 1.0, 0.42], size=(1000 * 101, 3)), dtype=torch.float32)
     goals = torch.as_tensor(rng.uniform([1.05, 0.5, 0.42], [1.55, 1.0, 0.42], size=(50, 3)), dtype=torch.float32)
-    t0 = time.perf_counter()
     d = g.pairwise(pool, goals)
-    query_s = time.perf_counter() - t0
     assert d.shape == (101_000, 50) and d.dtype == torch.float32
     e = torch.cdist(pool[:, :2], goals[:, :2])
     assert bool(((d >= e - 0.5 / 99 * SQ2 - 1e-5) & (d <= OCTILE_MAX * e + 0.5 / 99 * SQ2 + 1e-5)).all())
-    assert query_s < 1.0, f"pairwise 101000 x 50 took {query_s:.2f} s"
-    assert build_s < 120.0, f"building the 100 x 100 graph took {build_s:.1f} s"
