@@ -13,8 +13,8 @@ import torch
 
 from bbhgg.train import AsyncTester, evaluate, parse_config
 from bbhgg.train.async_eval import eval_seed
-from bbhgg.train.evaluate import OUTCOMES
 from bbhgg.train.builder import make_agent, make_task_env
+from bbhgg.train.evaluate import OUTCOMES
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["experiment=small", "task=FetchPush", "episodes=4", "updates_per_episode=2", "warmup_steps=100",
