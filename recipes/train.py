@@ -354,10 +354,8 @@ def main(dcfg: DictConfig) -> float:
         test_msg = "test -"
         if arrived:
             step, result, _ = arrived[-1]
-            parked = result.get("outcome_untouched")                     # None for a test queued before outcomes
-            test_msg = f"test {result['success']:.2f} (N0 {result['success_N0']:.2f}" + (
-                f", untouched {parked:.2f})" if parked is not None else ")") + (
-                f" of cycle {step}" if tester is not None else "")
+            test_msg = (f"test {result['success']:.2f} (N0 {result['success_N0']:.2f}, untouched "
+                        f"{result['outcome_untouched']:.2f})" + (f" of cycle {step}" if tester is not None else ""))
         best_msg = f"{counters['best_success']:.2f}" if counters["best_success"] >= 0 else "-"
         print(f"[{cfg.task.name} {method.name} s{cfg.seed}] epoch {cycle // cfg.cycles} cycle "
               f"{cycle % cfg.cycles + 1}/{cfg.cycles} | steps {counters['env_steps']} updates {counters['updates']} | "

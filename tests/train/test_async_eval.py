@@ -50,11 +50,10 @@ def test_worker_repeats_the_test_here_in_order(setup):
     expected = {}
     for step, policy in ((2, p0), (4, p1)):
         env.set_seed(eval_seed(123, step), static_seed=True)
-        expected[step] = evaluate(env, policy, goal_centres=env.base_env.task.goal_centres)   # as the worker
+        expected[step] = evaluate(env, policy, goal_centres=env.base_env.task.goal_centres)   # outcomes too
     for step, result, _ in out:
         assert result["seconds"] > 0 and result["cpu_seconds"] > 0
         assert {k: result[k] for k in expected[step]} == expected[step]
-        assert {f"outcome_{k}" for k in OUTCOMES} <= set(result)          # the outcomes too, as logged per test
     # the same weights at another step run other episodes
     assert out[0][1]["final_distance"] != out[1][1]["final_distance"]
 
