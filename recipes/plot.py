@@ -1,4 +1,4 @@
-"""Fig. 8-style learning curves (median and 25-75 % band over seeds) and Fig. 9-style bars, as PNG.
+"""Fig. 8-style learning curves (median and 25-75 % band over the seeds logged at each step) and Fig. 9-style bars.
 
 It collects every run folder below ``runs`` (a folder with ``config.json`` and a TorchRL CSV log), groups them
 by (task, label), the label being the run folder's parent folder name (``runs/<task>/<method or ablation>/seed<k>``,
@@ -46,9 +46,29 @@ def read_metric(run: Path, metric: str) -> tuple[np.ndarray, np.ndarray]:
     return steps, np.array([data[s] for s in steps])
 
 
+def aggregate(curves: list[tuple[np.ndarray, np.ndarray]]) -> dict:
+    """Median and 25-75 % band over seeds at every logged step of any seed, over the seeds logged there.
+
+    Seeds run for different budgets: the curve goes on to the longest, over fewer seeds past the shorter ones
+    (``seeds_per_step``), rather than stopping where the shortest stops.
+
+    Example:
+        >>> a = aggregate([(np.array([2, 4]), np.array([0.0, 1.0])), (np.array([2, 4, 6]), np.array([1.0, 0.5, 0.8]))])
+        >>> a["steps"].tolist(), a["median"].tolist(), a["seeds_per_step"].tolist()
+        ([2, 4, 6], [0.5, 0.75, 0.8], [2, 2, 1])
+    """
+    steps = np.unique(np.concatenate([c[0] for c in curves]))
+    ys = np.full((len(curves), len(steps)), np.nan)
+    for i, (s, y) in enumerate(curves):
+        ys[i, np.searchsorted(steps, s)] = y
+    return {"steps": steps, "median": np.nanmedian(ys, 0), "q25": np.nanpercentile(ys, 25, 0),
+            "q75": np.nanpercentile(ys, 75, 0), "seeds_per_step": np.isfinite(ys).sum(0)}
+
+
 def curves_figure(task: str, metric: str, groups: dict, summary: dict, path: Path, primary: bool) -> None:
     """One Fig. 8-style figure: ``metric`` per episode, median and 25-75 % band over seeds, one line per method.
 
+    A method's line is solid while all its seeds are logged and thin past the first seed's end (:func:`aggregate`).
     The primary metric's numbers go to ``summary[task][method]``, another's to ``summary[task][method][metric]``.
     """
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -60,14 +80,18 @@ def curves_figure(task: str, metric: str, groups: dict, summary: dict, path: Pat
         curves = [c for c in curves if len(c[0])]
         if not curves:
             continue
-        n = min(len(c[0]) for c in curves)
-        steps = curves[0][0][:n] * runs[0][1]["episodes"]
-        ys = np.stack([c[1][:n] for c in curves])
-        med, lo, hi = np.median(ys, 0), np.percentile(ys, 25, 0), np.percentile(ys, 75, 0)
-        ax.plot(steps, med, label=f"{method} ({len(curves)} seeds)", color=colour[method])
+        a = aggregate(curves)
+        steps, count = a["steps"] * runs[0][1]["episodes"], a["seeds_per_step"]
+        med, lo, hi = a["median"], a["q25"], a["q75"]
+        full = count == len(curves)
+        end = int(np.flatnonzero(full)[-1]) + 1 if full.any() else 0     # all seeds up to here
+        ax.plot(steps[:end], med[:end], label=f"{method} ({len(curves)} seeds)", color=colour[method])
+        if end < len(steps):                                              # past the shortest seed: fewer seeds
+            ax.plot(steps[max(end - 1, 0):], med[max(end - 1, 0):], color=colour[method], linewidth=0.7,
+                    label=None if end else f"{method} ({len(curves)} seeds)")
         ax.fill_between(steps, lo, hi, alpha=0.25, color=colour[method])
         numbers = {"episodes": steps.tolist(), "median": med.tolist(), "q25": lo.tolist(), "q75": hi.tolist(),
-                   "seeds": len(curves)}
+                   "seeds": len(curves), "seeds_per_step": count.tolist()}
         entry = summary.setdefault(task, {}).setdefault(method, {})
         if primary:
             entry.update(numbers)
