@@ -68,7 +68,7 @@ def aggregate(curves: list[tuple[np.ndarray, np.ndarray]]) -> dict:
 def curves_figure(task: str, metric: str, groups: dict, summary: dict, path: Path, primary: bool) -> None:
     """One Fig. 8-style figure: ``metric`` per episode, median and 25-75 % band over seeds, one line per method.
 
-    A method's line is solid while all its seeds are logged and thin past the first seed's end (:func:`aggregate`).
+    A method's line is solid up to the last step all its seeds logged, thin past it (:func:`aggregate`).
     The primary metric's numbers go to ``summary[task][method]``, another's to ``summary[task][method][metric]``.
     """
     fig, ax = plt.subplots(figsize=(6, 4))
