@@ -84,9 +84,9 @@ def curves_figure(task: str, metric: str, groups: dict, summary: dict, path: Pat
         steps, count = a["steps"] * runs[0][1]["episodes"], a["seeds_per_step"]
         med, lo, hi = a["median"], a["q25"], a["q75"]
         full = count == len(curves)
-        end = int(np.flatnonzero(full)[-1]) + 1 if full.any() else 0     # all seeds up to here
+        end = int(np.flatnonzero(full)[-1]) + 1 if full.any() else 0     # the last step all seeds logged, + 1
         ax.plot(steps[:end], med[:end], label=f"{method} ({len(curves)} seeds)", color=colour[method])
-        if end < len(steps):                                              # past the shortest seed: fewer seeds
+        if end < len(steps):                                              # past it: fewer seeds
             ax.plot(steps[max(end - 1, 0):], med[max(end - 1, 0):], color=colour[method], linewidth=0.7,
                     label=None if end else f"{method} ({len(curves)} seeds)")
         ax.fill_between(steps, lo, hi, alpha=0.25, color=colour[method])
