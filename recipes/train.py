@@ -219,7 +219,7 @@ def main(dcfg: DictConfig) -> float:
     logger = CSVLogger(exp_name="log", log_dir=str(run_dir))
 
     # --- training ------------------------------------------------------------------------------------------
-    total_cycles = epochs * cfg.cycles
+    total_cycles = epochs * cfg.cycles if cfg.max_cycles is None else min(epochs * cfg.cycles, cfg.max_cycles)
     t_start = time.perf_counter() - counters["wall_clock"]
     cpu_start = time.process_time() - counters["cpu_time"]
     while counters["cycle"] < total_cycles:

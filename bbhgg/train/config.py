@@ -94,6 +94,8 @@ class ExperimentConfig:
     method: MethodConfig = field(default_factory=MethodConfig)
     seed: int = 0
     cycles: int = 20                  # per epoch
+    max_cycles: int | None = None     # stop after this many cycles in all, before task.epochs x cycles (None: run
+                                      # those); a later start with a larger value resumes the same run
     episodes: int = 50                # per cycle (= parallel envs)
     updates_per_episode: int = 20
     batch_size: int = 256
@@ -139,7 +141,7 @@ class ExperimentConfig:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
         for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
-                  "eval_async", "save_replay", "keep_best", "fork_from"):
+                  "eval_async", "save_replay", "keep_best", "fork_from", "max_cycles"):
             d.pop(k)
         d["task"].pop("epochs")
         return _without_unused(d)
@@ -282,6 +284,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
             raise ValueError(f"{name} must be positive, got {getattr(exp, name)}")
     if task.epochs <= 0:
         raise ValueError(f"task.epochs must be positive, got {task.epochs}")
+    if exp.max_cycles is not None and exp.max_cycles <= 0:
+        raise ValueError(f"max_cycles must be positive or null, got {exp.max_cycles}")
     if exp.q_min is not None and not exp.q_min < 0:
         raise ValueError(f"q_min must be negative (the target-Q clip is [q_min, 0]), got {exp.q_min}")
     if exp.episodes % exp.collector_workers:

@@ -19,6 +19,7 @@ from bbhgg.train.config import fingerprints_match
     ({"q_min": 5.0}, "q_min must be negative"),
     ({"method": {"name": "real", "graph_obstacles": "sometimes"}}, "unknown graph_obstacles"),
     ({"method": {"name": "real", "hold_unseen": True}}, "hold_unseen holds the encoder's puck box"),
+    ({"max_cycles": 0}, "max_cycles must be positive"),
 ])
 def test_bad_configs(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -29,7 +30,8 @@ def test_fingerprint_ignores_schedule_length_and_paths():
     a = parse_config({"task": {"name": "FetchPush", "epochs": 1}, "run_dir": "a"})
     b = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "run_dir": "b"})
     c = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "seed": 3})
-    assert a.fingerprint() == b.fingerprint() != c.fingerprint()
+    d = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "max_cycles": 7})
+    assert a.fingerprint() == b.fingerprint() == d.fingerprint() != c.fingerprint()
 
 
 def test_checkpoint_round_trip_and_pointer(tmp_path):

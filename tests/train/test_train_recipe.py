@@ -251,3 +251,18 @@ def test_eta_waits_for_hgg_stop(tmp_path):
     active = [float(r.split(",")[1]) for r in (run / "log" / "scalars" / "train" / "hgg_active.csv").read_text().split()]
     assert active[:2] == [1.0, 0.0], active                                # stopped at the end of cycle 1
     assert eta == [-1.0, -1.0, -1.0, -5.0, -5.0, -5.0], eta
+
+
+def test_max_cycles_stops_early_with_a_test_and_a_checkpoint_then_resumes(tmp_path):
+    """max_cycles=3 of a 4-cycle schedule: the run ends after cycle 3 with its test logged and its checkpoint
+    written (a run stopped from outside can lose the last cycle's weights); max_cycles=4 resumes it to the end."""
+    run = tmp_path / "run"
+    train(run, "method=hgg", "task.epochs=2", "eval_every=2", "max_cycles=3")
+    result = json.loads((run / "result.json").read_text())
+    assert result["cycle"] == 3 and (run / "latest").read_text().strip() == "latest-000003"
+    tested = [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()]
+    assert tested == [2, 3]                                  # every 2 cycles, and after the last one
+    p = train(run, "method=hgg", "task.epochs=2", "eval_every=2", "max_cycles=4")
+    assert "resumed from" in p.stdout
+    assert json.loads((run / "result.json").read_text())["cycle"] == 4
+
