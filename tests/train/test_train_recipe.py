@@ -265,4 +265,4 @@ def test_max_cycles_stops_early_with_a_test_and_a_checkpoint_then_resumes(tmp_pa
     p = train(run, "method=hgg", "task.epochs=2", "eval_every=2", "max_cycles=4")
     assert "resumed from" in p.stdout
     assert json.loads((run / "result.json").read_text())["cycle"] == 4
-
+    assert [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()] == [2, 3, 4]
