@@ -219,7 +219,15 @@ def main(dcfg: DictConfig) -> float:
     logger = CSVLogger(exp_name="log", log_dir=str(run_dir))
 
     # --- training ------------------------------------------------------------------------------------------
-    total_cycles = epochs * cfg.cycles if cfg.max_cycles is None else min(epochs * cfg.cycles, cfg.max_cycles)
+    def budget() -> int:
+        """The cycles this start runs to: task.epochs x cycles, capped by max_cycles and, once HGG's curriculum
+        has stopped, by max_cycles_after_hgg_stop counted from the first cycle without it."""
+        n = epochs * cfg.cycles if cfg.max_cycles is None else min(epochs * cfg.cycles, cfg.max_cycles)
+        if cfg.max_cycles_after_hgg_stop is not None and counters["hgg_stopped_at"] is not None:
+            n = min(n, counters["hgg_stopped_at"] + 1 + cfg.max_cycles_after_hgg_stop)
+        return n
+
+    total_cycles = budget()
     t_start = time.perf_counter() - counters["wall_clock"]
     cpu_start = time.process_time() - counters["cpu_time"]
     while counters["cycle"] < total_cycles:
@@ -265,6 +273,7 @@ def main(dcfg: DictConfig) -> float:
         if method.hgg and hgg_goals.last_goals is not None:
             if not sampler.update_stop(hgg_goals.last_goals, hgg_goals.last_targets) and counters["hgg_stopped_at"] is None:
                 counters["hgg_stopped_at"] = cycle                              # the penalty's second warm-up
+                total_cycles = budget()
 
         t1 = time.perf_counter()
         stats = []

@@ -96,6 +96,9 @@ class ExperimentConfig:
     cycles: int = 20                  # per epoch
     max_cycles: int | None = None     # stop after this many cycles in all, before task.epochs x cycles (None: run
                                       # those); a later start with a larger value resumes the same run
+    max_cycles_after_hgg_stop: int | None = None   # stop this many cycles after HGG's curriculum stopped (the run
+                                      # ends at cycle hgg_stop + n, hgg_stop the first cycle that logs
+                                      # train/hgg_active 0), a budget counted from the stop; None: no such limit
     episodes: int = 50                # per cycle (= parallel envs)
     updates_per_episode: int = 20
     batch_size: int = 256
@@ -141,7 +144,8 @@ class ExperimentConfig:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
         for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
-                  "eval_async", "save_replay", "keep_best", "fork_from", "max_cycles"):
+                  "eval_async", "save_replay", "keep_best", "fork_from", "max_cycles",
+                  "max_cycles_after_hgg_stop"):
             d.pop(k)
         d["task"].pop("epochs")
         return _without_unused(d)
@@ -284,8 +288,9 @@ def parse_config(cfg: Any) -> ExperimentConfig:
             raise ValueError(f"{name} must be positive, got {getattr(exp, name)}")
     if task.epochs <= 0:
         raise ValueError(f"task.epochs must be positive, got {task.epochs}")
-    if exp.max_cycles is not None and exp.max_cycles <= 0:
-        raise ValueError(f"max_cycles must be positive or null, got {exp.max_cycles}")
+    for name in ("max_cycles", "max_cycles_after_hgg_stop"):
+        if getattr(exp, name) is not None and getattr(exp, name) <= 0:
+            raise ValueError(f"{name} must be positive or null, got {getattr(exp, name)}")
     if exp.q_min is not None and not exp.q_min < 0:
         raise ValueError(f"q_min must be negative (the target-Q clip is [q_min, 0]), got {exp.q_min}")
     if exp.episodes % exp.collector_workers:

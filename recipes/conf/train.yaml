@@ -36,6 +36,7 @@ keep_best: 5     # the newest "best" checkpoints kept (best-<cycle>/, ~6 MB each
 best_at_final_eta: false   # true: "best" only among the tests of cycles at the method's final eta (eta_final, else eta)
 fork_from: null   # a run folder (its latest checkpoint) or checkpoint folder to start this new run_dir from
 max_cycles: null  # stop after this many cycles in all, before task.epochs x cycles (e.g. 152); a larger value resumes
+max_cycles_after_hgg_stop: null  # stop n cycles after HGG's curriculum stopped (at cycle hgg_stop + n); a larger value resumes
 run_dir: runs/${task.name}/${method.name}/seed${seed}
 
 hydra:

@@ -20,6 +20,7 @@ from bbhgg.train.config import fingerprints_match
     ({"method": {"name": "real", "graph_obstacles": "sometimes"}}, "unknown graph_obstacles"),
     ({"method": {"name": "real", "hold_unseen": True}}, "hold_unseen holds the encoder's puck box"),
     ({"max_cycles": 0}, "max_cycles must be positive"),
+    ({"max_cycles_after_hgg_stop": -3}, "max_cycles_after_hgg_stop must be positive"),
 ])
 def test_bad_configs(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -31,7 +32,8 @@ def test_fingerprint_ignores_schedule_length_and_paths():
     b = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "run_dir": "b"})
     c = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "seed": 3})
     d = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "max_cycles": 7})
-    assert a.fingerprint() == b.fingerprint() == d.fingerprint() != c.fingerprint()
+    e = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "max_cycles_after_hgg_stop": 40})
+    assert a.fingerprint() == b.fingerprint() == d.fingerprint() == e.fingerprint() != c.fingerprint()
 
 
 def test_checkpoint_round_trip_and_pointer(tmp_path):

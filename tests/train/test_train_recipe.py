@@ -266,3 +266,21 @@ def test_max_cycles_stops_early_with_a_test_and_a_checkpoint_then_resumes(tmp_pa
     assert "resumed from" in p.stdout
     assert json.loads((run / "result.json").read_text())["cycle"] == 4
     assert [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()] == [2, 3, 4]
+
+
+def test_max_cycles_after_hgg_stop_counts_the_budget_from_the_stop(tmp_path):
+    """A stop rule that fires on the first matched cycle (the first cycle logging hgg_active 0 is cycle 2):
+    max_cycles_after_hgg_stop=1 of a 6-cycle schedule ends the run at cycle 3, tested and checkpointed; a later
+    start with 2 resumes it to cycle 4, not to the schedule's end."""
+    run = tmp_path / "run"
+    common = ["method=hgg", "method.hgg_stop=-1", "task.epochs=3", "eval_every=2"]
+    train(run, *common, "max_cycles_after_hgg_stop=1")
+    active = [float(r.split(",")[1]) for r in (run / "log/scalars/train/hgg_active.csv").read_text().split()]
+    assert active == [1.0, 0.0, 0.0], active
+    result = json.loads((run / "result.json").read_text())
+    assert result["cycle"] == 3 and (run / "latest").read_text().strip() == "latest-000003"
+    tested = [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()]
+    assert tested == [2, 3]                                  # every 2 cycles, and after the last one
+    p = train(run, *common, "max_cycles_after_hgg_stop=2")
+    assert "resumed from" in p.stdout
+    assert json.loads((run / "result.json").read_text())["cycle"] == 4
