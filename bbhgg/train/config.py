@@ -98,7 +98,8 @@ class ExperimentConfig:
                                       # those); a later start with a larger value resumes the same run
     max_cycles_after_hgg_stop: int | None = None   # stop this many cycles after HGG's curriculum stopped (the run
                                       # ends at cycle hgg_stop + n, hgg_stop the first cycle that logs
-                                      # train/hgg_active 0), a budget counted from the stop; None: no such limit
+                                      # train/hgg_active 0), a budget counted from the stop; a run whose
+                                      # curriculum never stops goes to the schedule's end; None: no such limit
     episodes: int = 50                # per cycle (= parallel envs)
     updates_per_episode: int = 20
     batch_size: int = 256
@@ -291,6 +292,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
     for name in ("max_cycles", "max_cycles_after_hgg_stop"):
         if getattr(exp, name) is not None and getattr(exp, name) <= 0:
             raise ValueError(f"{name} must be positive or null, got {getattr(exp, name)}")
+    if exp.max_cycles_after_hgg_stop is not None and not method.hgg:
+        raise ValueError("max_cycles_after_hgg_stop counts from HGG's stop: it needs a method with HGG (method.hgg=true)")
     if exp.q_min is not None and not exp.q_min < 0:
         raise ValueError(f"q_min must be negative (the target-Q clip is [q_min, 0]), got {exp.q_min}")
     if exp.episodes % exp.collector_workers:

@@ -21,6 +21,7 @@ from bbhgg.train.config import fingerprints_match
     ({"method": {"name": "real", "hold_unseen": True}}, "hold_unseen holds the encoder's puck box"),
     ({"max_cycles": 0}, "max_cycles must be positive"),
     ({"max_cycles_after_hgg_stop": -3}, "max_cycles_after_hgg_stop must be positive"),
+    ({"method": {"name": "her"}, "max_cycles_after_hgg_stop": 40}, "it needs a method with HGG"),
 ])
 def test_bad_configs(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -28,11 +29,12 @@ def test_bad_configs(bad, match):
 
 
 def test_fingerprint_ignores_schedule_length_and_paths():
-    a = parse_config({"task": {"name": "FetchPush", "epochs": 1}, "run_dir": "a"})
-    b = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "run_dir": "b"})
-    c = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "seed": 3})
-    d = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "max_cycles": 7})
-    e = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "max_cycles_after_hgg_stop": 40})
+    m = {"name": "hgg", "hgg": True}
+    a = parse_config({"task": {"name": "FetchPush", "epochs": 1}, "method": m, "run_dir": "a"})
+    b = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "run_dir": "b"})
+    c = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "seed": 3})
+    d = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "max_cycles": 7})
+    e = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "max_cycles_after_hgg_stop": 40})
     assert a.fingerprint() == b.fingerprint() == d.fingerprint() == e.fingerprint() != c.fingerprint()
 
 
