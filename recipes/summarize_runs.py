@@ -8,7 +8,8 @@ checkpoint), that test's N = 0 success, and its cycle, the process CPU minutes a
 and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
 steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
 ``eval_async`` the worker's seconds per test; ``--cycles A B``: only over logged cycles A..B, e.g. a stretch where
-the run had the machine to itself), and the machines its starts ran on (``starts.jsonl``: CPU model and torch's
+the run had the machine to itself, and then also the per-cycle tests' means over those cycles: success without the
+criterion, at N = 0, and the share of episodes with the puck untouched), and the machines its starts ran on (``starts.jsonl``: CPU model and torch's
 CPU capability; runs on two CPU types do not repeat each other bit for bit); with ``--outcomes``, also how the
 evaluation's episodes end (``outcomes`` of ``recipes/evaluate.py``: clean / touched successes, untouched, wrong goal
 region, short, overshot and missed failures, their median final distance). Prints a markdown table, then one
@@ -66,6 +67,11 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
         if cycles is not None:
             series = {k: v for k, v in series.items() if cycles[0] <= k <= cycles[1]}
         out[f"{stage}_s"] = round(sum(series.values()) / len(series), 2) if series else None
+    if cycles is not None:                                                # the per-cycle tests over A..B
+        for key, name in (("success", "success"), ("success_N0", "N0"), ("outcome_untouched", "untouched")):
+            series = [v for k, v in read_scalar(run, f"test/{key}").items() if cycles[0] <= k <= cycles[1]]
+            out[f"test_{name}_mean"] = round(float(np.mean(series)), 3) if series else None
+        out["test_count"] = sum(cycles[0] <= k <= cycles[1] for k in test)
     tags = (tag,) if isinstance(tag, str) else tag                    # the first of them with an evaluation
     ev = next((run / f"eval-{t}.json" for t in tags if (run / f"eval-{t}.json").exists()), None)
     if ev is not None:
@@ -104,7 +110,8 @@ def main() -> None:
     ap.add_argument("--outcomes", action="store_true",
                     help="add how the evaluation's episodes end (evaluations made before the outcomes existed: -)")
     ap.add_argument("--cycles", nargs=2, type=int, metavar=("A", "B"),
-                    help="the loop's breakdown (collect_s, update_s, ..._s) only over logged cycles A..B")
+                    help="the loop's breakdown (collect_s, update_s, ..._s) only over logged cycles A..B, and "
+                         "the per-cycle tests' means over them (test_success_mean, test_N0_mean, test_untouched_mean)")
     args = ap.parse_args()
     rows = [summarize(r, tuple(args.tag), tuple(args.cycles) if args.cycles else None)
             for r in run_folders(*args.paths)]
@@ -114,6 +121,8 @@ def main() -> None:
             "eval_collision_steps", "eval_tag", "machines"]
     if args.outcomes:
         cols[-1:-1] = [f"out_{k}" for k in OUTCOMES]
+    if args.cycles:
+        cols[-1:-1] = ["test_count", "test_success_mean", "test_N0_mean", "test_untouched_mean"]
     print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
     for r in rows:
         print("| " + " | ".join(_cell(r.get(c)) for c in cols) + " |")

@@ -49,6 +49,10 @@ def test_summary_of_a_run(tmp_path, recipe):
     assert "out_episodes_goal0" not in s
     w = recipe("summarize_runs").summarize(run, cycles=(3, 4))            # the breakdown over cycles 3..4 only
     assert (w["collect_s"], w["test_wall_s"], w["best_cycle"]) == (13.5, 30.0, 4)     # (13 + 14) / 2; the rest as before
+    assert (w["test_count"], w["test_success_mean"], w["test_N0_mean"]) == (1, 0.5, 0.2)  # the test of cycle 4 only
+    assert w["test_untouched_mean"] is None and "test_N0_mean" not in s                 # not logged; only with cycles
+    w = recipe("summarize_runs").summarize(run, cycles=(1, 6))
+    assert (w["test_count"], w["test_success_mean"], w["test_N0_mean"]) == (3, round(1.1 / 3, 3), 0.2)
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs")],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
@@ -56,6 +60,11 @@ def test_summary_of_a_run(tmp_path, recipe):
     assert len(table) == 3 and "| 0.30 |" in table[2]
     assert json.loads(last)[0]["best_cycle"] == 4
     assert "out_overshot" not in table[0]                               # the outcome columns only when asked
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs"),
+                        "--cycles", "3", "6"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    header, row = p.stdout.splitlines()[0].split(" | "), p.stdout.splitlines()[2].split(" | ")
+    assert (row[header.index("test_count")], row[header.index("test_N0_mean")]) == ("2", "0.30")   # cycles 4 and 6
     p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs"),
                         "--outcomes"], capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
