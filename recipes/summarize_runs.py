@@ -9,10 +9,11 @@ and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo c
 steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
 ``eval_async`` the worker's seconds per test; ``--cycles A B``: only over logged cycles A..B, e.g. a stretch where
 the run had the machine to itself, and then also the per-cycle tests' means over those cycles: success without the
-criterion, at N = 0, and the share of episodes with the puck untouched), and the machines its starts ran on (``starts.jsonl``: CPU model and torch's
-CPU capability; runs on two CPU types do not repeat each other bit for bit); with ``--outcomes``, also how the
-evaluation's episodes end (``outcomes`` of ``recipes/evaluate.py``: clean / touched successes, untouched, wrong goal
-region, short, overshot and missed failures, their median final distance). Prints a markdown table, then one
+criterion, at N = 0, and the share of episodes with the puck untouched, each over the cycles that logged it), and the
+machines its starts ran on (``starts.jsonl``: CPU model and torch's CPU capability; runs on two CPU types do not
+repeat each other bit for bit); with ``--outcomes``, also how the evaluation's episodes end (``outcomes`` of
+``recipes/evaluate.py``: clean / touched successes, untouched, wrong goal region, short, overshot and missed
+failures, their median final distance). Prints a markdown table, then one
 JSON line with the same figures::
 
     python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best] [--cycles 50 90]
@@ -68,8 +69,9 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
             series = {k: v for k, v in series.items() if cycles[0] <= k <= cycles[1]}
         out[f"{stage}_s"] = round(sum(series.values()) / len(series), 2) if series else None
     if cycles is not None:                                                # the per-cycle tests over A..B
-        for key, name in (("success", "success"), ("success_N0", "N0"), ("outcome_untouched", "untouched")):
-            series = [v for k, v in read_scalar(run, f"test/{key}").items() if cycles[0] <= k <= cycles[1]]
+        for name, logged in (("success", test), ("N0", read_scalar(run, "test/success_N0")),
+                             ("untouched", read_scalar(run, "test/outcome_untouched"))):
+            series = [v for k, v in logged.items() if cycles[0] <= k <= cycles[1]]
             out[f"test_{name}_mean"] = round(float(np.mean(series)), 3) if series else None
         out["test_count"] = sum(cycles[0] <= k <= cycles[1] for k in test)
     tags = (tag,) if isinstance(tag, str) else tag                    # the first of them with an evaluation
