@@ -42,10 +42,16 @@ def first(series: dict[int, float], pred, *, forked: bool = False) -> int | None
     return None if forked and k is not None and k == min(series) else k
 
 
+def _window(series: dict[int, float], cycles: tuple[int, int] | None) -> dict[int, float]:
+    """The entries of logged cycles A..B (all of them without ``cycles``)."""
+    return series if cycles is None else {k: v for k, v in series.items() if cycles[0] <= k <= cycles[1]}
+
+
 def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int, int] | None = None) -> dict:
     cfg = json.loads((run / "config.json").read_text())
     test, cpu, wall = read_scalar(run, "test/success"), read_scalar(run, "time/cpu"), read_scalar(run, "time/wall_clock")
     eta, hgg = read_scalar(run, "train/eta"), read_scalar(run, "train/hgg_active")
+    n0 = read_scalar(run, "test/success_N0")
     env_steps = read_scalar(run, "counters/env_steps")
     forked = bool(cfg.get("fork_from"))
     best = max(sorted(test), key=lambda k: test[k]) if test else None     # the first of equal bests, as the recipe
@@ -58,22 +64,20 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
         "penalty_from": first(eta, lambda v: v < -1, forked=forked),
         "full_eta_from": (first(eta, lambda v: v <= cfg["method"]["eta"], forked=forked)
                           if cfg["method"]["eta"] < -1 else None),
-        "best_test": test.get(best), "best_test_N0": read_scalar(run, "test/success_N0").get(best), "best_cycle": best,
+        "best_test": test.get(best), "best_test_N0": n0.get(best), "best_cycle": best,
         "cpu_min_to_best": round(cpu[best] / 60, 1) if best in cpu else None,
         "wall_min_to_best": round(wall[best] / 60, 1) if best in wall else None,
         "machines": "; ".join(dict.fromkeys(machine_label(r) for r in read_starts(run))) or None,   # in start order
     }
     for stage in ("collect", "update", "eval", "test_wall", "test_cpu"):     # the loop's breakdown: mean seconds
-        series = read_scalar(run, f"time/{stage}")                            # per logged cycle (per test for test_*)
-        if cycles is not None:
-            series = {k: v for k, v in series.items() if cycles[0] <= k <= cycles[1]}
+        series = _window(read_scalar(run, f"time/{stage}"), cycles)          # per logged cycle (per test for test_*)
         out[f"{stage}_s"] = round(sum(series.values()) / len(series), 2) if series else None
     if cycles is not None:                                                # the per-cycle tests over A..B
-        for name, logged in (("success", test), ("N0", read_scalar(run, "test/success_N0")),
+        for name, logged in (("success", test), ("N0", n0),
                              ("untouched", read_scalar(run, "test/outcome_untouched"))):
-            series = [v for k, v in logged.items() if cycles[0] <= k <= cycles[1]]
+            series = list(_window(logged, cycles).values())
             out[f"test_{name}_mean"] = round(float(np.mean(series)), 3) if series else None
-        out["test_count"] = sum(cycles[0] <= k <= cycles[1] for k in test)
+        out["test_count"] = len(_window(test, cycles))
     tags = (tag,) if isinstance(tag, str) else tag                    # the first of them with an evaluation
     ev = next((run / f"eval-{t}.json" for t in tags if (run / f"eval-{t}.json").exists()), None)
     if ev is not None:
