@@ -73,11 +73,11 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
         series = _window(read_scalar(run, f"time/{stage}"), cycles)          # per logged cycle (per test for test_*)
         out[f"{stage}_s"] = round(sum(series.values()) / len(series), 2) if series else None
     if cycles is not None:                                                # the per-cycle tests over A..B
-        for name, logged in (("success", test), ("N0", n0),
-                             ("untouched", read_scalar(run, "test/outcome_untouched"))):
-            series = list(_window(logged, cycles).values())
+        windows = {name: list(_window(logged, cycles).values()) for name, logged in
+                   (("success", test), ("N0", n0), ("untouched", read_scalar(run, "test/outcome_untouched")))}
+        for name, series in windows.items():
             out[f"test_{name}_mean"] = round(float(np.mean(series)), 3) if series else None
-        out["test_count"] = len(_window(test, cycles))
+        out["test_count"] = len(windows["success"])
     tags = (tag,) if isinstance(tag, str) else tag                    # the first of them with an evaluation
     ev = next((run / f"eval-{t}.json" for t in tags if (run / f"eval-{t}.json").exists()), None)
     if ev is not None:
