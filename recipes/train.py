@@ -8,7 +8,8 @@ Per cycle: reset the envs (HGG matches one exploration goal per env), roll out o
 exploration, store the episodes, update the normaliser and the trajectory pool, then ``updates_per_episode``
 DDPG updates per episode with a soft target update after each group, then test ``eval_episodes`` deterministic
 episodes. Logs go through TorchRL's CSV logger to ``<run_dir>/``; ``<run_dir>/latest`` and ``best`` point at
-atomic checkpoints; rerunning the same command resumes after a kill.
+atomic checkpoints (and ``reached`` at the first tested policy that meets ``reach_line``, by default the paper's
+line of the task; ``stop_at_reach=true`` ends the run there); rerunning the same command resumes after a kill.
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import AsyncTester, CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
+from bbhgg.train.paper import meets_line, reach_line  # noqa: E402
 from bbhgg.train.config import fingerprints_match, penalty_eta, penalty_is_scheduled, resolve_device  # noqa: E402
 from bbhgg.train.builder import (WorkerEnvFactory, check_perception_digest, make_agent, make_distance,  # noqa: E402
                                  make_task_env, perception_digest, policy_keys, reward_fn)
@@ -160,7 +162,8 @@ def main(dcfg: DictConfig) -> float:
 
     # --- resume --------------------------------------------------------------------------------------------
     counters = {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0,
-                "cpu_time": 0.0, "hgg_stopped_at": None, "energy_starved_at": None}
+                "cpu_time": 0.0, "hgg_stopped_at": None, "energy_starved_at": None,
+                "reached_at": None, "reach_stop_at": None}   # the first test at reach_line (its cycle), the stop
     digest = perception_digest(cfg)
     resuming = cfg.resume and (run_dir / "latest").exists()
     if resuming or cfg.fork_from:
@@ -189,9 +192,12 @@ def main(dcfg: DictConfig) -> float:
         counters.update(state["counters"])
         if not resuming:                    # a fork: its own best among its own tests, none of the source's queued
             counters["best_success"] = -1.0
+            counters["reached_at"] = counters["reach_stop_at"] = None
             state["tests"] = None
         if method.hgg and not sampler.active and counters["hgg_stopped_at"] is None:   # a checkpoint from before
             counters["hgg_stopped_at"] = counters["cycle"] - 1                        # the counter: stopped by now
+        if cfg.stop_at_reach and counters["reached_at"] is not None and counters["reach_stop_at"] is None:
+            counters["reach_stop_at"] = counters["cycle"]   # reached in a start without the stop: stop now
         set_rng_state(state["rng"], [base_env, eval_rng, target_rng])
         if tester is not None and state.get("tests"):
             tester.load_state_dict(state["tests"])           # the tests still queued at the checkpoint, again
@@ -221,13 +227,17 @@ def main(dcfg: DictConfig) -> float:
     # --- training ------------------------------------------------------------------------------------------
     def budget() -> int:
         """The cycles this start runs to: task.epochs x cycles, capped by max_cycles and, once HGG's curriculum
-        has stopped, by max_cycles_after_hgg_stop counted from the first cycle without it."""
+        has stopped, by max_cycles_after_hgg_stop counted from the first cycle without it, and with stop_at_reach
+        by the cycle at which a test first met reach_line."""
         n = epochs * cfg.cycles if cfg.max_cycles is None else min(epochs * cfg.cycles, cfg.max_cycles)
         if cfg.max_cycles_after_hgg_stop is not None and counters["hgg_stopped_at"] is not None:
             n = min(n, counters["hgg_stopped_at"] + 1 + cfg.max_cycles_after_hgg_stop)
+        if cfg.stop_at_reach and counters["reach_stop_at"] is not None:
+            n = min(n, counters["reach_stop_at"])
         return n
 
     total_cycles = budget()
+    line = reach_line(cfg.task.name, cfg.reach_line)   # {N: (value, relation)}, or None: nothing to reach
     t_start = time.perf_counter() - counters["wall_clock"]
     cpu_start = time.process_time() - counters["cpu_time"]
     while counters["cycle"] < total_cycles:
@@ -334,17 +344,33 @@ def main(dcfg: DictConfig) -> float:
         for k, v in metrics.items():
             logger.log_scalar(k, v, step=counters["cycle"])
         best = None                             # the best of the tests handed back this cycle, if one beats the record
-        for step, result, payload in arrived:
-            if payload is not None:             # an asynchronous test: logged at its own cycle, with its cost
-                for k, v in {**_test_metrics(result), "time/test_wall": result["seconds"],
-                             "time/test_cpu": result["cpu_seconds"]}.items():
-                    logger.log_scalar(k, v, step=step)
-            if cfg.best_at_final_eta and (penalty_eta(method, step - 1, counters["hgg_stopped_at"])
-                                          > method.final_eta + 1e-6):
-                continue                        # a test of a cycle trained under a milder penalty than the final one
-            if result["success"] > counters["best_success"]:
-                counters["best_success"] = result["success"]
-                best = (step, result, payload)
+        reached = None                          # the first test ever to meet reach_line, if handed back this cycle
+        handed, waited = [], False
+        while arrived:
+            for step, result, payload in arrived:
+                if payload is not None:         # an asynchronous test: logged at its own cycle, with its cost
+                    for k, v in {**_test_metrics(result), "time/test_wall": result["seconds"],
+                                 "time/test_cpu": result["cpu_seconds"]}.items():
+                        logger.log_scalar(k, v, step=step)
+                if line is not None and counters["reached_at"] is None and reached is None and meets_line(result, line):
+                    reached = (step, result, payload)
+                if cfg.best_at_final_eta and (penalty_eta(method, step - 1, counters["hgg_stopped_at"])
+                                              > method.final_eta + 1e-6):
+                    continue                    # a test of a cycle trained under a milder penalty than the final one
+                if result["success"] > counters["best_success"]:
+                    counters["best_success"] = result["success"]
+                    best = (step, result, payload)
+            handed += arrived
+            arrived = []
+            if reached is not None and cfg.stop_at_reach and tester is not None and not waited:
+                arrived, waited = tester.wait_all(), True   # the tests still queued: logged and ranked before the stop
+        if reached is not None:
+            counters["reached_at"] = reached[0]
+            if cfg.stop_at_reach:
+                counters["reach_stop_at"] = counters["cycle"]
+                total_cycles = budget()
+            print(f"the test of cycle {reached[0]} meets reach_line {line}"
+                  + ("; the run stops here (stop_at_reach)" if cfg.stop_at_reach else ""), flush=True)
         state = {
             "config": cfg.fingerprint(), "perception": digest, "loss": loss.state_dict(),
             "opt_actor": opt_actor.state_dict(),
@@ -358,11 +384,16 @@ def main(dcfg: DictConfig) -> float:
                           {**payload, "counters": {**payload["counters"], "best_success": result["success"]},
                            "test": result})
             save_checkpoint(run_dir, step, best_state, tag="best", keep=max(1, cfg.keep_best))
+        if reached is not None:                 # likewise: the tested weights, as "reached"
+            step, result, payload = reached
+            reached_state = ({k: v for k, v in state.items() if k not in ("rng", "tests")} if payload is None else
+                             {**payload, "counters": {**payload["counters"], "reached_at": step}, "test": result})
+            save_checkpoint(run_dir, step, reached_state, tag="reached", keep=1)
         extra = {"replay": rb.dumps} if cfg.save_replay else None
         save_checkpoint(run_dir, counters["cycle"], state, extra_dirs=extra)
         test_msg = "test -"
-        if arrived:
-            step, result, _ = arrived[-1]
+        if handed:
+            step, result, _ = handed[-1]
             test_msg = (f"test {result['success']:.2f} (N0 {result['success_N0']:.2f}, untouched "
                         f"{result['outcome_untouched']:.2f})" + (f" of cycle {step}" if tester is not None else ""))
         best_msg = f"{counters['best_success']:.2f}" if counters["best_success"] >= 0 else "-"

@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from bbhgg.envs.tasks import TASKS
+from bbhgg.train.paper import reach_line
 
 __all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "resolve_device",
            "penalty_eta", "penalty_is_scheduled", "METHODS", "DISTANCES"]
@@ -137,6 +138,11 @@ class ExperimentConfig:
                                       # not of a milder one before a step (not in SPEC §7's rule; a fork does the same)
     fork_from: str | None = None      # start a new run_dir from another run's checkpoint (a run folder: its latest,
                                       # or one checkpoint folder), with this config; ignored once run_dir has its own
+    reach_line: list[float] | None = None   # test success at N = 0, 2, 4 to reach (met from the value up): the
+                                      # first test that meets it is kept as the "reached" checkpoint; None: the
+                                      # paper's Bbox-HGG line of the task (bbhgg.train.paper; none for FetchPush)
+    stop_at_reach: bool = False       # end the run once a test meets that line (its checkpoint "reached", the
+                                      # tests still queued waited for); a later start with false goes on
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -146,7 +152,7 @@ class ExperimentConfig:
         d = self.to_dict()
         for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
                   "eval_async", "save_replay", "keep_best", "fork_from", "max_cycles",
-                  "max_cycles_after_hgg_stop"):
+                  "max_cycles_after_hgg_stop", "reach_line", "stop_at_reach"):
             d.pop(k)
         d["task"].pop("epochs")
         return _without_unused(d)
@@ -294,6 +300,12 @@ def parse_config(cfg: Any) -> ExperimentConfig:
             raise ValueError(f"{name} must be positive or null, got {getattr(exp, name)}")
     if exp.max_cycles_after_hgg_stop is not None and not method.hgg:
         raise ValueError("max_cycles_after_hgg_stop counts from HGG's stop: it needs a method with HGG (method.hgg=true)")
+    if exp.reach_line is not None:
+        exp.reach_line = [float(v) for v in exp.reach_line]
+        if len(exp.reach_line) != 3 or not all(0.0 <= v <= 1.0 for v in exp.reach_line):
+            raise ValueError(f"reach_line is a test success in [0, 1] per N = 0, 2, 4, got {exp.reach_line}")
+    if exp.stop_at_reach and exp.reach_line is None and reach_line(task.name) is None:
+        raise ValueError(f"stop_at_reach needs a line: the paper has none for {task.name}; set reach_line")
     if exp.q_min is not None and not exp.q_min < 0:
         raise ValueError(f"q_min must be negative (the target-Q clip is [q_min, 0]), got {exp.q_min}")
     if exp.episodes % exp.collector_workers:

@@ -34,6 +34,9 @@ resume: true
 save_replay: true
 keep_best: 5     # the newest "best" checkpoints kept (best-<cycle>/, ~6 MB each): evaluate.py tag=best-000092
 best_at_final_eta: false   # true: "best" only among the tests of cycles at the method's final eta (eta_final, else eta)
+reach_line: null  # test success at N = 0, 2, 4 to reach, e.g. [0.8, 0.9, 0.9]; null: the paper's Bbox-HGG line of the task
+                  # (bbhgg.train.paper); the first test that meets it is kept as reached-<cycle>/ (evaluate.py tag=reached)
+stop_at_reach: false  # true: end the run once a test meets that line (a later start with false goes on)
 fork_from: null   # a run folder (its latest checkpoint) or checkpoint folder to start this new run_dir from
 max_cycles: null  # stop after this many cycles in all, before task.epochs x cycles (e.g. 152); a larger value resumes
 max_cycles_after_hgg_stop: null  # stop n cycles after HGG's curriculum stopped (at cycle hgg_stop + n); a larger value resumes

@@ -22,6 +22,9 @@ from bbhgg.train.config import fingerprints_match
     ({"max_cycles": 0}, "max_cycles must be positive"),
     ({"max_cycles_after_hgg_stop": -3}, "max_cycles_after_hgg_stop must be positive"),
     ({"method": {"name": "her"}, "max_cycles_after_hgg_stop": 40}, "it needs a method with HGG"),
+    ({"task": {"name": "FetchPush"}, "stop_at_reach": True}, "the paper has none for FetchPush; set reach_line"),
+    ({"reach_line": [0.8, 0.9]}, "reach_line is a test success in"),
+    ({"reach_line": [0.8, 0.9, 1.5]}, "reach_line is a test success in"),
 ])
 def test_bad_configs(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -35,7 +38,10 @@ def test_fingerprint_ignores_schedule_length_and_paths():
     c = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "seed": 3})
     d = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "max_cycles": 7})
     e = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "max_cycles_after_hgg_stop": 40})
+    f = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "reach_line": [0.5, 0.6, 0.6],
+                      "stop_at_reach": True})
     assert a.fingerprint() == b.fingerprint() == d.fingerprint() == e.fingerprint() != c.fingerprint()
+    assert f.fingerprint() == a.fingerprint()                # the line and the stop on it: a resumable choice
 
 
 def test_checkpoint_round_trip_and_pointer(tmp_path):

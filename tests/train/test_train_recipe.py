@@ -284,3 +284,40 @@ def test_max_cycles_after_hgg_stop_counts_the_budget_from_the_stop(tmp_path):
     p = train(run, *common, "max_cycles_after_hgg_stop=2")
     assert "resumed from" in p.stdout
     assert json.loads((run / "result.json").read_text())["cycle"] == 4
+
+
+def test_reach_line_keeps_the_first_test_that_meets_it_and_stop_at_reach_ends_the_run(tmp_path):
+    """A line every test meets ([0, 0, 0]): the test of cycle 1 is kept as "reached" and, with stop_at_reach, the
+    4-cycle run ends at cycle 1; the same command resumes to nothing more, a start with stop_at_reach=false goes on
+    to the schedule's end and keeps the first reached checkpoint."""
+    run = tmp_path / "run"
+    common = ["method=hgg", "task.epochs=2", "reach_line=[0,0,0]"]
+    p = train(run, *common, "stop_at_reach=true")
+    assert "the test of cycle 1 meets reach_line" in p.stdout and "stop_at_reach" in p.stdout
+    result = json.loads((run / "result.json").read_text())
+    assert (result["cycle"], result["reached_at"], result["reach_stop_at"]) == (1, 1, 1)
+    assert (run / "reached").read_text().strip() == "reached-000001"
+    assert (run / "latest").read_text().strip() == "latest-000001"
+    state = torch.load(run / "reached-000001" / "state.pt", weights_only=True)
+    assert state["counters"]["cycle"] == 1 and state["test"]["success_N0"] >= 0.0
+    p = train(run, *common, "stop_at_reach=true")                     # stopped for good under the same command
+    assert "resumed from" in p.stdout and json.loads((run / "result.json").read_text())["cycle"] == 1
+    p = train(run, *common, "stop_at_reach=false")
+    result = json.loads((run / "result.json").read_text())
+    assert (result["cycle"], result["reached_at"]) == (4, 1) and "meets reach_line" not in p.stdout
+    assert sorted(x.name for x in run.glob("reached-*")) == ["reached-000001"]
+    tested = [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()]
+    assert tested == [1, 2, 3, 4]
+
+
+def test_stop_at_reach_with_tests_in_a_worker_waits_for_the_queued_tests(tmp_path):
+    """With eval_async the test of cycle 1 comes back cycles later (the worker builds its env first: ~17 tiny
+    cycles here); the run stops at the cycle it came back in, well before the 60-cycle schedule's end, after the
+    tests still queued (every tested cycle up to the stop is logged)."""
+    run = tmp_path / "run"
+    train(run, "method=hgg", "task.epochs=30", "eval_async=true", "reach_line=[0,0,0]", "stop_at_reach=true")
+    result = json.loads((run / "result.json").read_text())
+    assert result["reached_at"] == 1 and 1 <= result["cycle"] == result["reach_stop_at"] < 60
+    assert (run / "reached").read_text().strip() == "reached-000001"
+    tested = [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()]
+    assert tested == list(range(1, result["cycle"] + 1))
