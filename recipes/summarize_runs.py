@@ -5,7 +5,8 @@ For every run folder below the given paths (``config.json`` + ``log/scalars/``),
 first cycle with a penalty (``train/eta`` < -1) and the first at the method's full eta (in a fork: only changes
 after its first cycle, the rest is in its source's logs), the best per-cycle test success (the SPEC §7 best
 checkpoint), that test's N = 0 success, and its cycle, the process CPU minutes and wall-clock minutes at that cycle,
-and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
+the first per-cycle test at the line of ``reach_line`` (the run's, else the paper's line of the task: its cycle,
+episodes and wall-clock minutes; what ``train.py`` keeps as the ``reached`` checkpoint), and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
 steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
 ``eval_async`` the worker's seconds per test; ``--cycles A B``: only over logged cycles A..B, e.g. a stretch where
 the run had the machine to itself, and then also the per-cycle tests' means over those cycles: success without the
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from bbhgg.train.evaluate import OUTCOMES as EPISODE_OUTCOMES
+from bbhgg.train.paper import meets_line, reach_line
 from bbhgg.train.provenance import machine_label, read_starts
 from bbhgg.train.run_logs import read_scalar, run_folders
 
@@ -51,7 +53,11 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
     cfg = json.loads((run / "config.json").read_text())
     test, cpu, wall = read_scalar(run, "test/success"), read_scalar(run, "time/cpu"), read_scalar(run, "time/wall_clock")
     eta, hgg = read_scalar(run, "train/eta"), read_scalar(run, "train/hgg_active")
-    n0 = read_scalar(run, "test/success_N0")
+    per_n = {k: read_scalar(run, f"test/success_N{k}") for k in (0, 2, 4)}
+    n0 = per_n[0]
+    line = reach_line(cfg["task"]["name"], cfg.get("reach_line"))
+    reached = next((c for c in sorted(test) if line is not None and all(c in per_n[k] for k in line)
+                    and meets_line({f"success_N{k}": per_n[k][c] for k in line}, line)), None)
     env_steps = read_scalar(run, "counters/env_steps")
     forked = bool(cfg.get("fork_from"))
     best = max(sorted(test), key=lambda k: test[k]) if test else None     # the first of equal bests, as the recipe
@@ -67,6 +73,8 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
         "best_test": test.get(best), "best_test_N0": n0.get(best), "best_cycle": best,
         "cpu_min_to_best": round(cpu[best] / 60, 1) if best in cpu else None,
         "wall_min_to_best": round(wall[best] / 60, 1) if best in wall else None,
+        "reached_cycle": reached, "reached_episodes": reached * cfg["episodes"] if reached is not None else None,
+        "wall_min_to_reached": round(wall[reached] / 60, 1) if reached in wall else None,
         "machines": "; ".join(dict.fromkeys(machine_label(r) for r in read_starts(run))) or None,   # in start order
     }
     for stage in ("collect", "update", "eval", "test_wall", "test_cpu"):     # the loop's breakdown: mean seconds
@@ -122,7 +130,7 @@ def main() -> None:
     rows = [summarize(r, tuple(args.tag), tuple(args.cycles) if args.cycles else None)
             for r in run_folders(*args.paths)]
     cols = ["run", "cycles", "hgg_stop", "penalty_from", "full_eta_from", "best_test", "best_test_N0", "best_cycle",
-            "cpu_min_to_best",
+            "cpu_min_to_best", "reached_cycle", "wall_min_to_reached",
             "eval_cycle", "eval_success_N0", "eval_success_N2", "eval_success_N4", "eval_success", "eval_contact_steps",
             "eval_collision_steps", "eval_tag", "machines"]
     if args.outcomes:

@@ -25,6 +25,8 @@ def test_summary_of_a_run(tmp_path, recipe):
     _write(run, "train/eta", {1: -1.0, 2: -1.0, 3: -1.0, 4: -1.5, 5: -2.0, 6: -2.0})
     _write(run, "test/success", {2: 0.1, 4: 0.5, 6: 0.5})          # two equal bests: the first is the checkpoint
     _write(run, "test/success_N0", {2: 0.0, 4: 0.2, 6: 0.4})
+    _write(run, "test/success_N2", {2: 0.05, 4: 0.8, 6: 0.8})
+    _write(run, "test/success_N4", {2: 0.1, 4: 0.8, 6: 0.85})      # the paper's ~0.40 / ~0.80 / ~0.80: met at 6
     _write(run, "time/cpu", {c: 60.0 * c for c in range(1, 7)})
     _write(run, "time/wall_clock", {c: 120.0 * c for c in range(1, 7)})
     _write(run, "time/collect", {c: 10.0 + c for c in range(1, 7)})      # mean 13.5
@@ -43,6 +45,13 @@ def test_summary_of_a_run(tmp_path, recipe):
     assert (s["cycles"], s["episodes"], s["hgg_stop"], s["penalty_from"], s["full_eta_from"]) == (6, 300, 3, 4, 5)
     assert (s["best_test"], s["best_cycle"], s["cpu_min_to_best"], s["wall_min_to_best"]) == (0.5, 4, 4.0, 8.0)
     assert s["best_test_N0"] == 0.2                                     # the best test's own N = 0, not the best N = 0
+    assert (s["reached_cycle"], s["reached_episodes"], s["wall_min_to_reached"]) == (6, 300, 12.0)
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "reach_line": [0.2, 0.8, 0.8]}))   # the run's own line
+    assert recipe("summarize_runs").summarize(run)["reached_cycle"] == 4
+    (run / "config.json").write_text(json.dumps({**cfg, "task": {"name": "FetchPush"}}))    # no line: none
+    assert recipe("summarize_runs").summarize(run)["reached_cycle"] is None
+    (run / "config.json").write_text(json.dumps(cfg))
     assert (s["eval_success_N0"], s["eval_collision_steps"], s["eval_cycle"]) == (0.3, 2.5, 4)
     assert (s["collect_s"], s["test_wall_s"], s["update_s"]) == (13.5, 25.0, None)   # no update log: None
     assert (s["out_overshot"], s["out_missed"], s["out_failed_distance"]) == (0.4, 0.123, None)
