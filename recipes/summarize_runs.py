@@ -6,8 +6,9 @@ first cycle with a penalty (``train/eta`` < -1) and the first at the method's fu
 after its first cycle, the rest is in its source's logs), the best per-cycle test success (the SPEC §7 best
 checkpoint), that test's N = 0 success, and its cycle, the process CPU minutes and wall-clock minutes at that cycle,
 the first per-cycle test at the line of ``reach_line`` (the run's, else the paper's line of the task: its cycle,
-episodes and wall-clock minutes; what ``train.py`` keeps as the ``reached`` checkpoint), and the Fig. 9 figures of the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag
-steps per episode), and the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
+episodes and wall-clock minutes; what ``train.py`` keeps as the ``reached`` checkpoint), and the Fig. 9 figures of
+the evaluation (N = 0 / 2 / 4 / no criterion, MuJoCo contact steps and ``collision``-flag steps per episode), and
+the loop's breakdown (mean seconds per cycle in collection, updates and tests; with
 ``eval_async`` the worker's seconds per test; ``--cycles A B``: only over logged cycles A..B, e.g. a stretch where
 the run had the machine to itself, and then also the per-cycle tests' means over those cycles: success without the
 criterion, at N = 0, and the share of episodes with the puck untouched, each over the cycles that logged it), and the
@@ -56,8 +57,9 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
     per_n = {k: read_scalar(run, f"test/success_N{k}") for k in (0, 2, 4)}
     n0 = per_n[0]
     line = reach_line(cfg["task"]["name"], cfg.get("reach_line"))
-    reached = next((c for c in sorted(test) if line is not None and all(c in per_n[k] for k in line)
-                    and meets_line({f"success_N{k}": per_n[k][c] for k in line}, line)), None)
+    reached = None if line is None else next(              # what train.py keeps as "reached"
+        (c for c in sorted(test) if all(c in per_n[k] for k in line)
+         and meets_line({f"success_N{k}": per_n[k][c] for k in line}, line)), None)
     env_steps = read_scalar(run, "counters/env_steps")
     forked = bool(cfg.get("fork_from"))
     best = max(sorted(test), key=lambda k: test[k]) if test else None     # the first of equal bests, as the recipe

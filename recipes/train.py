@@ -39,10 +39,10 @@ from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import AsyncTester, CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
-from bbhgg.train.paper import meets_line, reach_line  # noqa: E402
 from bbhgg.train.config import fingerprints_match, penalty_eta, penalty_is_scheduled, resolve_device  # noqa: E402
 from bbhgg.train.builder import (WorkerEnvFactory, check_perception_digest, make_agent, make_distance,  # noqa: E402
                                  make_task_env, perception_digest, policy_keys, reward_fn)
+from bbhgg.train.paper import meets_line, reach_line  # noqa: E402
 from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
 from bbhgg.train.provenance import record_start  # noqa: E402
 from bbhgg.transforms import AssignmentTable, CollisionPenaltyReward, HGGGoalTransform  # noqa: E402
@@ -86,6 +86,14 @@ def _test_metrics(test: dict) -> dict:
             "test/contact_steps": test["contact_steps"], "test/collision_steps": test["collision_steps"],
             "test/final_distance": test["final_distance"],
             **{f"test/{k}": v for k, v in test.items() if k.startswith("outcome_") and v is not None}}
+
+
+def _tested_state(state: dict, result: dict, payload: dict | None, **counters: float) -> dict:
+    """What a checkpoint of a tested policy holds: this cycle's ``state`` (a test between cycles: its weights),
+    else the worker test's ``payload`` (the weights it tested), its counters updated with ``counters``."""
+    if payload is None:
+        return {k: v for k, v in state.items() if k not in ("rng", "tests")}
+    return {**payload, "counters": {**payload["counters"], **counters}, "test": result}
 
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
@@ -380,15 +388,12 @@ def main(dcfg: DictConfig) -> float:
         }
         if best is not None:                    # before "latest": a kill in between redoes this cycle and its test
             step, result, payload = best
-            best_state = ({k: v for k, v in state.items() if k not in ("rng", "tests")} if payload is None else
-                          {**payload, "counters": {**payload["counters"], "best_success": result["success"]},
-                           "test": result})
-            save_checkpoint(run_dir, step, best_state, tag="best", keep=max(1, cfg.keep_best))
-        if reached is not None:                 # likewise: the tested weights, as "reached"
+            save_checkpoint(run_dir, step, _tested_state(state, result, payload, best_success=result["success"]),
+                            tag="best", keep=max(1, cfg.keep_best))
+        if reached is not None:                 # likewise
             step, result, payload = reached
-            reached_state = ({k: v for k, v in state.items() if k not in ("rng", "tests")} if payload is None else
-                             {**payload, "counters": {**payload["counters"], "reached_at": step}, "test": result})
-            save_checkpoint(run_dir, step, reached_state, tag="reached", keep=1)
+            save_checkpoint(run_dir, step, _tested_state(state, result, payload, reached_at=step), tag="reached",
+                            keep=1)
         extra = {"replay": rb.dumps} if cfg.save_replay else None
         save_checkpoint(run_dir, counters["cycle"], state, extra_dirs=extra)
         test_msg = "test -"
