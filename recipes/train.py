@@ -353,7 +353,7 @@ def main(dcfg: DictConfig) -> float:
             logger.log_scalar(k, v, step=counters["cycle"])
         best = None                             # the best of the tests handed back this cycle, if one beats the record
         reached = None                          # the first test ever to meet reach_line, if handed back this cycle
-        handed, waited = [], False
+        handed = []
         while arrived:
             for step, result, payload in arrived:
                 if payload is not None:         # an asynchronous test: logged at its own cycle, with its cost
@@ -369,9 +369,9 @@ def main(dcfg: DictConfig) -> float:
                     counters["best_success"] = result["success"]
                     best = (step, result, payload)
             handed += arrived
-            arrived = []
-            if reached is not None and cfg.stop_at_reach and tester is not None and not waited:
-                arrived, waited = tester.wait_all(), True   # the tests still queued: logged and ranked before the stop
+            # once the line stops the run, the tests still queued are logged and ranked too (the next call: none left)
+            stopping = reached is not None and cfg.stop_at_reach and tester is not None
+            arrived = tester.wait_all() if stopping else []
         if reached is not None:
             counters["reached_at"] = reached[0]
             if cfg.stop_at_reach:

@@ -299,7 +299,8 @@ def test_reach_line_keeps_the_first_test_that_meets_it_and_stop_at_reach_ends_th
     assert (run / "reached").read_text().strip() == "reached-000001"
     assert (run / "latest").read_text().strip() == "latest-000001"
     state = torch.load(run / "reached-000001" / "state.pt", weights_only=True)
-    assert state["counters"]["cycle"] == 1 and state["test"]["success_N0"] >= 0.0
+    logged = [float(r.split(",")[1]) for r in (run / "log/scalars/test/success_N0.csv").read_text().split()]
+    assert state["counters"]["cycle"] == 1 and state["test"]["success_N0"] == pytest.approx(logged[0])
     p = train(run, *common, "stop_at_reach=true")                     # stopped for good under the same command
     assert "resumed from" in p.stdout and json.loads((run / "result.json").read_text())["cycle"] == 1
     p = train(run, *common, "stop_at_reach=false")
