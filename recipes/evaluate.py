@@ -3,7 +3,9 @@
 ``episodes`` deterministic test episodes; an episode succeeds if the puck ends within the threshold of the goal
 and had at most N steps with a puck-obstacle MuJoCo contact, for each N in ``tolerances``; then how the episodes
 end (``outcomes``: clean and touched successes, and the failures split into untouched, wrong goal region, short of
-halfway, overshot and missed; success per goal region). Prints a table and writes ``<run_dir>/eval-<tag>.json``.
+halfway, overshot and missed; success per goal region), and where the contact steps of the touched episodes happen
+(``contacts``: ``bbhgg.train.contacts.contact_geometry``, from the simulator's boxes). Prints a table and writes
+``<run_dir>/eval-<tag>.json``.
 
     python recipes/evaluate.py run_dir=runs/FetchMovingObstacle/real/seed0 [tag=best] [episodes=100]
 """
@@ -20,6 +22,7 @@ import hydra  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
 from bbhgg.envs import get_task  # noqa: E402
+from bbhgg.train.contacts import contact_geometry, keep_simulator_boxes  # noqa: E402
 from bbhgg.train.evaluate import deterministic_rollout, episode_metrics, episode_outcomes  # noqa: E402
 from bbhgg.train.builder import restore_run  # noqa: E402
 
@@ -32,13 +35,16 @@ def main(ecfg: DictConfig) -> dict:
     except ValueError as e:
         raise SystemExit(str(e)) from None
     cfg, state, folder = run.cfg, run.state, run.folder
-    td = deterministic_rollout(run.env, run.agent.policy)
+    task = get_task(cfg.task.name)
+    env = keep_simulator_boxes(run.env) if task.n_obstacles else run.env    # the encoder's boxes still go to the agent
+    td = deterministic_rollout(env, run.agent.policy)
     result = episode_metrics(td, tolerances=tuple(ecfg.tolerances))
-    outcomes = episode_outcomes(td, get_task(cfg.task.name).goal_centres)
+    outcomes = episode_outcomes(td, task.goal_centres)
+    contacts = contact_geometry(td, task) if task.n_obstacles else None
     run.env.close()                         # its renderer and simulations, as compare_checkpoints.py does
     out = {"task": cfg.task.name, "method": cfg.method.name, "seed": cfg.seed, "checkpoint": folder.name,
            "cycle": state["counters"]["cycle"], "episodes": ecfg.episodes, "eval_seed": ecfg.seed, **result,
-           "outcomes": outcomes}
+           "outcomes": outcomes, "contacts": contacts}
     (run_dir / f"eval-{ecfg.tag}.json").write_text(json.dumps(out, indent=2))
     print(f"{cfg.task.name} {cfg.method.name} seed {cfg.seed} ({folder.name}, cycle {out['cycle']}), "
           f"{ecfg.episodes} episodes")
@@ -46,7 +52,10 @@ def main(ecfg: DictConfig) -> dict:
     for n in ecfg.tolerances:
         print(f"| {n} | {result[f'success_N{n}']:.2f} |")
     print(f"| no collision criterion | {result['success']:.2f} |  (mean contact steps {result['contact_steps']:.1f})")
-    print("outcomes: " + ", ".join(f"{k} {'-' if v is None else f'{v:.2f}'}" for k, v in outcomes.items()))
+    fmt = lambda d: ", ".join(f"{k} {'-' if v is None else f'{v:.2f}'}" for k, v in d.items())  # noqa: E731
+    print("outcomes: " + fmt(outcomes))
+    for name, figures in (contacts or {}).items():
+        print(f"contacts, {name.replace('_', ' ')}: " + fmt(figures))
     return out
 
 

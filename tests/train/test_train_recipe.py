@@ -150,6 +150,8 @@ def test_real_method_evaluate_and_plot(tmp_path, recipe):
     parts = ("clean", "touched", "untouched", "wrong_goal", "short", "overshot", "missed")
     assert sum(ev["outcomes"][k] for k in parts) == pytest.approx(1.0) and ev["outcomes"]["episodes_goal0"] == 1.0
     assert ev["outcomes"]["clean"] == pytest.approx(ev["success_N0"]) and "outcomes:" in p.stdout
+    assert ev["contacts"]["touched_success"]["episodes"] == pytest.approx(ev["outcomes"]["touched"])
+    assert set(ev["contacts"]) == {"touched_success", "touched_failure"} and "contacts, touched success" in p.stdout
     cmp = recipe("compare_checkpoints")
     assert cmp.discounted_return(torch.tensor([[-1.0, -1.0, 0.0]]), 0.5).item() == -1.5
     rows = cmp.compare(run, ["best", "latest-000001"], episodes=3)["checkpoints"]   # a pointer, a folder by name
