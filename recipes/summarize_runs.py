@@ -15,12 +15,14 @@ criterion, at N = 0, and the share of episodes with the puck untouched, each ove
 machines its starts ran on (``starts.jsonl``: CPU model and torch's CPU capability; runs on two CPU types do not
 repeat each other bit for bit); with ``--outcomes``, also how the evaluation's episodes end (``outcomes`` of
 ``recipes/evaluate.py``: clean / touched successes, untouched, wrong goal region, short, overshot and missed
-failures, their median final distance). Prints a markdown table, then one
-JSON line with the same figures::
+failures, their median final distance); with ``--contacts``, where the touched successes' contact steps happen
+(``contacts`` of ``recipes/evaluate.py``: ``bbhgg.train.contacts.contact_geometry``). Prints a markdown table, then
+one JSON line with the same figures::
 
     python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best] [--cycles 50 90]
     python recipes/summarize_runs.py <run folders> --tag latest-000128 best --mean   # + the seeds' mean (std)
     python recipes/summarize_runs.py results/runs/FetchSlideObstacle --outcomes      # + how the episodes end
+    python recipes/summarize_runs.py results/runs/FetchMovingObstacle --contacts     # + where the touches happen
 """
 from __future__ import annotations
 
@@ -36,6 +38,7 @@ from bbhgg.train.provenance import machine_label, read_starts
 from bbhgg.train.run_logs import read_scalar, run_folders
 
 OUTCOMES = (*EPISODE_OUTCOMES, "failed_distance")
+TOUCH = ("episodes", "contact_steps", "first_step", "end", "before", "swept", "pushed")   # of contact_geometry
 
 
 def first(series: dict[int, float], pred, *, forked: bool = False) -> int | None:
@@ -98,6 +101,8 @@ def summarize(run: Path, tag: str | tuple[str, ...] = "best", cycles: tuple[int,
         out["eval_cycle"] = e.get("cycle")
         out.update({f"out_{k}": None if v is None else round(v, 3) for k, v in e.get("outcomes", {}).items()
                     if k in OUTCOMES})
+        touched = (e.get("contacts") or {}).get("touched_success", {})     # evaluations before contact_geometry: none
+        out.update({f"touch_{k}": None if v is None else round(v, 3) for k, v in touched.items() if k in TOUCH})
     return out
 
 
@@ -125,6 +130,9 @@ def main() -> None:
                     help="add the mean (population std) of N = 0 / 2 / 4 over the evaluated runs")
     ap.add_argument("--outcomes", action="store_true",
                     help="add how the evaluation's episodes end (evaluations made before the outcomes existed: -)")
+    ap.add_argument("--contacts", action="store_true",
+                    help="add where the touched successes' contact steps happen (contact_geometry: shares of end, "
+                         "before, swept, pushed; contact steps and first step; evaluations made before it: -)")
     ap.add_argument("--cycles", nargs=2, type=int, metavar=("A", "B"),
                     help="the loop's breakdown (collect_s, update_s, ..._s) only over logged cycles A..B, and "
                          "the per-cycle tests' means over them (test_success_mean, test_N0_mean, test_untouched_mean)")
@@ -137,6 +145,8 @@ def main() -> None:
             "eval_collision_steps", "eval_tag", "machines"]
     if args.outcomes:
         cols[-1:-1] = [f"out_{k}" for k in OUTCOMES]
+    if args.contacts:
+        cols[-1:-1] = [f"touch_{k}" for k in TOUCH]
     if args.cycles:
         cols[-1:-1] = ["test_count", "test_success_mean", "test_N0_mean", "test_untouched_mean"]
     print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))

@@ -35,7 +35,11 @@ def test_summary_of_a_run(tmp_path, recipe):
                                                     "success_N4": 0.45, "contact_steps": 1.25, "collision_steps": 2.5,
                                                     "outcomes": {"clean": 0.3, "touched": 0.18, "overshot": 0.4,
                                                                  "missed": 0.1234, "failed_distance": None,  # a null
-                                                                 "episodes_goal0": 1.0}}))
+                                                                 "episodes_goal0": 1.0},
+                                                    "contacts": {"touched_success": {"episodes": 0.18, "end": 0.8,
+                                                                                     "first_step": 21.0, "still": 0.0,
+                                                                                     "swept": None},
+                                                                 "touched_failure": {"episodes": 0.0}}}))
     (run / "starts.jsonl").write_text("".join(json.dumps({"start": k, "cycle": c, "cpu": cpu, "cpu_capability": cap}) + "\n"
                                               for k, c, cpu, cap in [("new", 0, "Xeon", "AVX512"),
                                                                      ("resumed", 3, "EPYC", "AVX2"),
@@ -56,6 +60,8 @@ def test_summary_of_a_run(tmp_path, recipe):
     assert (s["collect_s"], s["test_wall_s"], s["update_s"]) == (13.5, 25.0, None)   # no update log: None
     assert (s["out_overshot"], s["out_missed"], s["out_failed_distance"]) == (0.4, 0.123, None)
     assert "out_episodes_goal0" not in s
+    assert (s["touch_episodes"], s["touch_end"], s["touch_first_step"], s["touch_swept"]) == (0.18, 0.8, 21.0, None)
+    assert "touch_still" not in s                                       # not one of the columns
     w = recipe("summarize_runs").summarize(run, cycles=(3, 4))            # the breakdown over cycles 3..4 only
     assert (w["collect_s"], w["test_wall_s"], w["best_cycle"]) == (13.5, 30.0, 4)     # (13 + 14) / 2; the rest as before
     assert (w["test_count"], w["test_success_mean"], w["test_N0_mean"]) == (1, 0.5, 0.2)  # the test of cycle 4 only
@@ -79,7 +85,12 @@ def test_summary_of_a_run(tmp_path, recipe):
     assert p.returncode == 0, p.stderr
     header, row = p.stdout.splitlines()[0].split(" | "), p.stdout.splitlines()[2].split(" | ")
     assert row[header.index("out_overshot")] == "0.40" and row[header.index("out_wrong_goal")] == "-"
-    assert row[header.index("out_failed_distance")] == "-"
+    assert row[header.index("out_failed_distance")] == "-" and "touch_end" not in header
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "summarize_runs.py"), str(tmp_path / "runs"),
+                        "--contacts"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    header, row = p.stdout.splitlines()[0].split(" | "), p.stdout.splitlines()[2].split(" | ")
+    assert row[header.index("touch_end")] == "0.80" and row[header.index("touch_pushed")] == "-"
 
 
 def test_summary_of_a_fork_leaves_the_sources_onsets_out(tmp_path, recipe):
