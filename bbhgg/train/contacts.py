@@ -49,7 +49,10 @@ def contact_geometry(td: TensorDictBase, task: TaskSpec, *, boxes_key: str = SIM
     * ``before``: the puck's centre is on the side of the obstacle it started on (not yet past it);
     * ``still``: the puck moved less than ``still`` metres over the step;
     * ``swept``: an ``end`` step with the obstacle moving toward the puck (its end ran into it);
-    * ``pushed``: the grip site within ``gripper_gap`` of the puck's rim (xy): the gripper at the puck.
+    * ``pushed``: the grip site within ``gripper_gap`` of the puck's rim (xy) as the step starts: the gripper at
+      the puck.
+
+    Positions (``end``, ``before``) are the puck's after the step, when MuJoCo reports the contact.
 
     Args:
         td: a rollout with ``achieved_goal`` (root, ``[n_envs, T, 3]``), ``observation`` (the grip site first),
