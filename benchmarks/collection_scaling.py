@@ -2,7 +2,7 @@
 the single-process batched env, in one run.
 
 All three collect whole episodes of the same total number of envs (``--n-envs``, the paper's 50 episodes per
-cycle by default) with the SPEC policy (normaliser + 3 x 256 actor, state extension inputs) plus the training
+cycle by default) with the paper's policy (normaliser + 3 x 256 actor, state extension inputs) plus the training
 exploration noise, as ``recipes/train.py`` does:
 
 * ``single``: ``env.rollout`` on one batched env in this process (MuJoCo's batch on all cores' threads);

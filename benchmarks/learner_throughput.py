@@ -2,7 +2,7 @@
 
 Both variants do, per update: draw a HER batch of 256 (80 % relabelled with a future achieved goal of the same
 episode, reward recomputed), normalise the inputs, one critic and one actor Adam step (target-Q clip, action L2),
-and every 20 updates a soft target update (tau 0.05). Networks: actor and critic 3 x 256 ReLU (SPEC §5),
+and every 20 updates a soft target update (tau 0.05). Networks: actor and critic 3 x 256 ReLU (docs/design.md),
 observation 25 + goal 3, action 4.
 
 * ``bbhgg``: :class:`bbhgg.replay.HindsightReplayBuffer` (TorchRL's HER buffer with the fixes, energy sampler) +

@@ -1,5 +1,5 @@
 """Where the time of one training cycle goes: env physics, rendering, the encoder, the other transforms, the
-policy, replay sampling + updates, HGG's matching and the tests, at the paper's schedule (SPEC §5).
+policy, replay sampling + updates, HGG's matching and the tests, at the paper's schedule (paper Appendix A-B).
 
 The script builds the method's envs exactly as ``recipes/train.py`` does (``make_task_env``; for ``bbox_hgg`` the
 pixels, the BboxEncoder and the slot mapping; a randomly initialised encoder when none is trained: it costs the

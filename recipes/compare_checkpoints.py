@@ -1,7 +1,7 @@
 """Which of a run's checkpoints does its reward prefer, and which does each checkpoint's critic prefer?
 
 For each checkpoint tag (``best``, ``latest``, or a folder name such as ``latest-000170``), ``episodes``
-deterministic test episodes on the same seeds (SPEC §7's test envs, the run's config: its boxes, state extension
+deterministic test episodes on the same seeds (the Fig. 9 test envs, the run's config: its boxes, state extension
 and reward with the method's full eta), and for each: test success, the **discounted return** of the env's reward
 (what the critic should estimate at the first step), MuJoCo contact and ``collision``-flag steps, and how far the
 puck moved. Then, for every pair, the critic of checkpoint B at the episodes' first states with the actions of

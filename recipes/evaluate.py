@@ -1,4 +1,4 @@
-"""Evaluate a run's checkpoint with the paper's Fig. 9 protocol (SPEC §7).
+"""Evaluate a run's checkpoint with the paper's Fig. 9 protocol (paper Sec. VI-B; docs/design.md).
 
 ``episodes`` deterministic test episodes; an episode succeeds if the puck ends within the threshold of the goal
 and had at most N steps with a puck-obstacle MuJoCo contact, for each N in ``tolerances``; then how the episodes

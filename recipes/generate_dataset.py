@@ -1,4 +1,4 @@
-"""Render the object dataset (SPEC §6, paper Table I) into a cache folder; resumable, with a progress line.
+"""Render the object dataset (paper Table I) into a cache folder; resumable, with a progress line.
 
     python recipes/generate_dataset.py                     # 38 400 images, 64 x 64, into .cache/datasets/objects64
     python recipes/generate_dataset.py n=1000 out=/tmp/ds  # a small one

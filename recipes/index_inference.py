@@ -1,4 +1,4 @@
-"""Object index inference (paper Algorithm 1, SPEC §6) for one task, and its obstacle regions (eq. 11-12).
+"""Object index inference (paper Algorithm 1) for one task, and its obstacle regions (eq. 11-12).
 
     python recipes/index_inference.py task=FetchMovingCom            # writes .cache/perception/index/FetchMovingCom.json
     python recipes/index_inference.py task=FetchSlideObstacle seed=3 out=/tmp/slide.json

@@ -6,7 +6,7 @@ as the authors' plot script did), and writes ``<out>/curves-<task>.png`` (``metr
 ``<out>/bars-<task>.png`` (test success at each tolerance N from ``eval-<tag>.json``, mean and std over seeds),
 ``<out>/curves-<task>-<metric>.png`` for each of ``extra_metrics`` (``/`` -> ``_``),
 plus ``<out>/summary.json`` with the numbers drawn. The bars carry the paper's Bbox-HGG figures
-(:data:`bbhgg.train.paper.PAPER_BBOX_HGG`, SPEC §7) as black marks.
+(:data:`bbhgg.train.paper.PAPER_BBOX_HGG`, paper Fig. 9) as black marks.
 
     python recipes/plot.py runs=[runs] out=docs/figures
 """
@@ -148,7 +148,7 @@ def main(pcfg: DictConfig) -> dict:
             marks = [(j, paper[int(k[9:])]) for j, k in enumerate(keys) if int(k[9:]) in paper]
             for m, (j, (value, rel)) in enumerate(marks):
                 ax.hlines(value, j - width / 2, j + 0.8 - width / 2, colors="k", linewidths=2,
-                          label="paper Bbox-HGG (SPEC §7)" if m == 0 else None)
+                          label="paper Bbox-HGG (Fig. 9)" if m == 0 else None)
                 ax.annotate(f"{rel}{value:.2f}", (j + 0.8 - width / 2, value), fontsize=7, va="bottom", ha="right")
             if marks:
                 summary.setdefault(task, {})["paper_bbox_hgg"] = {f"success_N{n}": list(v) for n, v in paper.items()}

@@ -3,7 +3,7 @@
 For every run folder below the given paths (``config.json`` + ``log/scalars/``), from its TorchRL CSV logs and
 ``eval-<tag>.json``: cycles run, episodes, the cycle HGG's stop rule fired (``train/hgg_active`` drops to 0), the
 first cycle with a penalty (``train/eta`` < -1) and the first at the method's full eta (in a fork: only changes
-after its first cycle, the rest is in its source's logs), the best per-cycle test success (the SPEC §7 best
+after its first cycle, the rest is in its source's logs), the best per-cycle test success (the whole-run best
 checkpoint), that test's N = 0 success, and its cycle, the process CPU minutes and wall-clock minutes at that cycle,
 the first per-cycle test at the line of ``reach_line`` (the run's, else the paper's line of the task: its cycle,
 episodes and wall-clock minutes; what ``train.py`` keeps as the ``reached`` checkpoint), and the Fig. 9 figures of

@@ -1,4 +1,4 @@
-"""Train and evaluate HER / HGG / G-HGG / Real on a task, HGG-paper style (SPEC §4-5). Reads top to bottom.
+"""Train and evaluate HER / HGG / G-HGG / Real on a task, HGG-paper style (paper Sec. III-C to V-D). Reads top to bottom.
 
     python recipes/train.py task=FetchPush method=her                 # the paper's schedule
     python recipes/train.py task=FetchPush method=hgg experiment=small # a few minutes

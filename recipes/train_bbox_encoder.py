@@ -1,4 +1,4 @@
-"""Train the BboxEncoder (paper eq. 7-10, SPEC §6) against a trained MONet's masks. Reads top to bottom.
+"""Train the BboxEncoder (paper eq. 7-10) against a trained MONet's masks. Reads top to bottom.
 
     python recipes/train_bbox_encoder.py                        # after recipes/train_monet.py; ~35 min, one thread
     python recipes/train_bbox_encoder.py steps=100 out=/tmp/b   # a quick one

@@ -1,4 +1,4 @@
-"""Train MONet (paper eq. 1, SPEC §6) unsupervised on the object dataset. Reads top to bottom.
+"""Train MONet (paper eq. 1) unsupervised on the object dataset. Reads top to bottom.
 
     python recipes/train_monet.py                       # the default run, ~30 min on one CPU thread
     python recipes/train_monet.py steps=200 out=/tmp/m  # a quick one

@@ -1,4 +1,4 @@
-"""Batched TorchRL envs of the Fetch push tasks with moving obstacles (SPEC §2-3).
+"""Batched TorchRL envs of the Fetch push tasks with moving obstacles (paper Sec. VI-A, Tables III-IV; docs/design.md).
 
 Examples:
     >>> from bbhgg.envs import make_env, task_names

@@ -1,4 +1,4 @@
-"""The batched Fetch push env with moving box obstacles (SPEC §2-3), on ``mujoco.batch.Batch``."""
+"""The batched Fetch push env with moving box obstacles (paper Tables III-IV), on ``mujoco.batch.Batch``."""
 from __future__ import annotations
 
 import os

@@ -13,7 +13,7 @@ group  contents
 5      flat background plane (only in ``pixels``)
 ====== ====================================================
 
-Every light has ``castshadow="false"``, the shadow map is off and there is no skybox (SPEC set-up facts): a
+Every light has ``castshadow="false"``, the shadow map is off and there is no skybox (docs/design.md, "Tasks"): a
 64 x 64 top view then costs under a millisecond on llvmpipe.
 """
 from __future__ import annotations

@@ -1,11 +1,11 @@
-"""Task descriptions of the five Fetch push tasks (SPEC §3).
+"""Task descriptions of the five Fetch push tasks (paper Tables II-IV; docs/design.md).
 
 A :class:`TaskSpec` is plain data: the scene composer (:mod:`bbhgg.envs.scene`) builds the MuJoCo model from
 it and the batched env (:class:`bbhgg.envs.FetchObstacleEnv`) samples starts, goals and obstacle motion
 from it. Obstacle *sizes* live here once, as the half extents given to the model; everything downstream
 reads them back from the compiled model (``model.geom_size``), never from a copy.
 
-Decisions where the authors' code was engine-dependent (SPEC §3):
+Decisions where the authors' code was engine-dependent (docs/design.md):
 
 * obstacles move kinematically (mocap bodies) along an exact triangle wave between ``travel`` limits of
   their centre, with a fresh speed (from ``speeds``) and direction drawn every episode, starting from the

@@ -1,4 +1,4 @@
-"""Distance graphs over the goal field and static obstacle regions for G-HGG / Bbox-HGG (SPEC sections 4-5).
+"""Distance graphs over the goal field and static obstacle regions for G-HGG / Bbox-HGG (paper Sec. V-C2, eq. 11-12).
 
 Examples:
     >>> from bbhgg.graph import GridDistance, always_occupied_regions, UNREACHABLE

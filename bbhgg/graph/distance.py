@@ -1,6 +1,6 @@
 """Goal-space distances for HGG: a grid graph around box obstacles (G-HGG / Bbox-HGG) and plain Euclidean.
 
-:class:`GridDistance` is the distance graph of SPEC section 5 ("Graph: 2-D grid 100 x 100 over the field,
+:class:`GridDistance` is the distance graph of docs/design.md ("Graph: 2-D grid 100 x 100 over the field,
 8-neighbour, all-pairs shortest paths with ``scipy.sparse.csgraph``, unreachable = a large constant") and of
 the G-HGG 3-D variant (31 x 31 x 11, 26-neighbour). Both rest on the same construction
 (``reference/original-algorithm.md`` section 2):

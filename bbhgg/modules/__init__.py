@@ -1,4 +1,4 @@
-"""Networks and input normalisation for goal-conditioned DDPG (SPEC §5)."""
+"""Networks and input normalisation for goal-conditioned DDPG (docs/design.md, "Learner")."""
 from bbhgg.modules.networks import GoalActor, GoalCritic, make_actor_critic
 from bbhgg.modules.normalizer import InputNormalizer, RunningNorm
 

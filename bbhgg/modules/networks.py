@@ -1,4 +1,4 @@
-"""Actor and critic of goal-conditioned DDPG: 3 x 256 ReLU MLPs on the normalised input (SPEC §5)."""
+"""Actor and critic of goal-conditioned DDPG: 3 x 256 ReLU MLPs on the normalised input (docs/design.md, "Learner")."""
 from __future__ import annotations
 
 import torch

@@ -1,4 +1,4 @@
-"""DDPG as HER/HGG run it (SPEC §5), as a :class:`torchrl.objectives.DDPGLoss`."""
+"""DDPG as HER/HGG run it (docs/design.md, "Learner"), as a :class:`torchrl.objectives.DDPGLoss`."""
 from __future__ import annotations
 
 from copy import deepcopy

@@ -1,4 +1,4 @@
-"""The BboxEncoder (paper §V-B3, eq. 7-10, SPEC §6): per-slot boxes and presence from one top-view image.
+"""The BboxEncoder (paper Sec. V-B3, eq. 7-10): per-slot boxes and presence from one top-view image.
 
 **Boxes.** A slot's box is ``(px, py, sx, sy)`` in normalised image units (``affine_grid(align_corners=True)``:
 ``-1``/``+1`` are the centres of the first/last pixel; x is the column to the right, y the row downwards):

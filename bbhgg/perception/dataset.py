@@ -1,4 +1,4 @@
-"""The self-supervised object dataset (paper Table I, SPEC §6): top views of random boxes, cylinders and cubes.
+"""The self-supervised object dataset (paper Table I): top views of random boxes, cylinders and cubes.
 
 One compiled MuJoCo model holds every object the generator can place (3 rectangles, 2 cylinders, 1 cube as
 mocap bodies); an image re-poses, re-sizes and re-colours them (``mocap_pos``/``mocap_quat``,
@@ -6,7 +6,7 @@ mocap bodies); an image re-poses, re-sizes and re-colours them (``mocap_pos``/``
 The camera, lights and flat background are those of the push tasks (``bbhgg.envs.scene``), with the table and
 arm absent, at 64 x 64 by default.
 
-Per image (SPEC §6; sizes are MuJoCo half extents, as in the authors' code):
+Per image (paper Table I; sizes are MuJoCo half extents, as in the authors' code):
 
 * rectangles: ``k in {0, 1, 2, 3}`` with ``p = (0.3, 0.2, 0.3, 0.2)``; half height U(0.02, 0.035), half width
   U(0.02, 0.04), half length U(0.08, 0.25); yaw 0 or 90 deg; centred so that they lie on the table square;
@@ -123,7 +123,7 @@ def _support(shape: int, size, rm: np.ndarray, side: int) -> np.ndarray:
 
 def sample_scene(rng: np.random.Generator, *, edge_fraction: float = 0.0,
                  rect_max_half_length: float = _RECT_MAX_HALF_LENGTH) -> Scene:
-    """Sample one layout per SPEC §6 (with the defaults), or with the edge option (module docstring)."""
+    """Sample one layout per paper Table I (with the defaults), or with the edge option (module docstring)."""
     n_rect = int(rng.choice(4, p=(0.3, 0.2, 0.3, 0.2)))
     n_cyl = int(rng.integers(0, min(2, MAX_OBJECTS - n_rect) + 1))
     n_cube = int(rng.integers(0, min(1, MAX_OBJECTS - n_rect - n_cyl) + 1))

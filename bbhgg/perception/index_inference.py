@@ -1,4 +1,4 @@
-"""Object index inference (paper Algorithm 1, SPEC §6) and obstacle regions from encoder boxes (eq. 11-12).
+"""Object index inference (paper Sec. V-C1, Algorithm 1) and obstacle regions from encoder boxes (eq. 11-12).
 
 Index inference tells which of the BboxEncoder's K slots is the puck and which are obstacles, from two sets of
 rollouts through the encoder:
@@ -6,7 +6,7 @@ rollouts through the encoder:
 * A: no action (the puck stays where it is; only the obstacles move);
 * B: uniform random actions in ``[-1, 1]^4`` (the invisible gripper pushes the puck around).
 
-Present slots are those with mean presence over A above ``threshold`` (0.8, SPEC §6; the authors' code used 0.7);
+Present slots are those with mean presence over A above ``threshold`` (0.8, Algorithm 1's delta; the authors' code used 0.7);
 the puck is the present slot whose mean position shifts most between A and B
 (``d_i = ||mean_A pos_i - mean_B pos_i||_2``), the obstacles are the other present slots in ascending order.
 

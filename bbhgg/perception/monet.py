@@ -1,4 +1,4 @@
-"""MONet (Burgess et al. 2019; paper eq. 1, SPEC §6): an attention U-Net and a component VAE over K + 1 slots.
+"""MONet (Burgess et al. 2019; paper Sec. III-A, eq. 1): an attention U-Net and a component VAE over K + 1 slots.
 
 The attention network splits the image into ``K + 1 = 6`` soft masks by recursive stick breaking: at step
 ``k`` it reads the image and the remaining *scope* ``s_k`` and outputs ``alpha_k``; ``m_k = s_k alpha_k``,

@@ -1,4 +1,4 @@
-"""Energy-based prioritisation of episodes (Zhao & Tresp 2018), as the HGG code uses it (SPEC §5)."""
+"""Energy-based prioritisation of episodes (Zhao & Tresp 2018), as the HGG code uses it (docs/design.md, "Learner")."""
 from __future__ import annotations
 
 from pathlib import Path

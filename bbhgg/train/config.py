@@ -24,7 +24,7 @@ BOX_SOURCES = ("simulator", "encoder")
 
 @dataclass
 class TaskConfig:
-    """Which task and how long (SPEC §5 epochs)."""
+    """Which task and how long (paper Table II epochs)."""
 
     name: str = "FetchPush"
     epochs: int = 10
@@ -32,7 +32,7 @@ class TaskConfig:
 
 @dataclass
 class MethodConfig:
-    """What the method switches on (SPEC §4)."""
+    """What the method switches on (docs/design.md, "Methods")."""
 
     name: str = "her"
     hgg: bool = False                 # HGG matching for exploration goals
@@ -105,7 +105,7 @@ class ExperimentConfig:
     updates_per_episode: int = 20
     batch_size: int = 256
     gamma: float = 0.98
-    q_min: float | None = None        # lower target-Q (and HGG V) clip; None: min(eta, -1) / (1 - gamma) (SPEC §5)
+    q_min: float | None = None        # lower target-Q (and HGG V) clip; None: min(eta, -1) / (1 - gamma)
     lr_actor: float = 1e-3
     lr_critic: float = 1e-3
     tau: float = 0.05
@@ -135,7 +135,7 @@ class ExperimentConfig:
     keep_best: int = 5                # "best" checkpoints kept (the newest; ~6 MB each, no replay buffer)
     best_at_final_eta: bool = False   # "best" only among the tests of cycles trained at the method's final eta
                                       # (eta_final if set, else eta): the pick is a policy of the penalty reported,
-                                      # not of a milder one before a step (not in SPEC §7's rule; a fork does the same)
+                                      # not of a milder one before a step (not in the whole-run best rule; a fork does the same)
     fork_from: str | None = None      # start a new run_dir from another run's checkpoint (a run folder: its latest,
                                       # or one checkpoint folder), with this config; ignored once run_dir has its own
     reach_line: list[float] | None = None   # test success at N = 0, 2, 4 to reach (met from the value up): the

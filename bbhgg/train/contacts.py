@@ -1,6 +1,6 @@
 """Where and how the puck touches an obstacle in test episodes: the N = 0 shortfall, taken apart.
 
-The Fig. 9 protocol (SPEC §7) fails an episode at N = 0 for a single step with a puck-obstacle MuJoCo ``contact``.
+The Fig. 9 protocol (paper Sec. VI-B) fails an episode at N = 0 for a single step with a puck-obstacle MuJoCo ``contact``.
 :func:`contact_geometry` describes those steps from the simulator's boxes (which a Bbox-HGG env overwrites with the
 encoder's: :func:`keep_simulator_boxes` copies them first): which side of the obstacle the puck touches (its long
 **face** or its **end** along the direction it moves), whether the puck is still on its start side of the obstacle

@@ -1,4 +1,4 @@
-"""The paper's Bbox-HGG test success (Fig. 9, SPEC §7), to draw and compare ours against, and a test of a result
+"""The paper's Bbox-HGG test success (paper Sec. VI-B, Fig. 9), to draw and compare ours against, and a test of a result
 against such a line.
 
 Each entry is ``(value, relation)`` per tolerance N: ``"~"`` read off the figure, ``">="`` / ``">"`` a bound.

@@ -27,7 +27,7 @@ def sync_module(src: torch.nn.Module, dst: torch.nn.Module) -> torch.nn.Module:
 
 
 def make_optimizers(loss: HERDDPGLoss, lr_actor: float = 1e-3, lr_critic: float = 1e-3, fused: bool = True):
-    """Adam on the actor's and on the critic's parameters (SPEC §5).
+    """Adam on the actor's and on the critic's parameters (docs/design.md, "Learner").
 
     ``fused=True`` uses torch's fused Adam kernel (same maths, one kernel for all tensors): on this project's
     2-core CPU it halves the optimiser's share of a DDPG update (0.94 -> 0.42 ms for both steps in a probe).

@@ -1,4 +1,4 @@
-"""Perception transforms (SPEC §1, §6): ``pixels`` -> per-slot boxes -> ``object_box``/``obstacle_boxes`` in metres.
+"""Perception transforms (paper Sec. V-B, V-C1): ``pixels`` -> per-slot boxes -> ``object_box``/``obstacle_boxes`` in metres.
 
 * :class:`BboxEncoderTransform` runs a trained :class:`~bbhgg.perception.BboxEncoder` on the env's ``pixels``
   (one batched forward for all envs, no gradient) and writes ``slot_boxes`` ``[..., K, 4]`` (``(cx, cy, hx,
@@ -156,7 +156,7 @@ class SlotsToBoxes(Transform):
     """Maps the puck's and the obstacles' slots to ``object_box`` and ``obstacle_boxes`` in table metres.
 
     ``object_box`` is slot ``object_slot``'s box, or :data:`NOT_VISIBLE_BOX` where its presence is at most
-    ``threshold`` (0.8, SPEC §6); ``obstacle_boxes`` are the boxes of ``obstacle_slots`` in that order, with no
+    ``threshold`` (0.8, paper Algorithm 1); ``obstacle_boxes`` are the boxes of ``obstacle_slots`` in that order, with no
     presence check (as the authors). A slot argument may be a group of slots (index inference's
     ``object_slots``/``obstacle_groups``: one object MONet split over several slots); the group's box is the union
     of its present slots' boxes (of all its slots where none is present), and the puck is visible if any of its

@@ -54,7 +54,7 @@ class CollisionPenaltyReward(Transform):
     """Replaces ``reward`` with eq. 14: ``eta`` on a collision, else 0 at the goal, else -1.
 
     A step collides when the puck box touches or overlaps any obstacle box (``d_i <= 0``). The flag is the
-    env's ``collision`` (SPEC §2: 2-D box overlap, touching counts); where a tensordict has no such key, it is
+    env's ``collision`` (docs/design.md: 2-D box overlap, touching counts); where a tensordict has no such key, it is
     computed from ``object_box`` and ``obstacle_boxes`` (:func:`bbhgg.geometry.boxes_overlap`), so the
     reward also works on boxes from the perception. The collision reward **replaces** the goal reward, also
     at the goal (so ``r in {0, -1, eta}``), as the authors' code does; the paper's eq. 14 lists the cases
@@ -74,7 +74,7 @@ class CollisionPenaltyReward(Transform):
             from the goal, i.e. the plain reward except at the goal).
 
     Keyword Args:
-        distance_threshold (float): goal radius in metres. Defaults to 0.05 (SPEC §2).
+        distance_threshold (float): goal radius in metres. Defaults to 0.05 (paper Appendix A-B, delta_g).
         achieved_goal_key (NestedKey): Defaults to ``"achieved_goal"``.
         desired_goal_key (NestedKey): Defaults to ``"desired_goal"``.
         collision_key (NestedKey): Defaults to ``"collision"``.

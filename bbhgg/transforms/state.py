@@ -4,7 +4,7 @@
 blue, purple, yellow), each obstacle's ``F`` numbers as :data:`OBSTACLE_FEATURE_LAYOUT` (``F = 11``, the
 default ``angle="sincos"``) or :data:`OBSTACLE_FEATURE_LAYOUT_DEGREES` (``F = 10``, ``angle="degrees"``, the
 paper's raw angle). Obstacle ``i``'s entry ``name`` sits at ``i * F + slice``. All positions and distances
-are in the units of the boxes (table metres; SPEC §2), velocities in those units per second.
+are in the units of the boxes (table metres; docs/design.md), velocities in those units per second.
 
 Differences from the authors' ``ObsExtPAV`` (reference note §4.2), all deliberate:
 

@@ -1,4 +1,4 @@
-# The object dataset of SPEC §6:  python recipes/generate_dataset.py [n=38400] [out=.cache/datasets/objects64]
+# The object dataset of paper Table I:  python recipes/generate_dataset.py [n=38400] [out=.cache/datasets/objects64]
 n: 38400
 size: 64
 seed: 0

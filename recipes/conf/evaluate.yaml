@@ -1,4 +1,4 @@
-# The paper's Fig. 9 protocol (SPEC §7): python recipes/evaluate.py run_dir=runs/FetchPush/her/seed0
+# The paper's Fig. 9 protocol (paper Sec. VI-B; docs/design.md): python recipes/evaluate.py run_dir=runs/FetchPush/her/seed0
 run_dir: ???
 tag: best            # best = the checkpoint with the highest training-test success; or latest, or a folder
                      # (best-000092: an earlier best, kept by train.py's keep_best)

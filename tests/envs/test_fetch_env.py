@@ -12,8 +12,8 @@ from bbhgg.envs import OBSERVATION_LAYOUT, FetchObstacleEnv, make_env, task_name
 TASKS = task_names()
 OBSTACLE_TASKS = [t for t in TASKS if t != "FetchPush"]
 
-# SPEC §3, written out here independently of bbhgg.envs.tasks so that the test checks the registry against it.
-SPEC = {
+# The task table (paper Tables II-IV, docs/design.md), written out independently of bbhgg.envs.tasks to check it.
+EXPECTED = {
     "FetchMovingObstacle": dict(T=100, dt=0.02, start=((1.30, 0.93), (0.02, 0.02)), goal=(((1.30, 0.57),), (0.02, 0.02)),
                                 obstacles=[((1.30, 0.75), (0.09, 0.03, 0.025), 0, (1.14, 1.46), np.linspace(1.0, 1.5, 10))]),
     "FetchMovingCom": dict(T=100, dt=0.04, start=((1.10, 0.65), (0.02, 0.02)), goal=(((1.40, 0.70),), (0.03, 0.03)),
@@ -132,8 +132,8 @@ def test_observation_layout(envs):
 @pytest.mark.parametrize("task", TASKS)
 def test_horizon_truncates_never_terminates(envs, task):
     env = envs(task, 2)
-    T = SPEC[task]["T"]
-    assert env.horizon == T and env.control_dt == pytest.approx(SPEC[task]["dt"])
+    T = EXPECTED[task]["T"]
+    assert env.horizon == T and env.control_dt == pytest.approx(EXPECTED[task]["dt"])
     r = run(env, [zeros(env)] * T)
     assert not r["terminated"].any()
     assert not r["truncated"][:, :-1].any() and r["truncated"][:, -1].all()
@@ -142,7 +142,7 @@ def test_horizon_truncates_never_terminates(envs, task):
 
 @pytest.mark.parametrize("task", TASKS)
 def test_start_goal_obstacle_layout(task):
-    spec = SPEC[task]
+    spec = EXPECTED[task]
     env = make_env(task, 256, seed=3)
     tds = [env.reset() for _ in range(4)]
     td = tds[-1]
@@ -160,7 +160,7 @@ def test_start_goal_obstacle_layout(task):
         np.testing.assert_allclose(g.min(0), np.subtract(c, gr), atol=MM)
         np.testing.assert_allclose(g.max(0), np.add(c, gr), atol=MM)
     np.testing.assert_allclose(goal[:, 2], env.task.puck_z, atol=1e-9)
-    # obstacles: sizes from the model equal the SPEC, static ones where SPEC says, moving ones mid-travel
+    # obstacles: sizes from the model equal the table, static ones where it says, moving ones mid-travel
     boxes = td["obstacle_boxes"].double().numpy()
     assert boxes.shape[1] == len(spec["obstacles"])
     for i, (pos, half, axis, travel, _) in enumerate(spec["obstacles"]):
@@ -184,7 +184,7 @@ def test_start_goal_obstacle_layout(task):
 @pytest.mark.parametrize("task", OBSTACLE_TASKS)
 def test_obstacles_triangle_wave(envs, task):
     env = envs(task, 16)
-    spec = SPEC[task]
+    spec = EXPECTED[task]
     T = spec["T"]
     r = run(env, [zeros(env)] * T)
     speeds = np.abs(env.obstacle_speed)
@@ -212,13 +212,13 @@ def test_obstacles_triangle_wave(envs, task):
 @pytest.mark.parametrize("task", OBSTACLE_TASKS)
 def test_speeds_from_grid_and_resampled_every_episode(task):
     env = make_env(task, 16, seed=5)
-    grid = SPEC[task]["obstacles"][0][4]
+    grid = EXPECTED[task]["obstacles"][0][4]
     speeds = []
     for _ in range(6):
         env.reset()
         speeds.append(env.obstacle_speed.copy())
     speeds = np.stack(speeds)  # [episodes, envs, obstacles]
-    moving = [i for i, o in enumerate(SPEC[task]["obstacles"]) if o[2] is not None]
+    moving = [i for i, o in enumerate(EXPECTED[task]["obstacles"]) if o[2] is not None]
     s = np.abs(speeds[..., moving])
     assert np.isin(np.round(s, 9), np.round(grid, 9)).all()
     assert (speeds[1:, :, moving[0]] != speeds[:-1, :, moving[0]]).mean() > 0.5

@@ -56,7 +56,7 @@ def test_bar_travelling_farther_than_its_width_vanishes():
 
 
 def test_union_hull_is_the_swept_rectangle():
-    # MovingObstacle: the swept area is x 1.05 .. 1.55 (SPEC's "extent"), y 0.72 .. 0.78
+    # MovingObstacle: the swept area is x 1.05 .. 1.55 (the travel extent of paper Table IV), y 0.72 .. 0.78
     moving = union_hull_regions(sweep(1.14, 1.46, 0.75, 0.75, 0.09, 0.03)[:, None])
     assert moving.present.tolist() == [True]
     np.testing.assert_allclose(moving.boxes[0], [1.30, 0.75, 0.25, 0.03], atol=1e-12)

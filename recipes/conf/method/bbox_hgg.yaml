@@ -1,4 +1,4 @@
-# Bbox-HGG (SPEC §4): the Real method on boxes the BboxEncoder finds in the env's 64 x 64 top views:
+# Bbox-HGG (docs/design.md, "Methods"): the Real method on boxes the BboxEncoder finds in the env's 64 x 64 top views:
 # pixels -> BboxEncoderTransform -> SlotsToBoxes (index inference's slots, camera to metres; overwrites the
 # simulator's boxes and collision flag) -> state extension (eq. 13) + collision penalty (eq. 14); the graph from
 # the regions the encoder's obstacle slots always occupy over random-action rollouts (eq. 11-12).

@@ -1,4 +1,4 @@
-# HER: the env's own goals, plain -1/0 reward (SPEC §4)
+# HER: the env's own goals, plain -1/0 reward (docs/design.md, "Methods")
 name: her
 hgg: false
 distance: euclidean

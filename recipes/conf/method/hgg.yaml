@@ -1,4 +1,4 @@
-# HGG: exploration goals from the matching of eq. 3-4 with Euclidean distances (SPEC §4-5)
+# HGG: exploration goals from the matching of eq. 3-4 with Euclidean distances (paper Sec. III-C)
 name: hgg
 hgg: true
 distance: euclidean

@@ -1,4 +1,4 @@
-# Real: Bbox-HGG on simulator boxes (SPEC §4): HGG matching, a graph from the regions the obstacles always
+# Real: Bbox-HGG on simulator boxes (docs/design.md, "Methods"): HGG matching, a graph from the regions the obstacles always
 # occupy over random-action rollouts (eq. 11-12), the state extension (eq. 13) and the collision penalty (eq. 14).
 # Ablations as overrides: method.eta=-1|-3|-5|-10, method.state_extension=false, method.eta=-1 (no reward extension).
 name: real

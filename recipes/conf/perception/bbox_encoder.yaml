@@ -1,4 +1,4 @@
-# The BboxEncoder against MONet's masks (SPEC §6, eq. 7-10):  python recipes/train_bbox_encoder.py [steps=...]
+# The BboxEncoder against MONet's masks (paper Sec. V-B3, eq. 7-10):  python recipes/train_bbox_encoder.py [steps=...]
 dataset: .cache/datasets/objects64           # recipes/generate_dataset.py writes it; another one needs another out=
 monet: .cache/perception/monet/monet.pt      # recipes/train_monet.py writes it
 n_images: 19200        # the dataset's first images (as the authors); MONet's masks of them are stored once

@@ -3,7 +3,7 @@ task: FetchMovingObstacle
 encoder: .cache/perception/bbox/bbox_encoder.pt   # recipes/train_bbox_encoder.py writes it
 episodes: 10           # per phase, batched envs (the authors: 10)
 steps: 50              # per episode, reset frame included: 51 frames (the authors)
-threshold: 0.8         # presence threshold delta (SPEC §6)
+threshold: 0.8         # presence threshold delta (paper Algorithm 1)
 seed: 0
 threads: 1
 regions_episodes: 5    # random-action episodes for the obstacle regions (eq. 11-12); 0: skip

@@ -1,4 +1,4 @@
-# MONet on the object dataset (SPEC §6, eq. 1):  python recipes/train_monet.py [steps=7000] [out=...]
+# MONet on the object dataset (paper Sec. III-A, eq. 1):  python recipes/train_monet.py [steps=7000] [out=...]
 dataset: .cache/datasets/objects64   # recipes/generate_dataset.py writes it
 holdout: 1280          # the dataset's last images: never trained on (evaluation: benchmarks/perception_quality.py)
 out: .cache/perception/monet         # git-ignored; checkpoint.pt (resume), monet.pt (final weights), log/ (CSV)

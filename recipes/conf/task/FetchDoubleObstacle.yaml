@@ -1,3 +1,3 @@
-# SPEC §3 task; epochs from SPEC §5 (paper Table II)
+# paper Tables III-IV task (docs/design.md); epochs from paper Table II
 name: FetchDoubleObstacle
 epochs: 30
