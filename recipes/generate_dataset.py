@@ -1,7 +1,7 @@
 """Render the object dataset (paper Table I) into a cache folder; resumable, with a progress line.
 
     python recipes/generate_dataset.py                     # 38 400 images, 64 x 64, into .cache/datasets/objects64
-    python recipes/generate_dataset.py n=1000 out=/tmp/ds  # a small one
+    python recipes/generate_dataset.py n=1000 out=.cache/datasets/small  # a small one
     python recipes/generate_dataset.py edge_fraction=0.25 rect_max_half_length=0.28 out=.cache/datasets/objects64_edge
                                                            # objects touching / crossing the picture edge (not Table I)
 """

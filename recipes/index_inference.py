@@ -1,7 +1,7 @@
 """Object index inference (paper Algorithm 1) for one task, and its obstacle regions (eq. 11-12).
 
     python recipes/index_inference.py task=FetchMovingCom            # writes .cache/perception/index/FetchMovingCom.json
-    python recipes/index_inference.py task=FetchSlideObstacle seed=3 out=/tmp/slide.json
+    python recipes/index_inference.py task=FetchSlideObstacle seed=3 out=runs/scratch/slide.json
 
 No-action and random-action rollouts (``episodes`` batched envs each, the same env seed) go through the trained
 BboxEncoder; the present slots (mean presence > ``threshold``), the puck's slot (largest mean-position shift)

@@ -4,7 +4,7 @@ Per task: ``<task>.gif`` (the agent's 64 x 64 view, all envs side by side, one f
 ``<task>.png`` (the scene as a person sees it from the top camera, with the arm, the table and the goal).
 
     python recipes/rollout.py                       # all tasks, into runs/rollout/
-    python recipes/rollout.py tasks=[FetchPush] n_envs=2 out_dir=/tmp/x
+    python recipes/rollout.py tasks=[FetchPush] n_envs=2 out_dir=runs/scratch/gifs
 """
 from __future__ import annotations
 

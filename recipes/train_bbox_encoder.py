@@ -1,7 +1,7 @@
 """Train the BboxEncoder (paper eq. 7-10) against a trained MONet's masks. Reads top to bottom.
 
     python recipes/train_bbox_encoder.py                        # after recipes/train_monet.py; ~35 min, one thread
-    python recipes/train_bbox_encoder.py steps=100 out=/tmp/b   # a quick one
+    python recipes/train_bbox_encoder.py steps=100 out=runs/scratch/bbox   # a quick one
     python recipes/train_bbox_encoder.py pc_start=null          # any field of recipes/conf/perception/bbox_encoder.yaml
     python recipes/train_bbox_encoder.py dataset=.cache/datasets/objects64_edge model.input_pad=4 \
         out=.cache/perception/bbox_edge                          # the edge fix (docs/perception.md)

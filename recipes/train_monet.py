@@ -1,7 +1,7 @@
 """Train MONet (paper eq. 1) unsupervised on the object dataset. Reads top to bottom.
 
     python recipes/train_monet.py                       # the default run, ~30 min on one CPU thread
-    python recipes/train_monet.py steps=200 out=/tmp/m  # a quick one
+    python recipes/train_monet.py steps=200 out=runs/scratch/monet  # a quick one
     python recipes/train_monet.py model.recon=weighted  # any field of recipes/conf/perception/monet.yaml
 
 The dataset's last ``holdout`` images are never trained on. Every ``log_every`` steps a progress line and the
