@@ -1,4 +1,4 @@
-"""The edge fix (docs/perception.md, "Next: the edge fix"): the BboxEncoder's ``input_pad`` and the dataset's edge
+"""The edge fix (the perception log: `git show 2916dcd:docs/perception.md`): the BboxEncoder's ``input_pad`` and the dataset's edge
 option, on tiny data. Old checkpoints (no ``input_pad`` in their config) load and behave as before."""
 from __future__ import annotations
 

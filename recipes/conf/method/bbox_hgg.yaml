@@ -21,10 +21,10 @@ eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (no
 eta_after_hgg_stop: 0   # ... and until HGG's stop rule has fired (N: N cycles more; null: no such wait)
 eta_ramp_cycles: 20     # once on, eta goes from -1 to its value linearly over 20 cycles (0: a step). A step at
                         # cycle 30 parked one seed of three in front of the bar; this ramp: 3 of 3 cross
-                        # (docs/results.md, 2026-12-15)
+                        # (the notebook: git show 2916dcd:docs/results.md)
 eta_final: null         # or a harsher eta, stepped to once the penalty has been at eta for eta_final_after cycles
 eta_final_after: 0      # (not in the paper): on FetchDoubleObstacle eta -2 keeps the push but leaves collisions
-                        # cheap; -2, then -5 (as forks) met the paper on 2 seeds of 3 (docs/results.md, 2026-12-17)
+                        # cheap; -2, then -5 (as forks) met the paper on 2 seeds of 3 (git show 2916dcd:docs/results.md)
 boxes: encoder
 encoder: null      # null: the BboxEncoder shipped in bbhgg/perception/assets (PROVENANCE.md); or a
 index_dir: null    # recipes/train_bbox_encoder.py output with its recipes/index_inference.py folder
