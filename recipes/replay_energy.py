@@ -1,6 +1,7 @@
 """How much of the energy-based sampling goes to a checkpoint's newest episodes (the parking diagnosis).
 
-Reads a checkpoint folder's replay sampler (``<ckpt>/replay/sampler/energy_sampler.pt``) and write count, and
+Reads a checkpoint folder's replay energies (``<ckpt>/replay/sampler.safetensors``) and write count
+(``<ckpt>/replay/replay.json``; the folder is checked against its manifest first when it has one), and
 prints, for the newest ``--newest`` stored episodes and for the older ones: their share of the buffer, their
 mean energy, the share of zero-energy episodes, and their share of the sampling mass (energy + eps, optionally
 mixed with ``--uniform``: :meth:`bbhgg.replay.EnergySampler.weights`); then one JSON line::
@@ -14,18 +15,21 @@ import json
 from pathlib import Path
 
 import torch
+from safetensors.torch import load_file
 
 from bbhgg.replay import EnergySampler
+from bbhgg.train.checkpoint import MANIFEST, verify_checkpoint
 
 
 def energy_shares(ckpt: Path, newest: int, uniform: float = 0.0) -> dict:
     replay = ckpt / "replay"
-    n_rows = json.loads((replay / "storage" / "storage_metadata.json").read_text())["len"]
-    capacity = json.loads((replay / "storage" / "meta.json").read_text())["achieved_goal"]["shape"][0]
-    writes = json.loads((replay / "writer" / "metadata.json").read_text())["write_count"]
-    slots = len(torch.load(replay / "sampler" / "energy_sampler.pt", weights_only=True)["episode_energy"])
-    sampler = EnergySampler(horizon=capacity // slots, capacity_episodes=slots, uniform=uniform)   # as it draws
-    sampler.loads(replay / "sampler")
+    if (ckpt / MANIFEST).exists():
+        verify_checkpoint(ckpt)                                     # sizes and SHA-256 of every file
+    meta = json.loads((replay / "replay.json").read_text())
+    n_rows, writes = meta["len"], meta["write_count"]
+    stored = load_file(str(replay / "sampler.safetensors"), device="cpu")["episode_energy"]
+    sampler = EnergySampler(horizon=meta["horizon"], capacity_episodes=meta["capacity_episodes"], uniform=uniform)
+    sampler.load_state_dict({"episode_energy": stored})               # as it draws
     energy = sampler.episode_energy
     n_stored, n_written = n_rows // sampler.horizon, writes // sampler.horizon
     p = sampler.weights(n_stored)

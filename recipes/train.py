@@ -14,6 +14,7 @@ line of the task; ``stop_at_reach=true`` ends the run there); rerunning the same
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import os
 import random
@@ -39,6 +40,7 @@ from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import AsyncTester, CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
+from bbhgg.train.checkpoint import MANIFEST, list_checkpoints  # noqa: E402
 from bbhgg.train.config import fingerprints_match, penalty_eta, penalty_is_scheduled, resolve_device  # noqa: E402
 from bbhgg.train.builder import (WorkerEnvFactory, check_perception_digest, make_agent, make_distance,  # noqa: E402
                                  make_task_env, perception_digest, policy_keys, reward_fn)
@@ -176,7 +178,7 @@ def main(dcfg: DictConfig) -> float:
     resuming = cfg.resume and (run_dir / "latest").exists()
     if resuming or cfg.fork_from:
         source = run_dir if resuming else Path(hydra.utils.to_absolute_path(cfg.fork_from))
-        one_folder = not resuming and (source / "state.pt").exists()    # a fork from one checkpoint folder
+        one_folder = not resuming and (source / MANIFEST).exists()      # a fork from one checkpoint folder
         try:                                                            # (else a run folder's latest)
             state, folder = load_checkpoint(source.parent, source.name) if one_folder else load_checkpoint(source)
         except CheckpointError as e:
@@ -209,8 +211,11 @@ def main(dcfg: DictConfig) -> float:
         set_rng_state(state["rng"], [base_env, eval_rng, target_rng])
         if tester is not None and state.get("tests"):
             tester.load_state_dict(state["tests"])           # the tests still queued at the checkpoint, again
-        if (folder / "replay").exists():
-            rb.loads(folder / "replay")
+        if (folder / "replay").exists():    # no pickle; load_checkpoint checked every file against the manifest
+            try:
+                rb.load_from(folder / "replay", verify=False)
+            except ValueError as e:
+                raise SystemExit(f"cannot {'resume' if resuming else 'fork'} from {folder}: {e}") from None
         print(f"{'resumed' if resuming else 'forked'} from {folder} at cycle {counters['cycle']} ({counters['env_steps']} env steps, "
               f"replay {rb.n_episodes} episodes)", flush=True)
     # --- collection: the batched env here, or TorchRL's MultiSyncCollector over worker processes, whose envs get
@@ -386,16 +391,21 @@ def main(dcfg: DictConfig) -> float:
             "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_rng, target_rng]),
             "test": test, "tests": tester.state_dict() if tester is not None else None,
         }
-        if best is not None:                    # before "latest": a kill in between redoes this cycle and its test
-            step, result, payload = best
-            save_checkpoint(run_dir, step, _tested_state(state, result, payload, best_success=result["success"]),
-                            tag="best", keep=max(1, cfg.keep_best))
-        if reached is not None:                 # likewise
-            step, result, payload = reached
-            save_checkpoint(run_dir, step, _tested_state(state, result, payload, reached_at=step), tag="reached",
-                            keep=1)
-        extra = {"replay": rb.dumps} if cfg.save_replay else None
-        save_checkpoint(run_dir, counters["cycle"], state, extra_dirs=extra)
+        try:                                    # an I/O error (a full disk): one line, the previous checkpoints kept
+            if best is not None:                # before "latest": a kill in between redoes this cycle and its test
+                step, result, payload = best
+                save_checkpoint(run_dir, step, _tested_state(state, result, payload, best_success=result["success"]),
+                                tag="best", keep=max(1, cfg.keep_best))
+            if reached is not None:             # likewise
+                step, result, payload = reached
+                save_checkpoint(run_dir, step, _tested_state(state, result, payload, reached_at=step), tag="reached",
+                                keep=1)
+            # the replay buffer's new rows only: older chunks are hard-linked from the checkpoints still there
+            extra = ({"replay": functools.partial(rb.save_to, link_from=[c / "replay" for c in list_checkpoints(run_dir)])}
+                     if cfg.save_replay else None)
+            save_checkpoint(run_dir, counters["cycle"], state, extra_dirs=extra)
+        except CheckpointError as e:
+            raise SystemExit(str(e)) from None
         test_msg = "test -"
         if handed:
             step, result, _ = handed[-1]

@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
+from safetensors.torch import load_file, save_file
 from torchrl.data.replay_buffers.samplers import Sampler
 
 __all__ = ["trajectory_energy", "EnergySampler"]
@@ -133,12 +134,18 @@ class EnergySampler(Sampler):
         return {"episode_energy": self.episode_energy.clone()}
 
     def load_state_dict(self, state_dict: dict) -> None:
-        self.episode_energy.copy_(state_dict["episode_energy"])
+        energy = torch.as_tensor(state_dict["episode_energy"])
+        if energy.shape != self.episode_energy.shape:
+            raise ValueError(f"episode energies of shape {tuple(energy.shape)}, this sampler has "
+                             f"{tuple(self.episode_energy.shape)}")
+        self.episode_energy.copy_(energy)
 
     def dumps(self, path) -> None:
+        """TorchRL's ``ReplayBuffer.dumps`` hook: the energies as ``energy_sampler.safetensors`` (no pickle)."""
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
-        torch.save(self.state_dict(), path / "energy_sampler.pt")
+        save_file({"episode_energy": self.episode_energy.clone()}, str(path / "energy_sampler.safetensors"))
 
     def loads(self, path) -> None:
-        self.load_state_dict(torch.load(Path(path) / "energy_sampler.pt", weights_only=True))
+        """TorchRL's loading hook, reading what :meth:`dumps` wrote (safetensors, never a pickle)."""
+        self.load_state_dict(load_file(str(Path(path) / "energy_sampler.safetensors"), device="cpu"))

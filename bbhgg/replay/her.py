@@ -1,14 +1,23 @@
 """Hindsight replay on TorchRL's :class:`~torchrl.data.HERReplayBuffer`, fixed, and fed whole episodes."""
 from __future__ import annotations
 
-from collections.abc import Callable
+import json
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
 
 import torch
-from tensordict import TensorDictBase
+from safetensors.torch import load as _st_load
+from safetensors.torch import save as _st_save
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data import HERReplayBuffer, LazyTensorStorage
 from torchrl.data.replay_buffers.samplers import RandomSampler
 
 from bbhgg.replay.energy import EnergySampler, trajectory_energy
+from bbhgg.serialization import write_bytes_synced
+
+_REPLAY_META = "replay.json"
+_REPLAY_FORMAT = "bbhgg-replay-1"
 
 __all__ = ["HindsightReplayBuffer", "goal_reward"]
 
@@ -108,6 +117,8 @@ class HindsightReplayBuffer(HERReplayBuffer):
         self.capacity_episodes = int(capacity_episodes)
         self.energy = bool(energy)
         self.energy_delta_t = float(energy_delta_t)
+        self._chunks: list[dict] = []       # the chunk files of the stored rows (save_to / load_from)
+        self._saved_until = 0               # write index up to which rows are in chunk files
 
     # -- the fix of the wrap-around crash -------------------------------------------------------------------
     def _storage_cache_key(self, storage) -> tuple:
@@ -164,3 +175,210 @@ class HindsightReplayBuffer(HERReplayBuffer):
             e = trajectory_energy(ag.double(), delta_t=self.energy_delta_t).to(torch.float32)
             self.update_priority(index, e.repeat_interleave(self.horizon))
         return index
+
+    # -- pickle-free, incremental checkpoints -----------------------------------------------------------------
+    def _rows(self, start: int, stop: int) -> dict[str, torch.Tensor]:
+        """The stored rows of write indices ``start .. stop - 1`` as ``{"a/b": tensor}`` on the CPU."""
+        capacity = self._storage.max_size
+        slots = torch.arange(start, stop) % capacity
+        rows = self._storage._storage[slots.to(self._storage._storage.device)]
+        out = {}
+        for key, value in rows.items(include_nested=True, leaves_only=True):
+            key = (key,) if isinstance(key, str) else key
+            if any("/" in k for k in key):
+                raise ValueError(f"replay key {key} has a '/': it cannot be saved")
+            out["/".join(key)] = value.detach().to("cpu").contiguous()
+        return out
+
+    def save_to(self, path: str | Path, *, link_from: Iterable[str | Path] = ()) -> dict[str, str]:
+        """Save the stored rows, the writer's cursor and write count and the sampler's energies to the folder ``path``.
+
+        No pickle: the rows are in immutable ``safetensors`` chunk files named by their first write index and row
+        count (``chunk-<start>-<rows>.safetensors``), the rest in ``replay.json`` (and ``sampler.safetensors``, the
+        episode energies). Only the rows written since the last save go to a new chunk; the chunks of older rows
+        still stored are hard-linked from ``link_from`` (the replay folders of earlier checkpoints), so a
+        checkpoint costs the new rows and each checkpoint folder stays self-contained (deleting one never breaks
+        another). A chunk that cannot be linked is written again from the stored rows. Rows the FIFO overwrote
+        are skipped at load (a chunk's ``start`` says which write indices it holds).
+
+        Args:
+            path: the folder to write (created).
+
+        Keyword Args:
+            link_from (iterable of paths): folders to hard-link existing chunk files from.
+
+        Returns:
+            ``{file name: SHA-256}`` of every file written or linked (for a checkpoint manifest).
+
+        Examples:
+            >>> import tempfile
+            >>> from tensordict import TensorDict
+            >>> T = 2
+            >>> ep = TensorDict({"achieved_goal": torch.zeros(3, T, 3), "desired_goal": torch.zeros(3, T, 3),
+            ...                  "next": {"achieved_goal": torch.rand(3, T, 3), "desired_goal": torch.zeros(3, T, 3),
+            ...                           "reward": torch.zeros(3, T, 1), "done": torch.tensor([False, True]).expand(3, T)[..., None]}}, [3, T])
+            >>> rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, batch_size=4)
+            >>> _ = rb.extend_episodes(ep)
+            >>> first = Path(tempfile.mkdtemp())
+            >>> sorted(rb.save_to(first))
+            ['chunk-000000000000-00000006.safetensors', 'replay.json', 'sampler.safetensors']
+            >>> _ = rb.extend_episodes(ep)      # 6 more rows: the FIFO of 8 drops the first 4
+            >>> second = Path(tempfile.mkdtemp())
+            >>> sorted(rb.save_to(second, link_from=[first]))[:2]      # the first chunk linked, one new chunk
+            ['chunk-000000000000-00000006.safetensors', 'chunk-000000000006-00000006.safetensors']
+            >>> rb2 = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, batch_size=4)
+            >>> rb2.load_from(second)
+            >>> bool((rb2[:] == rb[:]).all()), rb2.write_count, len(rb2)
+            (True, 12, 8)
+        """
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        written = int(self.write_count)
+        n = len(self)
+        first_live = written - n
+        digests: dict[str, str] = {}
+        chunks = []
+        sources = [Path(p) for p in link_from]
+        for c in self._chunks:
+            if c["start"] + c["rows"] <= first_live:
+                continue                    # all its rows overwritten
+            target = path / c["file"]
+            for src in sources:
+                f = src / c["file"]
+                if f.is_file() and not f.is_symlink() and f.stat().st_size == c["size"]:
+                    try:
+                        os.link(f, target)
+                        break
+                    except OSError:         # no hard links here (another file system, EPERM): write it again
+                        target.unlink(missing_ok=True)
+            if target.exists():
+                chunks.append(c)
+            else:                           # its live rows from the storage, as a chunk of their own
+                start = max(c["start"], first_live)
+                chunks.append(self._write_chunk(path, start, c["start"] + c["rows"]))
+        new_start = max(self._saved_until, first_live)
+        if written > new_start:
+            chunks.append(self._write_chunk(path, new_start, written))
+        for c in chunks:
+            digests[c["file"]] = c["sha256"]
+        keys = []
+        if self._storage.initialized:
+            for key, value in self._storage._storage.items(include_nested=True, leaves_only=True):
+                key = (key,) if isinstance(key, str) else key
+                keys.append({"key": "/".join(key), "dtype": str(value.dtype).replace("torch.", ""),
+                             "shape": list(value.shape[1:])})
+        meta = {"format": _REPLAY_FORMAT, "horizon": self.horizon, "capacity_rows": int(self._storage.max_size),
+                "capacity_episodes": self.capacity_episodes, "write_count": written, "len": n,
+                "cursor": int(self._writer._cursor), "keys": keys, "chunks": chunks,
+                "sampler": "energy" if isinstance(self._sampler, EnergySampler) else "random"}
+        if isinstance(self._sampler, EnergySampler):
+            digests["sampler.safetensors"] = write_bytes_synced(
+                path / "sampler.safetensors", _st_save({"episode_energy": self._sampler.episode_energy.clone()}))
+        digests[_REPLAY_META] = write_bytes_synced(path / _REPLAY_META, json.dumps(meta, indent=1).encode())
+        self._chunks, self._saved_until = chunks, written
+        return digests
+
+    def _write_chunk(self, path: Path, start: int, stop: int) -> dict:
+        name = f"chunk-{start:012d}-{stop - start:08d}.safetensors"
+        data = _st_save(self._rows(start, stop))
+        sha = write_bytes_synced(path / name, data)
+        os.chmod(path / name, 0o444)        # immutable: shared by hard links between checkpoints
+        return {"file": name, "start": start, "rows": stop - start, "sha256": sha, "size": len(data)}
+
+    def load_from(self, path: str | Path, *, verify: bool = True) -> None:
+        """Restore exactly what :meth:`save_to` saved: the stored rows at their slots, the writer's cursor and
+        write count, the sampler's energies (a resumed run then samples what an uninterrupted one samples).
+
+        Nothing is unpickled: ``replay.json`` is JSON, the rest ``safetensors``, loaded on the CPU and moved to the
+        storage's device.
+
+        Args:
+            path: a folder :meth:`save_to` wrote.
+
+        Keyword Args:
+            verify (bool): check each chunk's SHA-256 against ``replay.json`` (skip it where a checkpoint manifest
+                was checked already). Defaults to True.
+
+        Raises:
+            ValueError: a missing, unparsable or inconsistent file (named), or a buffer of another horizon or
+                capacity.
+        """
+        path = Path(path)
+        try:
+            meta = json.loads((path / _REPLAY_META).read_bytes())
+            if meta.get("format") != _REPLAY_FORMAT:
+                raise ValueError(f"not a {_REPLAY_FORMAT} file")
+            written, n, chunks = int(meta["write_count"]), int(meta["len"]), list(meta["chunks"])
+            horizon, capacity = int(meta["horizon"]), int(meta["capacity_rows"])
+            keys = {k["key"]: (k["dtype"], list(k["shape"])) for k in meta["keys"]}
+        except FileNotFoundError:
+            raise ValueError(f"{path}: {_REPLAY_META} is missing") from None
+        except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as e:
+            raise ValueError(f"{path / _REPLAY_META} is unparsable: {type(e).__name__}: {e}") from None
+        if horizon != self.horizon or capacity != self._storage.max_size:
+            raise ValueError(f"{path}: a buffer of horizon {horizon} and {capacity} rows, this one has "
+                             f"{self.horizon} and {self._storage.max_size}")
+        if n != min(written, capacity) or int(meta["cursor"]) != written % capacity:
+            raise ValueError(f"{path / _REPLAY_META}: len {n} / cursor {meta['cursor']} do not follow from "
+                             f"write_count {written} and {capacity} rows")
+        first_live = written - n
+        chunks.sort(key=lambda c: int(c["start"]))
+        covered = first_live
+        for c in chunks:                    # the chunks' live parts tile [first_live, written) exactly
+            start, stop = int(c["start"]), int(c["start"]) + int(c["rows"])
+            if stop <= first_live or max(start, first_live) != covered or stop > written:
+                raise ValueError(f"{path / _REPLAY_META}: chunk {c.get('file')} does not continue the rows "
+                                 f"({start}..{stop}, expected from {covered})")
+            covered = stop
+        if covered != written:
+            raise ValueError(f"{path / _REPLAY_META}: the chunks hold rows up to {covered}, not {written}")
+        self.empty()
+        device = self._storage.device if self._storage.device != "auto" else "cpu"
+        for c in chunks:
+            f = path / c["file"]
+            try:
+                data = f.read_bytes()
+            except FileNotFoundError:
+                raise ValueError(f"{path}: chunk {c['file']} is missing") from None
+            if verify and _sha(data) != c["sha256"]:
+                raise ValueError(f"{f}: SHA-256 differs from {_REPLAY_META}'s (corrupt or changed)")
+            try:
+                tensors = _st_load(data)
+            except Exception as e:  # noqa: BLE001 - safetensors' own error types
+                raise ValueError(f"{f} is unparsable: {type(e).__name__}: {e}") from None
+            start, rows = int(c["start"]), int(c["rows"])
+            got = {k: (str(v.dtype).replace("torch.", ""), list(v.shape)) for k, v in tensors.items()}
+            want = {k: (d, [rows, *s]) for k, (d, s) in keys.items()}
+            if got != want:
+                raise ValueError(f"{f}: its tensors {got} are not the buffer's keys {want}")
+            skip = max(0, first_live - start)
+            td = TensorDict({tuple(k.split("/")): v[skip:] for k, v in tensors.items()}, [rows - skip])
+            slots = torch.arange(start + skip, start + rows) % capacity
+            self._storage.set(slots, td.to(device), set_cursor=False)
+        self._storage._len = n
+        if n:
+            self._storage._set_last_cursor((written - 1) % capacity)
+        self._writer._cursor = written % capacity
+        self._writer._write_count = written
+        if isinstance(self._sampler, EnergySampler):
+            if meta.get("sampler") != "energy":
+                raise ValueError(f"{path}: saved with a {meta.get('sampler')} sampler, this buffer uses energy")
+            try:
+                energy = _st_load((path / "sampler.safetensors").read_bytes())["episode_energy"]
+            except Exception as e:  # noqa: BLE001
+                raise ValueError(f"{path / 'sampler.safetensors'} is missing or unparsable: {e}") from None
+            if energy.shape != self._sampler.episode_energy.shape or energy.dtype != torch.float64:
+                raise ValueError(f"{path / 'sampler.safetensors'}: energies of shape {tuple(energy.shape)}, "
+                                 f"expected {tuple(self._sampler.episode_energy.shape)}")
+            self._sampler.load_state_dict({"episode_energy": energy})
+        self._episode_ends_cache = None
+        self._last_cache_key = (-1, None, False)
+        self._chunks = [{k: c[k] for k in ("file", "start", "rows", "sha256", "size")} for c in chunks]
+        self._saved_until = written
+
+
+def _sha(data: bytes) -> str:
+    import hashlib
+
+    return hashlib.sha256(data).hexdigest()
+

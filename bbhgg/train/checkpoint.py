@@ -1,111 +1,351 @@
-"""Atomic checkpoints: a run folder keeps ``ckpt-<n>/`` folders and a ``latest`` pointer written last."""
+"""Atomic, checked, pickle-free checkpoints: a run folder keeps ``<tag>-<step>/`` folders and ``<tag>`` pointers.
+
+A checkpoint folder (``latest-000012``, ``best-000010``, ``reached-000007``) holds::
+
+    manifest.json        written last: {"format", "step", "tag", "files": {path: {"sha256", "size"}}}
+    state.json           the state's structure (bbhgg.serialization: no pickle)
+    state.safetensors    the state's tensors (moved to the CPU)
+    <extra>/...          what the ``extra_dirs`` writers put there (``replay/``: the replay buffer's chunks)
+
+It is written under ``.tmp-<tag>-<step>``; every file and folder is fsynced, then the manifest, then the folder is
+renamed and only then the pointer file ``<tag>`` (one line: the folder's name) is replaced. At load every file is
+checked against the manifest (size and SHA-256; a missing, extra, linked or pickle file is refused, and so is a
+pointer naming anything but a ``<tag>-<step>`` folder of the run folder), the network weights must be finite, and a
+checkpoint that fails falls back to the previous one with one warning line naming the file and the reason.
+"""
 from __future__ import annotations
 
+import errno as _errno
+import json
 import os
+import re
 import shutil
+import warnings
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import torch
 
-__all__ = ["save_checkpoint", "load_checkpoint", "CheckpointError", "list_checkpoints"]
+from bbhgg.serialization import fsync_dir, read_state, sha256_of, write_bytes_synced, write_state
+
+__all__ = ["save_checkpoint", "load_checkpoint", "CheckpointError", "CheckpointWarning", "list_checkpoints",
+           "verify_checkpoint", "MANIFEST"]
+
+#: The manifest's file name in a checkpoint folder.
+MANIFEST = "manifest.json"
+_FORMAT = "bbhgg-checkpoint-1"
+_TAG = re.compile(r"^[A-Za-z][A-Za-z_]*$")
+_FOLDER = re.compile(r"^([A-Za-z][A-Za-z_]*)-(\d{6,})$")
+_PICKLE_SUFFIXES = (".pkl", ".pickle", ".pt", ".pth", ".bin", ".npy", ".npz", ".ckpt")
+#: Top-level state entries whose floating-point tensors must be finite (network weights, optimiser moments).
+FINITE_KEYS = ("loss", "opt_actor", "opt_critic")
 
 
 class CheckpointError(RuntimeError):
-    """A checkpoint that cannot be used (missing, truncated, corrupt, or from another config)."""
+    """A checkpoint that cannot be used (missing, truncated, corrupt, or from another config), or cannot be written."""
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:  # pragma: no cover - some file systems refuse directory fsync
-        pass
+class CheckpointWarning(UserWarning):
+    """One checkpoint was rejected at load and an older one is tried (the message names the file and why)."""
 
 
-def save_checkpoint(run_dir: str | Path, step: int, state: dict[str, Any], *, extra_dirs: dict | None = None,
+def _io_error(what: str, e: OSError) -> CheckpointError:
+    name = _errno.errorcode.get(e.errno, str(e.errno)) if e.errno is not None else "?"
+    where = f" ({e.filename})" if e.filename else ""
+    return CheckpointError(f"{what}: {e.strerror or e} [errno {e.errno} {name}]{where}")
+
+
+def _fsync_tree(root: Path) -> None:
+    for dirpath, _dirs, _files in os.walk(root, topdown=False):
+        fsync_dir(dirpath)
+
+
+def save_checkpoint(run_dir: str | Path, step: int, state: dict[str, Any], *,
+                    extra_dirs: dict[str, Callable[[Path], dict[str, str] | None]] | None = None,
                     keep: int = 2, tag: str = "latest") -> Path:
-    """Write ``state`` (a ``torch.save``-able dict) as checkpoint ``step`` and point ``tag`` at it.
+    """Write ``state`` as checkpoint ``<tag>-<step>`` of ``run_dir`` and point ``tag`` at it.
 
-    The folder is written under a temporary name, fsync'ed, renamed, and only then the small pointer file is
-    replaced (``os.replace``), so a kill at any moment leaves the previous checkpoint intact and pointed to.
+    A kill at any moment leaves the previous checkpoint intact and pointed to; an I/O error (a full disk) raises
+    one :class:`CheckpointError` naming the path and errno, removes the temporary folder and leaves the pointer
+    and every older checkpoint as they were.
 
     Args:
         run_dir: the run folder.
         step: a monotone counter (e.g. the cycle), used in the folder name.
-        state: what to save.
+        state: nested dicts / lists / tuples of numbers, strings, ``None``, tensors (any device) and numpy arrays.
 
     Keyword Args:
-        extra_dirs (dict, optional): ``{name: callable(path)}`` writers of extra content (e.g. the replay buffer's
-            ``dumps``) into sub-folders of the checkpoint.
-        keep (int): checkpoint folders kept for ``tag`` (older ones are deleted). Defaults to 2.
-        tag (str): the pointer name (``latest``, ``best``). Defaults to ``"latest"``.
+        extra_dirs (dict, optional): ``{name: writer(path)}`` writers of extra content (e.g. the replay buffer's
+            :meth:`~bbhgg.replay.HindsightReplayBuffer.save_to`) into sub-folders of the checkpoint. A writer may
+            return ``{relative path: SHA-256}`` of files whose digest it knows (hard-linked chunks), so they are
+            not read again; every other file is hashed here.
+        keep (int): checkpoint folders of ``tag`` kept: this one and the ``keep - 1`` newest older ones; folders
+            of a higher step (another run's) are never deleted. Defaults to 2.
+        tag (str): the pointer name (``latest``, ``best``, ``reached``). Defaults to ``"latest"``.
 
     Returns:
         The checkpoint folder.
+
+    Raises:
+        CheckpointError: the checkpoint could not be written (the cause, path and errno in the message).
+
+    Examples:
+        >>> import tempfile
+        >>> run = Path(tempfile.mkdtemp())
+        >>> save_checkpoint(run, 1, {"w": torch.ones(2), "counters": {"cycle": 1}}).name
+        'latest-000001'
+        >>> state, folder = load_checkpoint(run)
+        >>> state["counters"], (run / "latest").read_text().strip()
+        ({'cycle': 1}, 'latest-000001')
     """
+    if not _TAG.match(tag):
+        raise ValueError(f"a checkpoint tag is letters and underscores, got {tag!r}")
+    if keep < 1:
+        raise ValueError(f"keep must be >= 1, got {keep}")
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     final = run_dir / f"{tag}-{step:06d}"
     tmp = run_dir / f".tmp-{tag}-{step:06d}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    with open(tmp / "state.pt", "wb") as f:
-        torch.save(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    for name, writer in (extra_dirs or {}).items():
-        (tmp / name).mkdir()
-        writer(tmp / name)
-    _fsync_dir(tmp)
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(tmp, final)
-    pointer_tmp = run_dir / f".{tag}.tmp"
-    pointer_tmp.write_text(final.name + "\n")
-    os.replace(pointer_tmp, run_dir / tag)
-    _fsync_dir(run_dir)
-    for old in list_checkpoints(run_dir, tag)[:-keep]:
+    committed = False
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        known = write_state(tmp, state)
+        for name, writer in (extra_dirs or {}).items():
+            (tmp / name).mkdir()
+            for rel, sha in (writer(tmp / name) or {}).items():
+                known[f"{name}/{rel}"] = sha
+        files = {}
+        for path in sorted(p for p in tmp.rglob("*") if not p.is_dir()):
+            rel = path.relative_to(tmp).as_posix()
+            if path.is_symlink():
+                raise CheckpointError(f"a writer left a symbolic link {path} in the checkpoint")
+            files[rel] = {"sha256": known.get(rel) or sha256_of(path), "size": path.stat().st_size}
+        _fsync_tree(tmp)
+        manifest = {"format": _FORMAT, "tag": tag, "step": int(step), "files": files}
+        write_bytes_synced(tmp / MANIFEST, json.dumps(manifest, indent=1).encode())
+        fsync_dir(tmp)
+        if final.exists():                      # a step redone after a kill between rename and pointer
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+        committed = True
+        fsync_dir(run_dir)
+        pointer_tmp = run_dir / f".{tag}.tmp"
+        pointer_tmp.unlink(missing_ok=True)
+        write_bytes_synced(pointer_tmp, (final.name + "\n").encode())
+        os.replace(pointer_tmp, run_dir / tag)
+        fsync_dir(run_dir)
+    except OSError as e:
+        raise _io_error(f"cannot write checkpoint {final}", e) from None
+    finally:
+        if not committed:
+            shutil.rmtree(tmp, ignore_errors=True)
+    older = [c for c in list_checkpoints(run_dir, tag) if _step(c) < step]
+    for old in older[:max(0, len(older) - (keep - 1))]:
         shutil.rmtree(old, ignore_errors=True)
     return final
 
 
+def _step(folder: Path) -> int:
+    return int(_FOLDER.match(folder.name).group(2))
+
+
 def list_checkpoints(run_dir: str | Path, tag: str = "latest") -> list[Path]:
-    """Checkpoint folders of ``tag``, oldest first."""
-    return sorted(Path(run_dir).glob(f"{tag}-[0-9]*"))
+    """Checkpoint folders ``<tag>-<step>`` of ``run_dir`` (plain folders, no links), oldest (lowest step) first.
+
+    Examples:
+        >>> import tempfile
+        >>> run = Path(tempfile.mkdtemp())
+        >>> for s in (9, 10):
+        ...     _ = save_checkpoint(run, s, {"s": s})
+        >>> [p.name for p in list_checkpoints(run)]
+        ['latest-000009', 'latest-000010']
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        return []
+    out = []
+    for p in run_dir.iterdir():
+        m = _FOLDER.match(p.name)
+        if m and m.group(1) == tag and p.is_dir() and not p.is_symlink():
+            out.append(p)
+    return sorted(out, key=_step)
 
 
-def load_checkpoint(run_dir: str | Path, tag: str = "latest") -> tuple[dict[str, Any], Path]:
-    """Load the checkpoint ``tag`` points at; if it is unreadable, fall back to the newest readable older one.
+def verify_checkpoint(folder: str | Path) -> dict:
+    """Check every file of a checkpoint folder against its manifest.
 
-    ``tag`` may also name one checkpoint folder (``best-000092``): that one is loaded, with no fallback.
+    Returns:
+        The manifest.
+
+    Raises:
+        CheckpointError: the first problem found, naming the file: no or an unparsable manifest, a file missing,
+            of another size or SHA-256, a file not in the manifest (a pickle file called so), a symbolic link.
+    """
+    folder = Path(folder)
+    if folder.is_symlink() or not folder.is_dir():
+        raise CheckpointError(f"{folder.name}: not a plain folder")
+    mpath = folder / MANIFEST
+    if not mpath.is_file():
+        if (folder / "state.pt").exists():
+            raise CheckpointError(f"{folder.name}: state.pt is the pickle-based format of older bbhgg versions and is "
+                                  f"never loaded; start the run again (resume=false) or use an older bbhgg")
+        raise CheckpointError(f"{folder.name}: {MANIFEST} is missing")
+    try:
+        manifest = json.loads(mpath.read_bytes())
+        files = manifest["files"]
+        if manifest.get("format") != _FORMAT or not isinstance(files, dict):
+            raise ValueError(f"not a {_FORMAT} manifest")
+        for rel, entry in files.items():
+            if (not isinstance(rel, str) or rel.startswith("/") or ".." in rel.split("/") or rel == MANIFEST
+                    or not isinstance(entry.get("sha256"), str) or not isinstance(entry.get("size"), int)):
+                raise ValueError(f"bad entry {rel!r}")
+    except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"{folder.name}/{MANIFEST} is unparsable: {e}") from None
+    present = set()
+    for path in folder.rglob("*"):
+        rel = path.relative_to(folder).as_posix()
+        if path.is_symlink():
+            raise CheckpointError(f"{folder.name}/{rel}: a symbolic link, refused")
+        if path.is_dir() or rel == MANIFEST:
+            continue
+        present.add(rel)
+        if rel not in files:
+            kind = ("a pickle file, refused (never unpickled)" if path.suffix.lower() in _PICKLE_SUFFIXES
+                    or _looks_pickled(path) else "a file not in the manifest, refused")
+            raise CheckpointError(f"{folder.name}/{rel}: {kind}")
+    for rel, entry in files.items():
+        path = folder / rel
+        if rel not in present:
+            raise CheckpointError(f"{folder.name}/{rel}: missing")
+        size = path.stat().st_size
+        if size != entry["size"]:
+            raise CheckpointError(f"{folder.name}/{rel}: {size} bytes, the manifest says {entry['size']} (truncated "
+                                  f"or changed)")
+        if sha256_of(path) != entry["sha256"]:
+            raise CheckpointError(f"{folder.name}/{rel}: SHA-256 differs from the manifest's (corrupt or changed)")
+    return manifest
+
+
+def _looks_pickled(path: Path) -> bool:
+    with open(path, "rb") as f:
+        head = f.read(2)
+    return len(head) == 2 and head[0] == 0x80 and head[1] <= 5          # a pickle protocol 2-5 opcode
+
+
+def _check_finite(state: dict, keys: Iterable[str]) -> None:
+    def walk(x, where):
+        if isinstance(x, torch.Tensor):
+            if x.is_floating_point() and not bool(torch.isfinite(x).all()):
+                raise CheckpointError(f"{where} holds non-finite values (NaN or inf)")
+        elif isinstance(x, dict):
+            for k, v in x.items():
+                walk(v, f"{where}.{k}")
+        elif isinstance(x, (list, tuple)):
+            for i, v in enumerate(x):
+                walk(v, f"{where}[{i}]")
+
+    for k in keys:
+        if isinstance(state, dict) and k in state:
+            walk(state[k], k)
+
+
+def _load_one(folder: Path, finite: Iterable[str]) -> dict:
+    verify_checkpoint(folder)
+    try:
+        state = read_state(folder)
+    except (ValueError, OSError) as e:
+        raise CheckpointError(f"{folder.name}: {e}") from None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{folder.name}/state.json: not a dict state")
+    try:
+        _check_finite(state, finite)
+    except CheckpointError as e:
+        raise CheckpointError(f"{folder.name}/state.safetensors: {e}") from None
+    return state
+
+
+def _pointed(run_dir: Path, tag: str) -> tuple[Path | None, str | None]:
+    """The folder the pointer ``tag`` names, or ``(None, why not)``."""
+    pointer = run_dir / tag
+    if pointer.is_symlink():
+        return None, f"the pointer {tag} is a symbolic link, refused"
+    try:
+        text = pointer.read_text().strip()
+    except (OSError, UnicodeDecodeError) as e:
+        return None, f"the pointer {tag} is unreadable: {e}"
+    m = _FOLDER.match(text)
+    if not m or m.group(1) != tag:
+        return None, f"the pointer {tag} names {text[:80]!r}, not a {tag}-<step> folder of the run folder; refused"
+    target = run_dir / text
+    if target.is_symlink() or not target.is_dir():
+        return None, f"the pointer {tag} names {text}, which is not a plain folder of the run folder"
+    return target, None
+
+
+def load_checkpoint(run_dir: str | Path, tag: str = "latest", *,
+                    finite: Iterable[str] = FINITE_KEYS) -> tuple[dict[str, Any], Path]:
+    """Load the checkpoint ``tag`` points at; if it fails its checks, fall back to the newest intact older one.
+
+    Each rejected checkpoint gives one :class:`CheckpointWarning` line naming the file and the reason. ``tag`` may
+    also name one checkpoint folder (``best-000092``): that one is loaded, with no fallback. Nothing is unpickled:
+    tensors come from safetensors files, on the CPU whatever device they were saved from.
+
+    Args:
+        run_dir: the run folder.
+        tag (str): a pointer (``latest``, ``best``, ``reached``) or a checkpoint folder's name.
+
+    Keyword Args:
+        finite (iterable of str): top-level state entries whose floating-point tensors must be finite.
+            Defaults to :data:`FINITE_KEYS`.
 
     Returns:
         ``(state, folder)``.
 
     Raises:
-        CheckpointError: if there is no checkpoint, or none can be read (with the reasons).
+        CheckpointError: if there is no checkpoint, or none is intact (with every reason).
+
+    Examples:
+        >>> import tempfile
+        >>> run = Path(tempfile.mkdtemp())
+        >>> for s in (1, 2):
+        ...     _ = save_checkpoint(run, s, {"s": s})
+        >>> _ = (run / "latest-000002" / "state.json").write_text("{}")        # damaged
+        >>> with warnings.catch_warnings(record=True) as w:
+        ...     warnings.simplefilter("always")
+        ...     state, folder = load_checkpoint(run)
+        >>> state["s"], folder.name, "state.json" in str(w[0].message)
+        (1, 'latest-000001', True)
     """
     run_dir = Path(run_dir)
-    pointer = run_dir / tag
-    if pointer.is_dir():                    # a folder, not a pointer
-        try:
-            return torch.load(pointer / "state.pt", weights_only=True), pointer
-        except Exception as e:  # noqa: BLE001
-            raise CheckpointError(f"checkpoint {pointer} cannot be read: {type(e).__name__}: {e}") from None
+    m = _FOLDER.match(tag)
+    if m:                                   # one folder, no fallback
+        folder = run_dir / tag
+        if not folder.exists():
+            raise CheckpointError(f"no checkpoint {tag} in {run_dir}")
+        return _load_one(folder, finite), folder
+    if not _TAG.match(tag):
+        raise CheckpointError(f"{tag!r} is neither a checkpoint tag (latest, best, reached) nor a <tag>-<step> "
+                              f"folder name")
     candidates = list_checkpoints(run_dir, tag)
-    if pointer.exists():
-        target = run_dir / pointer.read_text().strip()
-        candidates = [c for c in candidates if c != target] + [target]
-    if not candidates:
-        raise CheckpointError(f"no {tag!r} checkpoint in {run_dir}")
     errors = []
-    for folder in reversed(candidates):
+    pointer = run_dir / tag
+    if pointer.exists() or pointer.is_symlink():
+        target, why = _pointed(run_dir, tag)
+        if target is None:
+            errors.append(why)
+            warnings.warn(f"{run_dir}: {why}; trying the other {tag} checkpoints", CheckpointWarning, stacklevel=2)
+        else:                               # the pointed one, then older ones (never a newer one of another run)
+            candidates = [c for c in candidates if _step(c) < _step(target)] + [target]
+    if not candidates:
+        raise CheckpointError(f"no {tag!r} checkpoint in {run_dir}" + (f" ({errors[0]})" if errors else ""))
+    for i, folder in enumerate(reversed(candidates)):
         try:
-            state = torch.load(folder / "state.pt", weights_only=True)
-            return state, folder
-        except Exception as e:  # noqa: BLE001 - any unreadable file is a reason to fall back
-            errors.append(f"{folder.name}: {type(e).__name__}: {e}")
-    raise CheckpointError(f"no readable {tag!r} checkpoint in {run_dir}:\n  " + "\n  ".join(errors))
+            return _load_one(folder, finite), folder
+        except CheckpointError as e:
+            errors.append(str(e))
+            if i + 1 < len(candidates):
+                warnings.warn(f"{run_dir}: checkpoint rejected: {e}; falling back to an older one",
+                              CheckpointWarning, stacklevel=2)
+    raise CheckpointError(f"no intact {tag!r} checkpoint in {run_dir}:\n  " + "\n  ".join(errors))

@@ -181,12 +181,12 @@ def test_energy_sampler_sampling_ratio_matches_the_draws():
         rb.sampler.sampling_ratio(torch.tensor([], dtype=torch.long), 6)
 
 
-def test_replay_dumps_and_loads(tmp_path):
+def test_replay_save_to_and_load_from(tmp_path):
     rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=True)
     rb.extend_episodes(episodes(3, moving=torch.tensor([True, False, True])))
-    rb.dumps(tmp_path)
+    rb.save_to(tmp_path)
     rb2 = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=True)
-    rb2.loads(tmp_path)
+    rb2.load_from(tmp_path)
     assert rb2.n_episodes == 3
     torch.testing.assert_close(rb2._sampler.episode_energy, rb._sampler.episode_energy)
     assert (rb2.sample(64)["episode"] != 1).all()
@@ -224,7 +224,7 @@ def test_replay_energy_recipe_reads_the_newest_episodes_share(tmp_path, recipe):
     rb.extend_episodes(episodes(2, first_id=4, moving=torch.zeros(2, dtype=torch.bool)))   # into slots 0, 1
     ckpt = tmp_path / "latest-000002"
     (ckpt / "replay").mkdir(parents=True)
-    rb.dumps(ckpt / "replay")
+    rb.save_to(ckpt / "replay")
     out = recipe("replay_energy").energy_shares(ckpt, newest=2)
     assert out["stored_episodes"] == 4 and out["newest"]["buffer_share"] == 0.5
     assert out["newest"]["zero_energy_share"] == 1.0 and out["older"]["zero_energy_share"] == 0.0
