@@ -61,7 +61,9 @@ def features(td, obj_key: str, boxes_key: str, dt: float, max_distance: float | 
 
 def checkpoint_distance_std(folder: Path) -> dict:
     """A run's normaliser std of its distance features (the last inputs are ``obstacle_features``)."""
-    state = torch.load(folder / "state.pt", map_location="cpu", weights_only=False)
+    from bbhgg.train.checkpoint import load_checkpoint
+
+    state, _ = load_checkpoint(folder.parent, folder.name)         # checked against its manifest, no pickle
     std, mean = state["loss"]["normalizer.norm.std"], state["loss"]["normalizer.norm.mean"]
     cfg = json.loads((folder.parent / "config.json").read_text())
     if not cfg["method"].get("state_extension"):

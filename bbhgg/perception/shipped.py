@@ -12,10 +12,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["SHIPPED_DIR", "SHIPPED_ENCODER", "SHIPPED_INDEX_DIR", "shipped_index"]
+__all__ = ["SHIPPED_DIR", "SHIPPED_ENCODER", "SHIPPED_ENCODER_SHA256", "SHIPPED_INDEX_DIR", "shipped_index"]
 
 SHIPPED_DIR = Path(__file__).parent / "assets"
 SHIPPED_ENCODER = SHIPPED_DIR / "bbox_encoder.pt"
+#: The SHA-256 of :data:`SHIPPED_ENCODER` (``assets/PROVENANCE.md``), checked whenever it is loaded.
+SHIPPED_ENCODER_SHA256 = "31c8d18d519916823090a87a379885cb1e7815203e0b909eb68f60829f9cf8c6"
 SHIPPED_INDEX_DIR = SHIPPED_DIR / "index"
 
 

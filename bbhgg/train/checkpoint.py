@@ -114,7 +114,8 @@ def save_checkpoint(run_dir: str | Path, step: int, state: dict[str, Any], *,
         known = write_state(tmp, state)
         for name, writer in (extra_dirs or {}).items():
             (tmp / name).mkdir()
-            for rel, sha in (writer(tmp / name) or {}).items():
+            digests = writer(tmp / name)
+            for rel, sha in (digests.items() if isinstance(digests, dict) else ()):
                 known[f"{name}/{rel}"] = sha
         files = {}
         for path in sorted(p for p in tmp.rglob("*") if not p.is_dir()):
@@ -189,9 +190,9 @@ def verify_checkpoint(folder: str | Path) -> dict:
     mpath = folder / MANIFEST
     if not mpath.is_file():
         if (folder / "state.pt").exists():
-            raise CheckpointError(f"{folder.name}: state.pt is the pickle-based format of older bbhgg versions and is "
+            raise CheckpointError(f"{folder.name}/state.pt: the pickle-based format of older bbhgg versions and is "
                                   f"never loaded; start the run again (resume=false) or use an older bbhgg")
-        raise CheckpointError(f"{folder.name}: {MANIFEST} is missing")
+        raise CheckpointError(f"{folder.name}/{MANIFEST}: missing (a checkpoint whose write did not finish)")
     try:
         manifest = json.loads(mpath.read_bytes())
         files = manifest["files"]

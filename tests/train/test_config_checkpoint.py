@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from bbhgg.train import CheckpointError, load_checkpoint, parse_config, save_checkpoint
-from bbhgg.train.checkpoint import list_checkpoints
+from bbhgg.train.checkpoint import CheckpointWarning, list_checkpoints
 from bbhgg.train.config import fingerprints_match
 
 
@@ -55,12 +55,13 @@ def test_checkpoint_round_trip_and_pointer(tmp_path):
 def test_truncated_checkpoint_falls_back_to_the_previous(tmp_path):
     save_checkpoint(tmp_path, 1, {"step": 1})
     folder = save_checkpoint(tmp_path, 2, {"step": 2, "big": torch.zeros(1000)})
-    data = (folder / "state.pt").read_bytes()
-    (folder / "state.pt").write_bytes(data[: len(data) // 2])      # a write cut short
-    state, used = load_checkpoint(tmp_path)
+    data = (folder / "state.safetensors").read_bytes()
+    (folder / "state.safetensors").write_bytes(data[: len(data) // 2])      # a write cut short
+    with pytest.warns(CheckpointWarning, match="latest-000002/state.safetensors"):
+        state, used = load_checkpoint(tmp_path)
     assert state["step"] == 1 and used.name == "latest-000001"
-    (used / "state.pt").write_bytes(b"garbage")
-    with pytest.raises(CheckpointError, match="no readable 'latest' checkpoint"):
+    (used / "state.json").write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="no intact 'latest' checkpoint"), pytest.warns(CheckpointWarning):
         load_checkpoint(tmp_path)
 
 
@@ -270,8 +271,8 @@ def test_load_one_checkpoint_folder_by_name(tmp_path):
         save_checkpoint(tmp_path, step, {"step": step}, tag="best", keep=2)
     state, folder = load_checkpoint(tmp_path, "best-000003")          # an older one than the pointer's
     assert state["step"] == 3 and folder.name == "best-000003"
-    (folder / "state.pt").write_bytes(b"garbage")
-    with pytest.raises(CheckpointError, match="best-000003 cannot be read"):   # no silent fallback to another
+    (folder / "state.json").write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="best-000003/state.json: 7 bytes"):   # no silent fallback
         load_checkpoint(tmp_path, "best-000003")
     assert load_checkpoint(tmp_path, "best")[0]["step"] == 7
 

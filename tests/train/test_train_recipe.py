@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from bbhgg.train.checkpoint import load_checkpoint
 from bbhgg.train.provenance import read_starts
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -223,17 +224,19 @@ def test_bbox_hgg_trains_on_encoder_boxes(tmp_path):
 def test_eta_warmup_switches_the_penalty(tmp_path):
     """method.eta_warmup_cycles=1: cycle 1 stores collision rewards of -1, cycle 2 of eta; HER sees eta everywhere."""
     import torch
-    from tensordict import TensorDict
 
     run = tmp_path / "run"
     train(run, "method=real", "task=FetchMovingObstacle", "method.graph_grid=30", "method.regions_episodes=2",
           "method.regions_steps=5", "method.eta=-5", "method.eta_warmup_cycles=1", "episodes=50",
           "buffer_episodes=100")
     folder = run / (run / "latest").read_text().strip()
-    td = TensorDict.load_memmap(folder / "replay" / "storage")
+    from safetensors.torch import load_file
+
+    meta = json.loads((folder / "replay" / "replay.json").read_text())      # the chunks, in write order
+    chunks = [load_file(str(folder / "replay" / c["file"])) for c in sorted(meta["chunks"], key=lambda c: c["start"])]
     n = 2 * 50 * 100
-    reward = td["next", "reward"][:n].reshape(2, -1)
-    hit = td["next", "collision"][:n].reshape(2, -1)
+    reward = torch.cat([c["next/reward"] for c in chunks])[:n].reshape(2, -1)
+    hit = torch.cat([c["next/collision"] for c in chunks])[:n].reshape(2, -1)
     assert hit[0].any() and hit[1].any(), "no collision in the random-action episodes"
     assert (reward[0][hit[0]] == -1).all() and (reward[1][hit[1]] == -5).all()
     assert json.loads((run / "config.json").read_text())["method"]["eta_warmup_cycles"] == 1
@@ -300,7 +303,7 @@ def test_reach_line_keeps_the_first_test_that_meets_it_and_stop_at_reach_ends_th
     assert (result["cycle"], result["reached_at"], result["reach_stop_at"]) == (1, 1, 1)
     assert (run / "reached").read_text().strip() == "reached-000001"
     assert (run / "latest").read_text().strip() == "latest-000001"
-    state = torch.load(run / "reached-000001" / "state.pt", weights_only=True)
+    state, _ = load_checkpoint(run, "reached-000001")
     logged = [float(r.split(",")[1]) for r in (run / "log/scalars/test/success_N0.csv").read_text().split()]
     assert state["counters"]["cycle"] == 1 and state["test"]["success_N0"] == pytest.approx(logged[0])
     p = train(run, *common, "stop_at_reach=true")                     # stopped for good under the same command
