@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import shutil
 import sys
 import tempfile
 import time
@@ -53,13 +54,14 @@ def main(argv: list[str]) -> dict:
     agent = make_agent(cfg, local)
     workers, n_local = 2, cfg.episodes // 2
 
+    temp_dir = None
     if "address" in args:
         ray.init(address=args["address"], include_dashboard=False, log_to_driver=False)
     else:
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")      # one machine: 127.0.0.1 only
         os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(32))       # else Ray writes one to ~/.ray
         ray.init(num_cpus=workers + 1, include_dashboard=False, log_to_driver=False,
-                 _temp_dir=tempfile.mkdtemp(prefix="ray"), runtime_env={"env_vars": {
+                 _temp_dir=(temp_dir := tempfile.mkdtemp(prefix="ray")), runtime_env={"env_vars": {
                      "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
                      "MUJOCO_GL": os.environ["MUJOCO_GL"]}})
     out: dict = {"task": task, "method": method, "workers": workers, "envs_per_worker": n_local,
@@ -99,6 +101,8 @@ def main(argv: list[str]) -> dict:
     finally:
         table.close()
         ray.shutdown()
+        if temp_dir is not None:
+            shutil.rmtree(temp_dir, ignore_errors=True)
     out["fits_one_machine"] = out["batch_shape"] == [workers, n_local, horizon] and out["goals_from_table"]
     # across machines the workers would open table.path on their own disks: the learner's writes never reach them
     out["fits_across_machines"] = False
