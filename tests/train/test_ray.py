@@ -1,5 +1,5 @@
 """The recipe's sweep on hydra's Ray launcher against a local Ray cluster this module starts itself (2 seeds x 2
-cycles), and TorchRL's RayCollector over the project's worker env factory on that cluster.
+cycles; docs/cluster.md).
 
 Needs the ``ray`` extra (``pip install -e ".[ray]"``); skips without it. The cluster listens on 127.0.0.1 only, sends
 no usage statistics, runs no dashboard, lives in its own temporary folder and is stopped (every process of it, by
