@@ -1,0 +1,228 @@
+"""Learners: DDPG bit-identical to ddpg_update + SoftUpdate; TD3's delayed actor, its resumable counter, and that
+it learns a toy problem."""
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.objectives import SoftUpdate
+
+from bbhgg.modules import InputNormalizer, make_actor_critic
+from bbhgg.objectives import HERDDPGLoss
+from bbhgg.train.learner import LEARNERS, DDPGLearner, LearnerConfig, TD3Learner, make_learner
+from bbhgg.train.update import ddpg_update, make_optimizers
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Small networks: one intra-op thread (two threads on a busy 2-core machine are ~100x slower here)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def batch(n=32, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    r = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
+    return TensorDict({
+        "observation": r(n, 25), "desired_goal": r(n, 3), "action": torch.rand(n, 4, generator=g) * 2 - 1,
+        "next": {"observation": r(n, 25), "desired_goal": r(n, 3),
+                 "reward": -(torch.rand(n, 1, generator=g) < 0.7).float(),
+                 "terminated": torch.zeros(n, 1, dtype=torch.bool), "done": torch.zeros(n, 1, dtype=torch.bool)}}, [n])
+
+
+def nets(seed=0, hidden=32):
+    torch.manual_seed(seed)
+    norm = InputNormalizer(["observation", "desired_goal"], [25, 3])
+    norm.update(batch(seed=99))
+    _, actor, critic = make_actor_critic(norm, 4, hidden=hidden)
+    return norm, actor, critic
+
+
+def flat(sd):
+    """Every tensor of a (nested) state dict, by path."""
+    out = {}
+    def walk(prefix, v):
+        if isinstance(v, dict):
+            for k, w in v.items():
+                walk(f"{prefix}/{k}", w)
+        elif isinstance(v, (list, tuple)):
+            for i, w in enumerate(v):
+                walk(f"{prefix}/{i}", w)
+        elif isinstance(v, torch.Tensor):
+            out[prefix] = v
+        else:
+            out[prefix] = v
+    walk("", sd)
+    return out
+
+
+def assert_identical(a, b):
+    fa, fb = flat(a), flat(b)
+    assert fa.keys() == fb.keys()
+    for k in fa:
+        if isinstance(fa[k], torch.Tensor):
+            assert torch.equal(fa[k], fb[k]), k
+        else:
+            assert fa[k] == fb[k], k
+
+
+def test_ddpg_learner_is_bit_identical_to_ddpg_update_and_soft_update():
+    """Today's recipe: HERDDPGLoss, make_optimizers, ddpg_update per batch, SoftUpdate(tau) after each group."""
+    norm, actor, critic = nets()
+    loss = HERDDPGLoss(actor, critic, norm, gamma=0.98, action_l2=1.0, q_min=-150.0)
+    target_update = SoftUpdate(loss, tau=0.05)
+    opt_a, opt_c = make_optimizers(loss, 1e-3, 1e-3)
+    norm2, actor2, critic2 = nets()
+    learner = make_learner(LearnerConfig(name="ddpg", lr_actor=1e-3, lr_critic=1e-3, tau=0.05), actor2, critic2,
+                           norm2, gamma=0.98, action_l2=1.0, q_min=-150.0)
+    assert isinstance(learner, DDPGLearner)
+    assert_identical(loss.state_dict(), learner.loss.state_dict())
+    for group in range(4):
+        for k in range(3):
+            b = batch(seed=10 * group + k)
+            out = ddpg_update(loss, b, opt_a, opt_c)
+            out2 = learner.update(b.clone())
+            assert_identical(out.to_dict(), out2.to_dict())
+        target_update.step()
+        learner.target_update()
+    state = learner.state_dict()
+    assert state["learner"] == {"name": "ddpg", "updates": 12}
+    assert_identical({"loss": loss.state_dict(), "opt_actor": opt_a.state_dict(), "opt_critic": opt_c.state_dict()},
+                     {k: state[k] for k in ("loss", "opt_actor", "opt_critic")})
+    assert not torch.equal(loss.state_dict()["actor_network_params.module.net.0.weight"],
+                           nets()[1].module.net[0].weight)   # it did move
+
+
+def test_ddpg_learner_loads_a_checkpoint_from_before_learners():
+    norm, actor, critic = nets()
+    a = make_learner(LearnerConfig(), actor, critic, norm)
+    a.update(batch())
+    legacy = copy.deepcopy({"loss": a.loss.state_dict(), "opt_actor": a.opt_actor.state_dict(),
+                            "opt_critic": a.opt_critic.state_dict()})
+    b = make_learner(LearnerConfig(), *nets(seed=1)[1:], nets(seed=1)[0])
+    b.load_state_dict(legacy)
+    assert_identical(a.loss.state_dict(), b.loss.state_dict())
+    assert b.updates == 0
+    td3 = make_learner(LearnerConfig(name="td3"), *nets()[1:], nets()[0])
+    with pytest.raises(ValueError, match="'ddpg' learner's state"):
+        td3.load_state_dict(a.state_dict())
+    with pytest.raises(ValueError, match="'td3' learner's state"):
+        b.load_state_dict(td3.state_dict())
+
+
+def _actor_critic_vectors(learner):
+    return (torch.cat([p.detach().flatten() for p in learner.loss.actor_network_params.values(True, True)]),
+            torch.cat([p.detach().flatten() for p in learner.loss.qvalue_network_params.values(True, True)]))
+
+
+@pytest.mark.parametrize("delay", [1, 2, 3])
+def test_td3_steps_the_actor_every_policy_delay_updates_only(delay):
+    norm, actor, critic = nets()
+    learner = make_learner(LearnerConfig(name="td3", policy_delay=delay), actor, critic, norm)
+    assert isinstance(learner, TD3Learner)
+    moved_actor = []
+    for k in range(1, 7):
+        a0, c0 = _actor_critic_vectors(learner)
+        out = learner.update(batch(seed=k))
+        a1, c1 = _actor_critic_vectors(learner)
+        moved_actor.append(not torch.equal(a0, a1))
+        assert not torch.equal(c0, c1)                              # the critics every step
+        assert bool(out["actor_updated"]) == (k % delay == 0)
+        assert torch.isfinite(out["loss_value"]) and torch.isfinite(out["target_value"])
+    assert moved_actor == [k % delay == 0 for k in range(1, 7)]
+    assert learner.actor_updates == 6 // delay and learner.updates == 6
+    if delay > 1:                                                  # before the first actor step: NaN, then carried
+        fresh = make_learner(LearnerConfig(name="td3", policy_delay=delay), *nets()[1:], nets()[0])
+        assert torch.isnan(fresh.update(batch())["loss_actor"])
+
+
+def test_td3_targets_move_only_at_target_update():
+    norm, actor, critic = nets()
+    learner = make_learner(LearnerConfig(name="td3", tau=0.1), actor, critic, norm)
+    t0 = learner.loss.target_qvalue_network_params.clone()
+    for k in range(4):
+        learner.update(batch(seed=k))
+    assert all(torch.equal(x, y) for x, y in zip(t0.values(True, True),
+                                                 learner.loss.target_qvalue_network_params.values(True, True)))
+    learner.target_update()
+    live = learner.loss.qvalue_network_params
+    for x, y, z in zip(t0.values(True, True), learner.loss.target_qvalue_network_params.values(True, True),
+                       live.values(True, True)):
+        torch.testing.assert_close(y, 0.9 * x + 0.1 * z.detach())
+
+
+def test_td3_state_dict_round_trip_resumes_the_delay_phase():
+    norm, actor, critic = nets()
+    a = make_learner(LearnerConfig(name="td3", policy_delay=2), actor, critic, norm)
+    for k in range(3):                                             # actor steps at updates 2 (and next at 4)
+        a.update(batch(seed=k))
+    state = copy.deepcopy(a.state_dict())   # as read back from a checkpoint: torch's optimiser state_dict shares
+    assert state["learner"] == {"name": "td3", "updates": 3, "actor_updates": 1}   # its tensors with the optimiser
+    norm_b, actor_b, critic_b = nets(seed=7)                       # other weights: all must come from the state
+    b = make_learner(LearnerConfig(name="td3", policy_delay=2), actor_b, critic_b, norm_b)
+    b.load_state_dict(state)
+    assert (b.updates, b.actor_updates) == (3, 1)
+    rng = torch.get_rng_state()
+    out_a = [a.update(batch(seed=10 + k)) for k in range(3)]
+    torch.set_rng_state(rng)                                       # the same smoothing noise
+    out_b = [b.update(batch(seed=10 + k)) for k in range(3)]
+    assert [bool(o["actor_updated"]) for o in out_b] == [True, False, True]
+    for x, y in zip(out_a, out_b):
+        assert_identical(x.to_dict(), y.to_dict())
+    assert_identical(a.state_dict(), b.state_dict())
+
+
+def test_learner_config_validation_and_learning_rates():
+    assert set(LEARNERS) >= {"ddpg", "td3"}
+    for bad in ({"lr_actor": 0.0}, {"tau": 0.0}, {"tau": 1.5}, {"policy_delay": 0}, {"policy_delay": 1.5},
+                {"policy_noise": -0.1}, {"critics": 0}):
+        with pytest.raises(ValueError):
+            LearnerConfig(name="td3", **bad)
+    with pytest.raises(ValueError, match="config names 'td3'"):
+        norm, actor, critic = nets()
+        DDPGLearner(HERDDPGLoss(actor, critic, norm), LearnerConfig(name="td3"))
+    learner = make_learner(LearnerConfig(), *nets()[1:], nets()[0])
+    learner.set_learning_rates(lr_actor=1e-4)
+    assert learner.opt_actor.param_groups[0]["lr"] == 1e-4 and learner.opt_critic.param_groups[0]["lr"] == 1e-3
+    assert LearnerConfig(name="td3").to_dict()["policy_noise"] == 0.2
+
+
+def bandit_batch(n, g):
+    """A one-step continuous bandit: reward -min(1, |a - goal| / 0.5) for a uniformly random action, terminal."""
+    goal = torch.rand(n, 2, generator=g) - 0.5
+    a = torch.rand(n, 2, generator=g) * 2 - 1
+    r = -((a - goal).norm(dim=-1, keepdim=True) / 0.5).clamp(max=1.0)
+    obs = torch.zeros(n, 1)
+    return TensorDict({"observation": obs, "desired_goal": goal, "action": a,
+                       "next": {"observation": obs, "desired_goal": goal, "reward": r,
+                                "terminated": torch.ones(n, 1, dtype=torch.bool),
+                                "done": torch.ones(n, 1, dtype=torch.bool)}}, [n])
+
+
+@pytest.mark.parametrize("name", ["td3", "ddpg"])
+def test_learns_a_one_step_continuous_bandit(name):
+    """The actor must learn to put its action on the goal from random-action data (seconds)."""
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(0)
+    norm = InputNormalizer(["observation", "desired_goal"], [1, 2])
+    norm.update(bandit_batch(4096, g))
+    _, actor, critic = make_actor_critic(norm, 2, hidden=64, depth=2)
+    learner = make_learner(LearnerConfig(name=name, tau=0.05), actor, critic, norm, gamma=0.9, action_l2=0.0,
+                           q_min=-1.0)
+    test = bandit_batch(512, torch.Generator().manual_seed(1))
+
+    def error():
+        with torch.no_grad():
+            return (learner.loss._actor(norm.normalize(test)) - test["desired_goal"]).norm(dim=-1).mean().item()
+
+    before = error()
+    for k in range(600):
+        learner.update(bandit_batch(128, g))
+        if k % 10 == 9:
+            learner.target_update()
+    after = error()
+    assert before > 0.2 and after < 0.1, (before, after)
