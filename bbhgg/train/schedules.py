@@ -1,0 +1,210 @@
+"""Schedules of a training run as small objects with a ``state_dict``: the collision penalty's eta and the energy
+sampler's uniform share.
+
+Each is built from a run's config (:meth:`PenaltySchedule.from_method`, :meth:`EnergyShareSchedule.from_config`),
+answers what holds during a cycle, learns the events it depends on through ``observe`` (HGG's curriculum stop, the
+newest episodes starved by the energy), and keeps those events in its ``state_dict``, so a resumed run continues
+the same schedule. None of these schedules is in the paper (eq. 14 has one fixed eta; the energy prioritisation of
+the HGG code has no uniform share); docs/results.md records why they exist.
+
+Examples:
+    >>> from bbhgg.train.config import MethodConfig
+    >>> p = PenaltySchedule.from_method(MethodConfig(name="real", hgg=True, eta=-5.0, eta_after_hgg_stop=2))
+    >>> for cycle in range(6):
+    ...     p.observe(cycle, hgg_active=cycle < 1)       # HGG's stop rule fires at the end of cycle 1
+    >>> [p.eta_at(c) for c in range(2, 6)], p.state_dict()
+    ([-1.0, -1.0, -5.0, -5.0], {'hgg_stopped_at': 1})
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["PenaltySchedule", "EnergyShareSchedule"]
+
+
+@dataclass
+class PenaltySchedule:
+    """The collision penalty eta of eq. 14 in force during each cycle (counted from 0).
+
+    The penalty is off (eta = -1, a collision step costs what any step away from the goal costs) for the first
+    ``warmup_cycles`` cycles and, when ``after_hgg_stop`` is set and the method uses HGG, until HGG has run that
+    many cycles on the targets after its stop rule fired (at the end of cycle ``hgg_stopped_at``, learnt through
+    :meth:`observe`). Once both have passed, the penalty steps to ``eta`` or, with ``ramp_cycles`` = R > 0, goes
+    linearly from -1 to ``eta`` over R cycles (the first penalised cycle runs at -1 + (eta + 1) / R). With
+    ``final_eta`` set, once the penalty has been at ``eta`` for ``final_after`` cycles it steps to ``final_eta``.
+    The same values as :func:`bbhgg.train.config.penalty_eta` (``MethodConfig`` fields ``eta``,
+    ``eta_warmup_cycles``, ``eta_after_hgg_stop``, ``eta_ramp_cycles``, ``eta_final``, ``eta_final_after``).
+
+    Attributes:
+        eta (float): the penalty (<= -1).
+        warmup_cycles (int): cycles at -1 first.
+        after_hgg_stop (int, optional): with ``hgg``: cycles at -1 after HGG's stop (None: no such wait).
+        ramp_cycles (int): cycles of the linear ramp from -1 to ``eta`` (0: a step).
+        final_eta (float, optional): a second, harsher penalty (<= eta) after ``final_after`` cycles at eta.
+        final_after (int): see ``final_eta``.
+        hgg (bool): the method runs HGG (``after_hgg_stop`` applies).
+        hgg_stopped_at (int, optional): the cycle at whose end HGG's curriculum stopped (state; None: not yet).
+
+    Examples:
+        >>> from bbhgg.train.config import MethodConfig
+        >>> m = PenaltySchedule.from_method(MethodConfig(name="real", hgg=True, eta=-5.0, eta_warmup_cycles=30,
+        ...                                              eta_after_hgg_stop=10))
+        >>> m.eta_at(40)
+        -1.0
+        >>> m.load_state_dict({"hgg_stopped_at": 32}); m.eta_at(42), m.eta_at(43)
+        (-1.0, -5.0)
+        >>> PenaltySchedule(eta=-3.0).eta_at(0)
+        -3.0
+        >>> r = PenaltySchedule(eta=-5.0, warmup_cycles=10, ramp_cycles=4)
+        >>> [r.eta_at(c) for c in range(9, 15)], r.is_scheduled
+        ([-1.0, -2.0, -3.0, -4.0, -5.0, -5.0], True)
+        >>> f = PenaltySchedule(eta=-2.0, warmup_cycles=10, ramp_cycles=2, final_eta=-5.0, final_after=3)
+        >>> [f.eta_at(c) for c in range(9, 16)], f.harshest    # full eta from cycle 11: 11, 12, 13 at -2
+        ([-1.0, -1.5, -2.0, -2.0, -2.0, -5.0, -5.0], -5.0)
+    """
+
+    eta: float = -1.0
+    warmup_cycles: int = 0
+    after_hgg_stop: int | None = None
+    ramp_cycles: int = 0
+    final_eta: float | None = None
+    final_after: int = 0
+    hgg: bool = False
+    hgg_stopped_at: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.eta > -1:
+            raise ValueError(f"eta must be <= -1, got {self.eta}")
+        if self.warmup_cycles < 0 or self.ramp_cycles < 0 or self.final_after < 0:
+            raise ValueError("warmup_cycles, ramp_cycles and final_after must be >= 0")
+        if self.after_hgg_stop is not None and self.after_hgg_stop < 0:
+            raise ValueError(f"after_hgg_stop must be >= 0 or None, got {self.after_hgg_stop}")
+        if self.final_eta is not None and self.final_eta > self.eta:
+            raise ValueError(f"final_eta must be <= eta, got {self.final_eta} after {self.eta}")
+
+    @classmethod
+    def from_method(cls, method: Any, hgg_stopped_at: int | None = None) -> PenaltySchedule:
+        """From a :class:`~bbhgg.train.config.MethodConfig` (its ``eta*`` fields and ``hgg``)."""
+        return cls(eta=float(method.eta), warmup_cycles=int(method.eta_warmup_cycles),
+                   after_hgg_stop=method.eta_after_hgg_stop, ramp_cycles=int(method.eta_ramp_cycles),
+                   final_eta=None if method.eta_final is None else float(method.eta_final),
+                   final_after=int(method.eta_final_after), hgg=bool(method.hgg), hgg_stopped_at=hgg_stopped_at)
+
+    @property
+    def harshest(self) -> float:
+        """The harshest penalty the schedule reaches (``final_eta`` if set, else ``eta``)."""
+        return float(self.eta if self.final_eta is None else self.final_eta)
+
+    @property
+    def is_scheduled(self) -> bool:
+        """Does eta change during a run? Then stored collision rewards go stale and every sampled reward must be
+        recomputed (:func:`bbhgg.train.config.penalty_is_scheduled`)."""
+        if self.eta == -1.0:
+            return False
+        return bool(self.warmup_cycles or self.ramp_cycles or self.final_eta is not None
+                    or (self.hgg and self.after_hgg_stop is not None))
+
+    def eta_at(self, cycle: int) -> float:
+        """The penalty in force during ``cycle``, given the HGG stop observed so far."""
+        if cycle < self.warmup_cycles:
+            return -1.0
+        start = self.warmup_cycles                              # the first cycle with the penalty on
+        if self.hgg and self.after_hgg_stop is not None:
+            if self.hgg_stopped_at is None or cycle <= self.hgg_stopped_at + self.after_hgg_stop:
+                return -1.0
+            start = max(start, self.hgg_stopped_at + self.after_hgg_stop + 1)
+        if self.final_eta is not None:
+            full = start + max(self.ramp_cycles, 1) - 1          # the first cycle at eta
+            if cycle >= full + self.final_after:
+                return float(self.final_eta)
+        if self.ramp_cycles > 0:
+            share = min(1.0, (cycle - start + 1) / self.ramp_cycles)
+            return float(-1.0 + share * (self.eta + 1.0))
+        return float(self.eta)
+
+    __call__ = eta_at
+
+    def observe(self, cycle: int, hgg_active: bool) -> None:
+        """Record the end of ``cycle``: ``hgg_active`` is whether HGG's curriculum still runs after it (the
+        training recipe's ``sampler.update_stop(...)``). The first cycle it is off is kept as ``hgg_stopped_at``
+        (only for a method with HGG)."""
+        if self.hgg and not hgg_active and self.hgg_stopped_at is None:
+            self.hgg_stopped_at = int(cycle)
+
+    def state_dict(self) -> dict:
+        return {"hgg_stopped_at": self.hgg_stopped_at}
+
+    def load_state_dict(self, state: dict) -> None:
+        v = state["hgg_stopped_at"]
+        self.hgg_stopped_at = None if v is None else int(v)
+
+
+@dataclass
+class EnergyShareSchedule:
+    """The share of uniform episode draws mixed into the energy sampler's (``EnergySampler.uniform``) per cycle.
+
+    ``uniform`` from the first cycle on, except that with ``at_full_eta`` it waits for the first cycle whose eta is
+    at the method's ``eta`` (``eta <= full_eta``), and with ``below`` > 0 it waits until a cycle's newest episodes
+    were drawn at less than ``below`` times their buffer share (``train/energy_newest_ratio``, learnt through
+    :meth:`observe`; then for good). Without the energy sampler (``energy=False``) the share is 0. The training
+    recipe's ``energy_uniform``, ``energy_uniform_at_full_eta`` and ``energy_uniform_below`` fields.
+
+    Attributes:
+        uniform (float): the share once on, in [0, 1].
+        at_full_eta (bool): wait for the method's full eta.
+        full_eta (float): that eta (the method's ``eta``).
+        below (float): the starvation ratio that switches the share on (0: no such wait).
+        energy (bool): the run uses the energy sampler.
+        starved_at (int, optional): the cycle whose newest episodes were first starved (state).
+
+    Examples:
+        >>> s = EnergyShareSchedule(uniform=0.3, below=0.2)
+        >>> s.share(eta=-1.0)
+        0.0
+        >>> s.observe(7, newest_ratio=0.05); s.share(eta=-1.0), s.state_dict()
+        (0.3, {'starved_at': 7})
+        >>> EnergyShareSchedule(uniform=0.3, at_full_eta=True, full_eta=-3.0).share(eta=-2.0)
+        0.0
+    """
+
+    uniform: float = 0.0
+    at_full_eta: bool = False
+    full_eta: float = -1.0
+    below: float = 0.0
+    energy: bool = True
+    starved_at: int | None = None
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.uniform <= 1.0:
+            raise ValueError(f"uniform must be in [0, 1], got {self.uniform}")
+        if self.below < 0:
+            raise ValueError(f"below must be >= 0, got {self.below}")
+
+    @classmethod
+    def from_config(cls, cfg: Any, starved_at: int | None = None) -> EnergyShareSchedule:
+        """From an :class:`~bbhgg.train.config.ExperimentConfig` (``energy``, ``energy_uniform*``, ``method.eta``)."""
+        return cls(uniform=float(cfg.energy_uniform), at_full_eta=bool(cfg.energy_uniform_at_full_eta),
+                   full_eta=float(cfg.method.eta), below=float(cfg.energy_uniform_below), energy=bool(cfg.energy),
+                   starved_at=starved_at)
+
+    def share(self, eta: float) -> float:
+        """The uniform share for a cycle trained at penalty ``eta``, given the starvation observed so far."""
+        if not self.energy:
+            return 0.0
+        on = ((not self.at_full_eta or eta <= self.full_eta)
+              and (self.below <= 0 or self.starved_at is not None))
+        return float(self.uniform) if on else 0.0
+
+    def observe(self, cycle: int, newest_ratio: float) -> None:
+        """Record ``cycle``'s ``newest_ratio`` (``EnergySampler.sampling_ratio`` of its new episodes): the first
+        below ``below`` is kept as ``starved_at``, and the share is on from the next cycle."""
+        if self.energy and self.below > 0 and self.starved_at is None and newest_ratio < self.below:
+            self.starved_at = int(cycle)
+
+    def state_dict(self) -> dict:
+        return {"starved_at": self.starved_at}
+
+    def load_state_dict(self, state: dict) -> None:
+        v = state["starved_at"]
+        self.starved_at = None if v is None else int(v)
