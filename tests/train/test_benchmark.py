@@ -1,0 +1,105 @@
+"""recipes/benchmark.py ab on synthetic run folders (TorchRL CSVLogger layout: <run>/log/scalars/<name>.csv)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+
+def write_run(run, task="FetchMovingObstacle", eval_every=2, tests=None, eval_best=None, reach=None):
+    """tests: {cycle: {"success_N0": .., "success_N2": .., "success_N4": .., "outcome_untouched": ..}}."""
+    (run / "log" / "scalars" / "test").mkdir(parents=True)
+    cfg = {"task": {"name": task}, "seed": int(run.name.removeprefix("seed")), "eval_every": eval_every}
+    if reach is not None:
+        cfg["reach_line"] = reach
+    (run / "config.json").write_text(json.dumps(cfg))
+    names = sorted({k for v in tests.values() for k in v})
+    for name in names + ["success"]:
+        rows = [(c, v.get(name, v.get("success_N4"))) for c, v in sorted(tests.items())
+                if name in v or name == "success"]
+        (run / "log" / "scalars" / "test" / f"{name}.csv").write_text("".join(f"{c},{x}\n" for c, x in rows))
+    if eval_best is not None:
+        (run / "eval-best.json").write_text(json.dumps({"checkpoint": "best-000010", **eval_best}))
+
+
+def t(n0, n2, n4, untouched=None):
+    out = {"success_N0": n0, "success_N2": n2, "success_N4": n4}
+    if untouched is not None:
+        out["outcome_untouched"] = untouched
+    return out
+
+
+@pytest.fixture
+def folder(tmp_path):
+    a, b = tmp_path / "ab" / "ddpg", tmp_path / "ab" / "td3"
+    # ddpg seed0: reaches the line at cycle 6, then parks over cycles 10-14 (3 tests -> 6 cycles), final 0
+    write_run(a / "seed0", tests={2: t(0.1, 0.2, 0.2, 0.0), 4: t(0.5, 0.8, 0.9, 0.1), 6: t(0.85, 0.95, 0.95, 0.0),
+                                  8: t(0.7, 0.9, 0.9, 0.4), 10: t(0.0, 0.0, 0.0, 0.9), 12: t(0.0, 0.0, 0.0, 1.0),
+                                  14: t(0.0, 0.0, 0.0, 0.8)},
+              eval_best={"success_N0": 0.9, "success_N2": 0.96, "success_N4": 0.97})
+    # ddpg seed1: never at the line (N = 2 at 0.9 is not > 0.9), no eval: best from the per-cycle tests
+    write_run(a / "seed1", tests={2: t(0.8, 0.9, 0.95, 0.0), 4: t(0.6, 0.7, 0.7, 0.0)})
+    # td3 seed0 and seed1 reach; seed 2 never; seed 1's logs miss the outcome
+    write_run(b / "seed0", tests={c: t(0.9, 0.95, 0.96, 0.0) for c in range(2, 22, 2)})
+    write_run(b / "seed1", tests={c: {k: v for k, v in t(0.82, 0.92, 0.92).items()} for c in (2, 4)})
+    write_run(b / "seed10", tests={2: t(0.2, 0.3, 0.3, 0.6)})
+    (tmp_path / "ab" / "notes").mkdir()                       # a folder without runs is no arm
+    return tmp_path / "ab"
+
+
+def test_ab_per_seed_figures(recipe, folder):
+    bench = recipe("benchmark")
+    out = bench.ab(folder)
+    assert list(out["arms"]) == ["ddpg", "td3"]
+    s0, s1 = out["seeds"]["ddpg"]
+    assert s0["reached"] == 6 and s0["line_logged"]
+    assert (s0["best_N0"], s0["best_N2"], s0["best_N4"]) == (0.9, 0.96, 0.97) and s0["best_source"].startswith("eval-best")
+    assert s0["final_N0"] == pytest.approx((0.85 + 0.7 + 0 + 0 + 0) / 5)        # the last 5 of 7 tests
+    assert s0["longest_parked"] == 6                                             # tests 10, 12, 14: 14 - 10 + 2
+    assert s0["gap_N0"] == pytest.approx(0.9 - 0.31)
+    assert s1["reached"] is None and s1["best_source"] == "test of cycle 2" and s1["best_N0"] == 0.8
+    assert s1["final_N0"] == pytest.approx(0.7) and s1["final_tests"] == 2
+    assert s1["longest_parked"] == 0
+    t0, t1, t10 = out["seeds"]["td3"]                                            # seed10 sorts after seed1
+    assert (t0["seed"], t1["seed"], t10["seed"]) == (0, 1, 10)
+    assert t0["reached"] == 2 and t0["gap_N0"] == pytest.approx(0.0)
+    assert t1["reached"] == 2 and t1["longest_parked"] is None
+    assert t10["reached"] is None and t10["longest_parked"] == 2
+
+
+def test_ab_arm_summary_and_choice(recipe, folder, capsys):
+    bench = recipe("benchmark")
+    out = bench.main(["ab", str(folder)])
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last == out["arms"]
+    assert last["td3"] == {"chosen": True, "task": "FetchMovingObstacle", "seeds": 3, "reached": 2,
+                           "final_N0_gap": pytest.approx(round(((0.9 - 0.9) + (0.82 - 0.82) + 0.0) / 3, 4)),
+                           "longest_parked_cycles": 2}
+    assert last["ddpg"]["chosen"] is False and last["ddpg"]["reached"] == 1
+    assert last["ddpg"]["final_N0_gap"] == pytest.approx(round(((0.9 - 0.31) + (0.8 - 0.7)) / 2, 4))
+    assert last["ddpg"]["longest_parked_cycles"] == 6
+
+
+def test_ab_ties_go_to_the_smaller_final_gap_and_errors(recipe, tmp_path):
+    bench = recipe("benchmark")
+    for arm, final in (("a", 0.5), ("b", 0.85)):               # both reach at cycle 2; b keeps more
+        write_run(tmp_path / "x" / arm / "seed0", tests={2: t(0.9, 0.95, 0.95, 0.0), 4: t(final, final, final, 0.0)})
+    arms = bench.ab(tmp_path / "x")["arms"]
+    assert arms["a"]["reached"] == arms["b"]["reached"] == 1
+    assert arms["b"]["chosen"] and not arms["a"]["chosen"]
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit, match="no <arm>/seed<k>/"):
+        bench.main(["ab", str(tmp_path / "empty")])
+    write_run(tmp_path / "x" / "a" / "seed1", task="FetchSlideObstacle", tests={2: t(0.3, 0.3, 0.3)})
+    with pytest.raises(SystemExit, match="mixes tasks"):
+        bench.main(["ab", str(tmp_path / "x")])
+
+
+def test_ab_own_reach_line_and_slide(recipe, tmp_path):
+    bench = recipe("benchmark")
+    write_run(tmp_path / "y" / "arm" / "seed3", task="FetchPush", reach=[0.5, 0.5, 0.5],
+              tests={2: t(0.4, 0.6, 0.6), 4: t(0.5, 0.5, 0.5)})
+    write_run(tmp_path / "y" / "other" / "seed0", task="FetchPush", tests={2: t(1.0, 1.0, 1.0)})  # no line
+    out = bench.ab(tmp_path / "y")
+    assert out["seeds"]["arm"][0]["reached"] == 4
+    assert out["seeds"]["other"][0]["reached"] is None and not out["seeds"]["other"][0]["line_logged"]
