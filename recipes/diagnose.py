@@ -1,0 +1,377 @@
+"""Why a run parks or collapses, measured from its logs and kept checkpoints (issue 53, the diagnosis).
+
+From ``<run_dir>/log/scalars/*.csv`` (:func:`bbhgg.train.run_logs.read_scalar`): the **parked** stretches (tests with
+``test/outcome_untouched`` > ``parked``, the puck left alone in most episodes) and the **collapsing** ones (tests
+whose ``test/success`` fell at least ``drop`` below the best test before them). Then for every kept checkpoint
+(``latest-*``, ``best-*``, ``reached-*``, or the ``tags`` given), read through :func:`bbhgg.train.builder.restore_run`,
+on ``episodes`` deterministic test episodes with the same seed (``recipes/compare_checkpoints.py``'s protocol):
+
+* **the critic on crossing against parking**: over all steps of the episodes, ``Q(s, pi(s))`` of the policy's own
+  action against ``Q(s, 0)`` (the arm held still) and ``Q(s, retreat)`` (the gripper stepped straight away from
+  the puck), as ``q_pi - q_still`` and ``q_pi - q_retreat`` (> 0: the critic prefers what the policy does), on the
+  states of the crossing successes and of the parked (untouched) failures separately, beside those groups' true
+  discounted returns (``compare_checkpoints.discounted_return``): a critic that values parking above crossing where
+  crossing's return is higher points at the critic, one that values crossing higher while the actor parks at the
+  actor (a local optimum);
+* **what HER and the energy sampler feed the updates** (checkpoints with a replay buffer, ``latest-*``):
+  ``batches`` sampled batches of the stored buffer, as the training loop draws them: the share of relabelled goals
+  equal to their episode's start position (``her_goal_is_start``: "the puck did not move", within ``still_m``), the
+  share of sampled rows from untouched episodes (the puck moved less than ``still_m``) and from the newest
+  ``newest`` episodes (the last cycle's by default), against those episodes' share of the buffer;
+* **how the networks move**: between consecutive checkpoints, the relative change ``|theta_b - theta_a| /
+  |theta_a|`` of the actor, the critic(s) and their targets, and per checkpoint the live-target distance
+  ``|theta - theta'| / |theta|``.
+
+Prints tables, then one JSON line::
+
+    python recipes/diagnose.py run_dir=runs/FetchMovingObstacle/bbox_hgg/seed31 [tags=[latest,best]] [episodes=100]
+
+The replay buffer is read without unpickling (its storage's memory-mapped columns and JSON metadata, and the energy
+sampler's tensors with ``weights_only``): :func:`read_replay`.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("LP_NUM_THREADS", "0")
+
+import hydra  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+
+from bbhgg.train.builder import restore_run  # noqa: E402
+from bbhgg.train.evaluate import deterministic_rollout, episode_outcomes  # noqa: E402
+from bbhgg.train.run_logs import read_scalar  # noqa: E402
+
+CHECKPOINT = re.compile(r"^(latest|best|reached)-(\d+)$")
+
+
+# --- the logs ------------------------------------------------------------------------------------------------
+def stretches(cycles: list[int], flags: list[bool]) -> list[list[int]]:
+    """Runs of consecutive flagged entries as ``[first cycle, last cycle]``.
+
+    Examples:
+        >>> stretches([2, 4, 6, 8, 10], [False, True, True, False, True])
+        [[4, 6], [10, 10]]
+    """
+    out, start, prev = [], None, None
+    for c, f in zip(cycles, flags):
+        if f and start is None:
+            start = c
+        if not f and start is not None:
+            out.append([start, prev])
+            start = None
+        prev = c
+    if start is not None:
+        out.append([start, prev])
+    return out
+
+
+def log_stretches(run_dir: Path, parked: float = 0.5, drop: float = 0.3) -> dict:
+    """The parked and collapsing stretches of a run's per-cycle tests (see the module docstring)."""
+    test = read_scalar(run_dir, "test/success")
+    untouched = read_scalar(run_dir, "test/outcome_untouched")
+    cycles = sorted(test)
+    best, collapsed = -1.0, []
+    for c in cycles:
+        collapsed.append(best >= 0 and test[c] <= best - drop)
+        best = max(best, test[c])
+    uc = sorted(untouched)
+    return {"tests": len(cycles), "best_test": max(test.values()) if test else None,
+            "parked": stretches(uc, [untouched[c] > parked for c in uc]) if uc else None,
+            "collapsing": stretches(cycles, collapsed), "parked_threshold": parked, "drop": drop}
+
+
+# --- the critic ----------------------------------------------------------------------------------------------
+def q_of(loss, x: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """``Q(x, a)`` ``[B, 1]`` of a loss's live critic (the min over TD3's critics, as its targets use)."""
+    if hasattr(loss, "q_values"):
+        return loss.q_values(x, action).min(0).values
+    return loss._critic(x, action)
+
+
+def retreat_action(observation: torch.Tensor, action_dim: int) -> torch.Tensor:
+    """A unit step of the gripper straight away from the puck in the table plane (observation[6:8] is the
+    puck's position relative to the gripper, ``bbhgg.envs.fetch.OBSERVATION_LAYOUT``), the gripper command 0.
+
+    Examples:
+        >>> obs = torch.zeros(1, 25); obs[0, 6:8] = torch.tensor([0.3, 0.4])
+        >>> retreat_action(obs, 4)
+        tensor([[-0.6000, -0.8000,  0.0000,  0.0000]])
+    """
+    a = torch.zeros(*observation.shape[:-1], action_dim)
+    rel = observation[..., 6:8]
+    a[..., :2] = -rel / rel.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    return a
+
+
+@torch.no_grad()
+def critic_probe(agent, cfg, td, goal_centres) -> dict:
+    """The critic's view of crossing against parking on a rollout ``td`` ``[E, T]`` of ``agent``'s policy."""
+    loss = agent.loss
+    flat = td.exclude("next").reshape(-1)
+    x = agent.normalizer.normalize(flat)
+    a_dim = flat["action"].shape[-1]
+    q_pi = q_of(loss, x, loss._actor(x)).reshape(td.shape)
+    q_still = q_of(loss, x, torch.zeros_like(flat["action"])).reshape(td.shape)
+    q_back = q_of(loss, x, retreat_action(flat["observation"], a_dim)).reshape(td.shape)
+    reward = td["next", "reward"][..., 0]
+    ret = (reward * cfg.gamma ** torch.arange(reward.shape[-1], dtype=reward.dtype)).sum(-1)   # compare_checkpoints'
+    success = td["next", "is_success"][:, -1, 0].bool()
+    moved = (td["next", "achieved_goal"][:, -1, :2] - td["achieved_goal"][:, 0, :2]).norm(dim=-1) >= 0.01
+    groups = {"all": torch.ones_like(success), "crossing_success": success, "parked": ~success & ~moved}
+    out = {"outcomes": {k: v for k, v in episode_outcomes(td, goal_centres).items()
+                        if k in ("clean", "touched", "untouched", "short", "missed", "overshot")}}
+    for name, m in groups.items():
+        n = int(m.sum())
+        out[name] = {"episodes": n} if n == 0 else {
+            "episodes": n, "return": ret[m].mean().item(), "q0_pi": q_pi[m, 0].mean().item(),
+            "q_pi": q_pi[m].mean().item(), "q_pi_minus_still": (q_pi - q_still)[m].mean().item(),
+            "q_pi_minus_retreat": (q_pi - q_back)[m].mean().item(),
+            "still_preferred": (q_still > q_pi)[m].float().mean().item()}
+    return out
+
+
+# --- the replay buffer ---------------------------------------------------------------------------------------
+@torch.no_grad()
+def replay_feed(rb, *, batches: int = 20, newest: int = 50, still_m: float = 0.01,
+                generator_seed: int = 0) -> dict:
+    """What ``batches`` batches of a :class:`~bbhgg.replay.HindsightReplayBuffer` feed the updates.
+
+    Returns:
+        ``her_goal_is_start`` (the share of relabelled goals within ``still_m`` of their episode's start
+        position), ``untouched_rows`` / ``untouched_buffer`` (the share of sampled rows from episodes whose puck
+        moved less than ``still_m``, and of such episodes in the buffer), ``newest_rows`` / ``newest_buffer`` (the
+        same for the newest ``newest`` episodes written) and ``rows``.
+    """
+    storage = rb._storage
+    T, n_ep = rb.horizon, rb.n_episodes
+    if n_ep == 0:
+        raise ValueError("the replay buffer is empty")
+    ag = storage._storage.get("achieved_goal")[: n_ep * T].reshape(n_ep, T, -1)
+    ag_end = storage._storage.get(("next", "achieved_goal"))[: n_ep * T].reshape(n_ep, T, -1)[:, -1]
+    start = ag[:, 0]
+    untouched = (ag_end[:, :2] - start[:, :2]).norm(dim=-1) < still_m
+    written = int(rb.write_count) // T
+    newest = min(newest, n_ep)
+    new = torch.zeros(n_ep, dtype=torch.bool)
+    new[(written - 1 - torch.arange(newest)) % n_ep] = True
+    state = torch.get_rng_state()
+    torch.manual_seed(generator_seed)
+    try:
+        goal_start = rows_untouched = rows_new = n_rows = n_her_rows = 0
+        for _ in range(batches):
+            data, info = rb.sample(return_info=True)
+            idx = torch.as_tensor(info["index"][0] if isinstance(info["index"], tuple) else info["index"])
+            ep = idx // T
+            n_her = int(len(idx) * rb.her_ratio)
+            g = data["desired_goal"][:n_her]
+            goal_start += int(((g[:, :2] - start[ep[:n_her], :2]).norm(dim=-1) < still_m).sum())
+            rows_untouched += int(untouched[ep].sum())
+            rows_new += int(new[ep].sum())
+            n_rows += len(idx)
+            n_her_rows += n_her
+    finally:
+        torch.set_rng_state(state)
+    return {"episodes": n_ep, "rows": n_rows, "her_rows": n_her_rows,
+            "her_goal_is_start": goal_start / n_her_rows if n_her_rows else None,
+            "untouched_rows": rows_untouched / n_rows, "untouched_buffer": untouched.float().mean().item(),
+            "newest": newest, "newest_rows": rows_new / n_rows, "newest_buffer": newest / n_ep}
+
+
+def read_replay(folder: Path, cfg):
+    """The replay buffer a checkpoint folder holds (``<folder>/replay``, written by ``HindsightReplayBuffer.dumps``)
+    rebuilt as a :class:`~bbhgg.replay.HindsightReplayBuffer` without unpickling anything: the storage's columns
+    from their raw memory-mapped files (shapes and dtypes from its JSON metadata), the write count from the
+    writer's JSON, the energies with ``torch.load(weights_only=True)``. None if the folder has no replay buffer.
+
+    Raises:
+        ValueError: a file is missing or does not match its metadata.
+    """
+    from bbhgg.replay import HindsightReplayBuffer
+    from bbhgg.train.builder import reward_fn
+    from bbhgg.envs import get_task
+    from tensordict import TensorDict
+
+    replay = Path(folder) / "replay"
+    if not replay.is_dir():
+        return None
+    meta = json.loads((replay / "storage" / "meta.json").read_text())
+    n_rows = int(json.loads((replay / "storage" / "storage_metadata.json").read_text())["len"])
+    writes = int(json.loads((replay / "writer" / "metadata.json").read_text())["write_count"])
+    task = get_task(cfg.task.name)
+    cols = {}
+    for key in ("achieved_goal", "desired_goal", ("next", "achieved_goal"), ("next", "desired_goal")):
+        parts = (key,) if isinstance(key, str) else key
+        path = replay / "storage" / Path(*parts[:-1]) if len(parts) > 1 else replay / "storage"
+        spec = json.loads((path / "meta.json").read_text())[parts[-1]]     # each sub-folder has its own meta.json
+        shape = tuple(int(s) for s in spec["shape"])
+        dtype = np.dtype(str(spec["dtype"]).removeprefix("torch."))
+        file = path / f"{parts[-1]}.memmap"
+        if not file.is_file() or file.stat().st_size != int(np.prod(shape)) * dtype.itemsize:
+            raise ValueError(f"{file}: missing or not {shape} {dtype}")
+        arr = np.memmap(file, dtype=dtype, mode="r", shape=shape)[:n_rows]
+        cols[key] = torch.from_numpy(np.array(arr))
+    horizon = horizon_of(cfg)
+    capacity_rows = int(meta["achieved_goal"]["shape"][0])
+    if n_rows % horizon or capacity_rows % horizon:
+        raise ValueError(f"{replay}: {n_rows} rows of {capacity_rows} are not whole episodes of {horizon} steps")
+    rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
+                               capacity_episodes=capacity_rows // horizon, energy=cfg.energy,
+                               energy_uniform=cfg.energy_uniform, her_ratio=cfg.her_ratio, batch_size=cfg.batch_size)
+    n_ep = n_rows // horizon
+    done = torch.zeros(n_ep, horizon, 1, dtype=torch.bool)
+    done[:, -1] = True
+    td = TensorDict({"achieved_goal": cols["achieved_goal"], "desired_goal": cols["desired_goal"],
+                     "next": {"achieved_goal": cols[("next", "achieved_goal")],
+                              "desired_goal": cols[("next", "desired_goal")],
+                              "done": done.reshape(-1, 1), "terminated": torch.zeros(n_rows, 1, dtype=torch.bool),
+                              "reward": torch.zeros(n_rows, 1), "collision": torch.zeros(n_rows, 1, dtype=torch.bool)}},
+                    [n_rows]).reshape(n_ep, horizon)
+    rb.extend_episodes(td)                                  # the stored rows, in slot order
+    if rb.energy:
+        energy = torch.load(replay / "sampler" / "energy_sampler.pt", weights_only=True)["episode_energy"]
+        rb.sampler.load_state_dict({"episode_energy": energy})
+    rb._writer.load_state_dict({"_cursor": writes % capacity_rows, "_write_count": writes})   # the newest slots
+    return rb
+
+
+def horizon_of(cfg) -> int:
+    """The episode length of a run's task (its env's ``horizon``)."""
+    from bbhgg.envs import make_env
+
+    env = make_env(cfg.task.name, 1, seed=0)
+    try:
+        return int(env.horizon)
+    finally:
+        env.close()
+
+
+# --- how the networks move -----------------------------------------------------------------------------------
+GROUPS = {"actor": "actor_network_params.", "target_actor": "target_actor_network_params.",
+          "critic": ("value_network_params.", "qvalue_network_params."),
+          "target_critic": ("target_value_network_params.", "target_qvalue_network_params.")}
+
+
+def _vector(loss_state: dict, prefix) -> torch.Tensor | None:
+    prefixes = (prefix,) if isinstance(prefix, str) else prefix
+    parts = [v.detach().double().flatten() for k, v in sorted(loss_state.items())
+             if isinstance(v, torch.Tensor) and k.startswith(prefixes)]
+    return torch.cat(parts) if parts else None
+
+
+def network_moves(a: dict, b: dict) -> dict:
+    """``|theta_b - theta_a| / |theta_a|`` per network group of two loss state dicts (a checkpoint's ``"loss"``).
+
+    Examples:
+        >>> a = {"actor_network_params.w": torch.ones(4), "value_network_params.w": torch.ones(4)}
+        >>> b = {"actor_network_params.w": torch.tensor([1.0, 1.0, 1.0, 3.0]), "value_network_params.w": torch.ones(4)}
+        >>> network_moves(a, b)
+        {'actor': 1.0, 'critic': 0.0}
+    """
+    out = {}
+    for name, prefix in GROUPS.items():
+        va, vb = _vector(a, prefix), _vector(b, prefix)
+        if va is not None and vb is not None and va.shape == vb.shape:
+            out[name] = float((vb - va).norm() / va.norm().clamp_min(1e-12))
+    return out
+
+
+def target_lag(loss_state: dict) -> dict:
+    """``|theta - theta'| / |theta|``: how far each target network trails its live network."""
+    out = {}
+    for live, target in (("actor", "target_actor"), ("critic", "target_critic")):
+        v, t = _vector(loss_state, GROUPS[live]), _vector(loss_state, GROUPS[target])
+        if v is not None and t is not None and v.shape == t.shape:
+            out[live] = float((v - t).norm() / v.norm().clamp_min(1e-12))
+    return out
+
+
+# --- the recipe ----------------------------------------------------------------------------------------------
+def kept_checkpoints(run_dir: Path) -> list[str]:
+    """The checkpoint folders of a run (``latest-*``, ``best-*``, ``reached-*``), by cycle then name."""
+    found = [(int(m.group(2)), p.name) for p in run_dir.iterdir() if p.is_dir() and (m := CHECKPOINT.match(p.name))]
+    return [name for _, name in sorted(found)]
+
+
+def diagnose(run_dir: Path, tags: list[str] | None = None, episodes: int = 100, seed: int = 20261213,
+             batches: int = 20, newest: int | None = None, parked: float = 0.5, drop: float = 0.3,
+             still_m: float = 0.01) -> dict:
+    from bbhgg.envs import get_task
+
+    run_dir = Path(run_dir)
+    out = {"run": str(run_dir), "logs": log_stretches(run_dir, parked, drop), "checkpoints": {}}
+    names = tags or kept_checkpoints(run_dir)
+    if not names:
+        raise ValueError(f"no checkpoint folders (latest-*, best-*, reached-*) in {run_dir}")
+    previous = None
+    for tag in names:
+        run = restore_run(run_dir, tag, episodes, seed)            # the same seed: the same episodes for every tag
+        cfg, agent, state = run.cfg, run.agent, run.state
+        goal_centres = get_task(cfg.task.name).goal_centres
+        td = deterministic_rollout(run.env, agent.policy)
+        run.env.close()
+        row = {"folder": run.folder.name, "cycle": state["counters"]["cycle"],
+               "critic": critic_probe(agent, cfg, td, goal_centres), "target_lag": target_lag(state["loss"])}
+        if previous is not None:
+            row["moved_since"] = {"from": previous[0], **network_moves(previous[1], state["loss"])}
+        rb = read_replay(run.folder, cfg)
+        if rb is not None:
+            row["replay"] = replay_feed(rb, batches=batches, newest=newest or cfg.episodes, still_m=still_m)
+        out["checkpoints"][tag] = row
+        out["task"], out["gamma"] = cfg.task.name, cfg.gamma
+        previous = (run.folder.name, {k: v.clone() for k, v in state["loss"].items() if isinstance(v, torch.Tensor)})
+    out.update({"episodes": episodes, "seed": seed})
+    return out
+
+
+def _f(v, d=2) -> str:
+    return "-" if v is None else f"{v:.{d}f}"
+
+
+def print_report(out: dict) -> None:
+    logs = out["logs"]
+    print(f"{out['run']}: {logs['tests']} tests, best {_f(logs['best_test'])}; parked (untouched > "
+          f"{logs['parked_threshold']}): {logs['parked'] if logs['parked'] is not None else 'not logged'}; "
+          f"collapsing (>= {logs['drop']} below the best before): {logs['collapsing']}")
+    print("| checkpoint (cycle) | group | episodes | return | Q(s0, pi) | Q(s, pi) | Q(pi) - Q(still) | "
+          "Q(pi) - Q(retreat) | still preferred |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for tag, row in out["checkpoints"].items():
+        for g in ("all", "crossing_success", "parked"):
+            c = row["critic"][g]
+            print(f"| {tag} ({row['cycle']}) | {g} | {c['episodes']} | {_f(c.get('return'))} | {_f(c.get('q0_pi'))} | "
+                  f"{_f(c.get('q_pi'))} | {_f(c.get('q_pi_minus_still'), 3)} | {_f(c.get('q_pi_minus_retreat'), 3)} | "
+                  f"{_f(c.get('still_preferred'))} |")
+    print("\n| checkpoint | HER goal = start | untouched rows (buffer) | newest rows (buffer) | actor moved | "
+          "critic moved | target actor moved | target critic moved | actor / critic target lag |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for tag, row in out["checkpoints"].items():
+        r, m, lag = row.get("replay"), row.get("moved_since", {}), row["target_lag"]
+        rep = ("- | - | -" if r is None else f"{_f(r['her_goal_is_start'], 3)} | {_f(r['untouched_rows'], 3)} "
+               f"({_f(r['untouched_buffer'], 3)}) | {_f(r['newest_rows'], 3)} ({_f(r['newest_buffer'], 3)})")
+        print(f"| {tag} | {rep} | {_f(m.get('actor'), 4)} | {_f(m.get('critic'), 4)} | {_f(m.get('target_actor'), 4)} | "
+              f"{_f(m.get('target_critic'), 4)} | {_f(lag.get('actor'), 4)} / {_f(lag.get('critic'), 4)} |")
+
+
+@hydra.main(config_path="conf", config_name="diagnose", version_base="1.3")
+def main(dcfg: DictConfig) -> dict:
+    torch.set_num_threads(int(dcfg.threads))
+    tags = OmegaConf.to_container(dcfg.tags) if dcfg.tags else None
+    try:                                    # refused if made with other encoder or index files than these
+        out = diagnose(Path(hydra.utils.to_absolute_path(dcfg.run_dir)), tags, int(dcfg.episodes), int(dcfg.seed),
+                       int(dcfg.batches), dcfg.newest, float(dcfg.parked), float(dcfg.drop), float(dcfg.still_m))
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
+    print_report(out)
+    print(json.dumps(out))
+    return out
+
+
+if __name__ == "__main__":
+    main()
