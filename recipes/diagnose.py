@@ -26,8 +26,7 @@ Prints tables, then one JSON line::
 
     python recipes/diagnose.py run_dir=runs/FetchMovingObstacle/bbox_hgg/seed31 [tags=[latest,best]] [episodes=100]
 
-The replay buffer is read without unpickling (its storage's memory-mapped columns and JSON metadata, and the energy
-sampler's tensors with ``weights_only``): :func:`read_replay`.
+The replay buffer is read without unpickling (the checkpoint format's JSON and safetensors files): :func:`read_replay`.
 """
 from __future__ import annotations
 
@@ -185,59 +184,31 @@ def replay_feed(rb, *, batches: int = 20, newest: int = 50, still_m: float = 0.0
 
 
 def read_replay(folder: Path, cfg):
-    """The replay buffer a checkpoint folder holds (``<folder>/replay``, written by ``HindsightReplayBuffer.dumps``)
-    rebuilt as a :class:`~bbhgg.replay.HindsightReplayBuffer` without unpickling anything: the storage's columns
-    from their raw memory-mapped files (shapes and dtypes from its JSON metadata), the write count from the
-    writer's JSON, the energies with ``torch.load(weights_only=True)``. None if the folder has no replay buffer.
+    """The replay buffer a checkpoint folder holds (``<folder>/replay``, written by
+    :meth:`~bbhgg.replay.HindsightReplayBuffer.save_to`) as a :class:`~bbhgg.replay.HindsightReplayBuffer`,
+    restored with :meth:`~bbhgg.replay.HindsightReplayBuffer.load_from` (JSON and safetensors: nothing is
+    unpickled; every chunk's SHA-256 checked). None if the folder has no replay buffer.
 
     Raises:
-        ValueError: a file is missing or does not match its metadata.
+        ValueError: a file is missing, damaged or does not match the run's config.
     """
+    from bbhgg.envs import get_task
     from bbhgg.replay import HindsightReplayBuffer
     from bbhgg.train.builder import reward_fn
-    from bbhgg.envs import get_task
-    from tensordict import TensorDict
 
     replay = Path(folder) / "replay"
     if not replay.is_dir():
         return None
-    meta = json.loads((replay / "storage" / "meta.json").read_text())
-    n_rows = int(json.loads((replay / "storage" / "storage_metadata.json").read_text())["len"])
-    writes = int(json.loads((replay / "writer" / "metadata.json").read_text())["write_count"])
+    try:
+        meta = json.loads((replay / "replay.json").read_text())
+        capacity_episodes = int(meta["capacity_episodes"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{replay}: no readable replay.json ({type(e).__name__}: {e})") from None
     task = get_task(cfg.task.name)
-    cols = {}
-    for key in ("achieved_goal", "desired_goal", ("next", "achieved_goal"), ("next", "desired_goal")):
-        parts = (key,) if isinstance(key, str) else key
-        path = replay / "storage" / Path(*parts[:-1]) if len(parts) > 1 else replay / "storage"
-        spec = json.loads((path / "meta.json").read_text())[parts[-1]]     # each sub-folder has its own meta.json
-        shape = tuple(int(s) for s in spec["shape"])
-        dtype = np.dtype(str(spec["dtype"]).removeprefix("torch."))
-        file = path / f"{parts[-1]}.memmap"
-        if not file.is_file() or file.stat().st_size != int(np.prod(shape)) * dtype.itemsize:
-            raise ValueError(f"{file}: missing or not {shape} {dtype}")
-        arr = np.memmap(file, dtype=dtype, mode="r", shape=shape)[:n_rows]
-        cols[key] = torch.from_numpy(np.array(arr))
-    horizon = horizon_of(cfg)
-    capacity_rows = int(meta["achieved_goal"]["shape"][0])
-    if n_rows % horizon or capacity_rows % horizon:
-        raise ValueError(f"{replay}: {n_rows} rows of {capacity_rows} are not whole episodes of {horizon} steps")
-    rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
-                               capacity_episodes=capacity_rows // horizon, energy=cfg.energy,
+    rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon_of(cfg),
+                               capacity_episodes=capacity_episodes, energy=cfg.energy,
                                energy_uniform=cfg.energy_uniform, her_ratio=cfg.her_ratio, batch_size=cfg.batch_size)
-    n_ep = n_rows // horizon
-    done = torch.zeros(n_ep, horizon, 1, dtype=torch.bool)
-    done[:, -1] = True
-    td = TensorDict({"achieved_goal": cols["achieved_goal"], "desired_goal": cols["desired_goal"],
-                     "next": {"achieved_goal": cols[("next", "achieved_goal")],
-                              "desired_goal": cols[("next", "desired_goal")],
-                              "done": done.reshape(-1, 1), "terminated": torch.zeros(n_rows, 1, dtype=torch.bool),
-                              "reward": torch.zeros(n_rows, 1), "collision": torch.zeros(n_rows, 1, dtype=torch.bool)}},
-                    [n_rows]).reshape(n_ep, horizon)
-    rb.extend_episodes(td)                                  # the stored rows, in slot order
-    if rb.energy:
-        energy = torch.load(replay / "sampler" / "energy_sampler.pt", weights_only=True)["episode_energy"]
-        rb.sampler.load_state_dict({"episode_energy": energy})
-    rb._writer.load_state_dict({"_cursor": writes % capacity_rows, "_write_count": writes})   # the newest slots
+    rb.load_from(replay, verify=True)
     return rb
 
 

@@ -68,8 +68,8 @@ def test_stretches_and_network_moves(recipe, tmp_path):
     assert diag.target_lag(a) == {"actor": 0.0, "critic": 1.0}
 
 
-def test_read_replay_rebuilds_a_dumped_buffer_without_unpickling(recipe, tmp_path, monkeypatch):
-    """The dump as the training recipe writes it (HindsightReplayBuffer.dumps), read back column by column."""
+def test_read_replay_rebuilds_a_saved_buffer_without_unpickling(recipe, tmp_path, monkeypatch):
+    """The buffer as the training recipe saves it (HindsightReplayBuffer.save_to), read back exactly."""
     diag = recipe("diagnose")
     from bbhgg.train.config import parse_config
 
@@ -81,13 +81,13 @@ def test_read_replay_rebuilds_a_dumped_buffer_without_unpickling(recipe, tmp_pat
     for _ in range(3):                                                        # 12 episodes: the storage wrapped
         rb.extend_episodes(episodes(4, T, [True, False, True, False]))
     (tmp_path / "ckpt").mkdir()
-    rb.dumps(tmp_path / "ckpt" / "replay")
-    import torch as _torch
-    real_load = _torch.load
-    def guarded(*args, **kw):                                                 # nothing is unpickled
-        assert kw.get("weights_only") is True
-        return real_load(*args, **kw)
-    monkeypatch.setattr(_torch, "load", guarded)
+    rb.save_to(tmp_path / "ckpt" / "replay")
+    import pickle
+    def refuse(*args, **kw):                                                  # nothing is unpickled
+        raise AssertionError("unpickled")
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(torch, "load", refuse)
     back = diag.read_replay(tmp_path / "ckpt", cfg)
     assert back.n_episodes == 8 and int(back.write_count) == int(rb.write_count) == 120
     for key in ("achieved_goal", ("next", "achieved_goal"), "desired_goal"):
