@@ -29,7 +29,7 @@ import perception_quality as pq  # noqa: E402
 from _common import emit  # noqa: E402
 
 from bbhgg.perception import load_bbox_encoder, load_monet  # noqa: E402
-from bbhgg.perception.index_inference import slot_rollouts  # noqa: E402
+from bbhgg.pipeline.index_inference import slot_rollouts  # noqa: E402
 from bbhgg.perception.metrics import box_quality, match_slots  # noqa: E402
 from bbhgg.perception.monet import images_to_float  # noqa: E402
 

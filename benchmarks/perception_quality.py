@@ -70,7 +70,7 @@ from _common import emit, machine  # noqa: E402
 from bbhgg.envs import make_env  # noqa: E402
 from bbhgg.envs.tasks import get_task  # noqa: E402
 from bbhgg.perception import ObjectDataset, generate_dataset, load_bbox_encoder, load_monet  # noqa: E402
-from bbhgg.perception.index_inference import infer_indices, slot_rollouts  # noqa: E402
+from bbhgg.pipeline.index_inference import infer_indices, slot_rollouts  # noqa: E402
 from bbhgg.perception.metrics import box_quality, foreground_ari, visible_boxes  # noqa: E402
 from bbhgg.perception.duplicates import suppress_duplicates  # noqa: E402
 from bbhgg.perception.monet import images_to_float  # noqa: E402

@@ -25,7 +25,7 @@ from omegaconf import DictConfig  # noqa: E402
 
 from bbhgg.perception import load_bbox_encoder  # noqa: E402
 from bbhgg.perception._io import write_json_atomic  # noqa: E402
-from bbhgg.perception.index_inference import encoder_obstacle_regions, index_inference  # noqa: E402
+from bbhgg.pipeline.index_inference import encoder_obstacle_regions, index_inference  # noqa: E402
 
 
 @hydra.main(config_path="conf/perception", config_name="index_inference", version_base="1.3")

@@ -1,4 +1,4 @@
-"""Perception (SPEC §6): the object dataset, MONet, the BboxEncoder and index inference (Alg. 1)."""
+"""Perception (SPEC §6): the object dataset, MONet, the BboxEncoder (index inference, Alg. 1, is in bbhgg.pipeline)."""
 from bbhgg.perception.bbox_encoder import (AUTHORS_BBOX, SMALL_BBOX, BboxEncoder, BboxEncoderConfig, crop,
                                            load_bbox_encoder, paste)
 from bbhgg.perception.dataset import ObjectDataset, ObjectSceneRenderer, generate_dataset

@@ -251,7 +251,7 @@ def make_distance(cfg: ExperimentConfig, env: EnvBase, *, seed: int = 0):
     if m.graph_obstacles == "reset":
         boxes, present = base.reset()["obstacle_boxes"][0], None
     elif m.boxes == "encoder":
-        from bbhgg.perception.index_inference import encoder_obstacle_regions
+        from bbhgg.pipeline.index_inference import encoder_obstacle_regions
 
         encoder, index = perception_files(cfg)
         regions = encoder_obstacle_regions(task.name, encoder, index, episodes=m.regions_episodes, steps=m.regions_steps,

@@ -3,7 +3,7 @@
 * :class:`BboxEncoderTransform` runs a trained :class:`~bbhgg.perception.BboxEncoder` on the env's ``pixels``
   (one batched forward for all envs, no gradient) and writes ``slot_boxes`` ``[..., K, 4]`` (``(cx, cy, hx,
   hy)``, normalised image units, x right, y down) and ``slot_presence`` ``[..., K]``.
-* :class:`SlotsToBoxes` picks the slots that index inference (Algorithm 1, :mod:`bbhgg.perception.index_inference`)
+* :class:`SlotsToBoxes` picks the slots that index inference (Algorithm 1, :mod:`bbhgg.pipeline.index_inference`)
   found for the puck and the obstacles and maps them to table metres through the task's
   :class:`~bbhgg.envs.TopDownCamera`, writing the same keys as the simulator (overwriting them), plus
   ``collision`` from the encoder's boxes, so :class:`~bbhgg.transforms.ObstacleStateExtension` and

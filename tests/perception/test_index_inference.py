@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from bbhgg.perception import BboxEncoder, BboxEncoderConfig
-from bbhgg.perception.index_inference import encoder_obstacle_regions, group_slots, infer_indices, slot_rollouts
+from bbhgg.pipeline.index_inference import encoder_obstacle_regions, group_slots, infer_indices, slot_rollouts
 
 
 def synthetic(rng, k=5, frames=51, episodes=10, puck=3, obstacles=(0, 4), empty_presence=0.1):
