@@ -33,7 +33,6 @@ from torchrl.envs import TransformedEnv  # noqa: E402
 from torchrl.envs.utils import RandomPolicy  # noqa: E402
 from torchrl.modules import AdditiveGaussianModule, EGreedyModule  # noqa: E402
 from torchrl.objectives import SoftUpdate  # noqa: E402
-from torchrl.record.loggers import CSVLogger  # noqa: E402
 
 from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
@@ -42,6 +41,7 @@ from bbhgg.train import AsyncTester, CheckpointError, evaluate, load_checkpoint,
 from bbhgg.train.config import fingerprints_match, penalty_eta, penalty_is_scheduled, resolve_device  # noqa: E402
 from bbhgg.train.builder import (WorkerEnvFactory, check_perception_digest, make_agent, make_distance,  # noqa: E402
                                  make_task_env, perception_digest, policy_keys, reward_fn)
+from bbhgg.train.loggers import make_logger  # noqa: E402
 from bbhgg.train.paper import meets_line, reach_line  # noqa: E402
 from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
 from bbhgg.train.provenance import record_start  # noqa: E402
@@ -230,7 +230,7 @@ def main(dcfg: DictConfig) -> float:
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
     record_start(run_dir, start="resumed" if resuming else "forked" if cfg.fork_from else "new",   # machine, versions,
                  cycle=counters["cycle"])                                                         # commit: starts.jsonl
-    logger = CSVLogger(exp_name="log", log_dir=str(run_dir))
+    logger = make_logger(cfg.logger, run_dir, exp_name="log")   # CSV, teed to TensorBoard / W&B / MLflow
 
     # --- training ------------------------------------------------------------------------------------------
     def budget() -> int:

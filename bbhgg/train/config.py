@@ -130,6 +130,7 @@ class ExperimentConfig:
     collector_workers: int = 1        # 1: the batched env in this process; k > 1: TorchRL MultiSyncCollector, k processes
     device: str = "cpu"               # networks, replay storage and updates: cpu | cuda[:k] | auto; envs stay on the CPU
     run_dir: str = "runs/default"
+    logger: str = "csv"               # csv | tensorboard | wandb | mlflow (bbhgg.train.loggers; the CSV is always written)
     resume: bool = True
     save_replay: bool = True
     keep_best: int = 5                # "best" checkpoints kept (the newest; ~6 MB each, no replay buffer)
@@ -150,7 +151,7 @@ class ExperimentConfig:
     def fingerprint(self) -> dict:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
-        for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
+        for k in ("run_dir", "logger", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
                   "eval_async", "save_replay", "keep_best", "fork_from", "max_cycles",
                   "max_cycles_after_hgg_stop", "reach_line", "stop_at_reach"):
             d.pop(k)
@@ -252,6 +253,10 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         raise ValueError(f"unknown distance {method.distance!r}; known: {', '.join(DISTANCES)}")
     if method.boxes not in BOX_SOURCES:
         raise ValueError(f"unknown boxes source {method.boxes!r}; known: {', '.join(BOX_SOURCES)}")
+    from bbhgg.train.loggers import LOGGERS
+
+    if exp.logger not in LOGGERS:
+        raise ValueError(f"unknown logger {exp.logger!r}; known: {', '.join(LOGGERS)}")
     if method.hold_unseen and method.boxes != "encoder":
         raise ValueError("method.hold_unseen holds the encoder's puck box: it needs method.boxes=encoder")
     if method.box_heights and method.boxes != "encoder":

@@ -41,6 +41,7 @@ fork_from: null   # a run folder (its latest checkpoint) or checkpoint folder to
 max_cycles: null  # stop after this many cycles in all, before task.epochs x cycles (e.g. 152); a larger value resumes
 max_cycles_after_hgg_stop: null  # stop n cycles after HGG's curriculum stopped (at cycle hgg_stop + n); a larger value resumes
 run_dir: runs/${task.name}/${method.name}/seed${seed}
+logger: csv       # csv | tensorboard | wandb | mlflow: the CSV under <run_dir>/log/ always, teed to the other (an extra)
 
 hydra:
   run:
