@@ -14,7 +14,10 @@ MODULES = sorted(m.name for m in pkgutil.walk_packages(bbhgg.__path__, "bbhgg.")
 OPTIONAL = {"bbhgg.envs.gym_adapter": "gymnasium"}   # modules of an optional extra
 
 
-@pytest.mark.parametrize("name", MODULES)
+SLOW = {"bbhgg.train.async_eval"}                       # its example starts a test worker process
+
+
+@pytest.mark.parametrize("name", [pytest.param(m, marks=pytest.mark.slow) if m in SLOW else m for m in MODULES])
 def test_docstring_examples(name):
     if name in OPTIONAL and importlib.util.find_spec(OPTIONAL[name]) is None:
         pytest.skip(f"{name} needs the optional {OPTIONAL[name]}")

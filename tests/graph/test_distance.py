@@ -303,6 +303,7 @@ def test_3d_default_grid_is_ghgg_size_and_lazy():
 
 
 # the default 2-D graph -------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_default_100x100_graph_memory_shape_and_queries():
     """Sizes and answers only: the build and query times are benchmarks/hgg_cycle.py's (docs/benchmarks.md)."""
     g = GridDistance((1.3, 0.75), (0.25, 0.25))  # the push-task field, no obstacles: the largest matrix

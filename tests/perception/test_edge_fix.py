@@ -288,6 +288,7 @@ def _run(script: str, *overrides: str) -> subprocess.CompletedProcess:
                           text=True, env=env, cwd=ROOT, timeout=240)
 
 
+@pytest.mark.slow
 def test_recipe_trains_a_padded_encoder_on_another_dataset(edge_ds, tmp_path):
     _, folder = edge_ds
     torch.manual_seed(6)

@@ -11,6 +11,8 @@ import pytest
 
 from bbhgg.perception import generate_dataset
 
+pytestmark = pytest.mark.slow   # recipes in subprocesses: not in the fast lane (pytest -m "not slow")
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

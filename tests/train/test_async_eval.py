@@ -35,6 +35,7 @@ def setup():
     return cfg, env, policies
 
 
+@pytest.mark.slow
 def test_worker_repeats_the_test_here_in_order(setup):
     cfg, env, (p0, p1) = setup
     tester = AsyncTester(cfg, n_envs=3, seed=123)
@@ -58,6 +59,7 @@ def test_worker_repeats_the_test_here_in_order(setup):
     assert out[0][1]["final_distance"] != out[1][1]["final_distance"]
 
 
+@pytest.mark.slow
 def test_state_dict_requeues_pending_tests(setup):
     cfg, _, (p0, p1) = setup
     first = AsyncTester(cfg, n_envs=3, seed=5)
@@ -113,6 +115,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_worker_exits_when_its_learner_is_killed():
     """A learner killed with SIGKILL cannot shut its pool down; its worker must not outlive it."""
     learner = subprocess.Popen([sys.executable, "-c", LEARNER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -132,6 +135,7 @@ def test_worker_exits_when_its_learner_is_killed():
     assert not orphan, "the test worker outlived its killed learner"
 
 
+@pytest.mark.slow
 def test_async_recipe_trains_as_the_sync_one_and_resumes(tmp_path):
     train_keys = ("loss/loss_value", "train/success", "train/pool", "counters/env_steps")
     _train(tmp_path / "sync", "cycles=2", "task.epochs=2")

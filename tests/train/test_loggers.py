@@ -125,6 +125,7 @@ def test_wandb_offline_run_holds_the_history(tmp_path, monkeypatch):
     assert csv_files(tmp_path)["test/success.csv"] == "0,0.25\n1,0.5\n2,0.75\n"
 
 
+@pytest.mark.slow
 def test_mlflow_store_holds_the_metrics(tmp_path):
     pytest.importorskip("mlflow")
     from mlflow.tracking import MlflowClient

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import MultiSyncCollector
@@ -20,6 +21,7 @@ from bbhgg.transforms import AssignmentTable
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow
 def test_assignments_reach_every_worker():
     cfg = parse_config({"task": {"name": "FetchMovingObstacle"}, "method": {"name": "real", "hgg": True,
                                                                              "state_extension": True, "eta": -3.0}})
@@ -55,6 +57,7 @@ def test_assignments_reach_every_worker():
         table.close()
 
 
+@pytest.mark.slow
 def test_recipe_trains_with_two_collector_workers(tmp_path):
     run = tmp_path / "run"
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -15,6 +17,7 @@ def _write(run: Path, name: str, rows: dict) -> None:
     path.write_text("".join(f"{k},{v}\n" for k, v in rows.items()))
 
 
+@pytest.mark.slow
 def test_summary_of_a_run(tmp_path, recipe):
     run = tmp_path / "runs" / "FetchMovingCom" / "bbox_hgg" / "seed1"
     run.mkdir(parents=True)
@@ -109,6 +112,7 @@ def test_summary_of_a_fork_leaves_the_sources_onsets_out(tmp_path, recipe):
     assert s["machines"] is None                                        # a run from before starts.jsonl
 
 
+@pytest.mark.slow
 def test_the_first_tag_a_run_has_and_the_mean_over_runs(tmp_path, recipe):
     """--tag A B: each run's first evaluation among the tags; --mean: the seeds' mean (population std) row."""
     for seed, files in ((0, {"latest-000010": 0.2, "best": 0.9}), (1, {"best": 0.6})):

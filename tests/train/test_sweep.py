@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow   # recipes in subprocesses: not in the fast lane (pytest -m "not slow")
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["experiment=small", "task=FetchPush", "cycles=2", "episodes=4", "updates_per_episode=2", "warmup_steps=100",
         "eval_episodes=4", "batch_size=32", "buffer_episodes=20", "hidden=32", "threads=1"]

@@ -80,3 +80,18 @@ def test_resolve_device():
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="no CUDA"):
             resolve_device("cuda")
+
+
+@pytest.mark.cuda
+def test_update_on_cuda_follows_the_cpu():
+    """device=cuda: the same updates on the GPU as on the CPU (float32; fused Adam on both)."""
+    cpu, gpu = _loss(), _loss().to("cuda")
+    opts_cpu, opts_gpu = make_optimizers(cpu), make_optimizers(gpu)
+    batch = _batch()
+    for _ in range(3):
+        out_cpu = ddpg_update(cpu, batch, *opts_cpu)
+        out_gpu = ddpg_update(gpu, batch.to("cuda"), *opts_gpu)
+    torch.testing.assert_close(out_gpu["loss_value"].cpu(), out_cpu["loss_value"], rtol=1e-3, atol=1e-5)
+    for pc, pg in zip(cpu.actor_network_params.values(True, True), gpu.actor_network_params.values(True, True)):
+        assert pg.device.type == "cuda"
+        torch.testing.assert_close(pg.cpu(), pc, rtol=1e-3, atol=1e-5)
