@@ -6,6 +6,10 @@ the min over t, and the exact assignment (``scipy.optimize.linear_sum_assignment
 variant uses the default 100 x 100 grid over the FetchMovingCom field with its two static walls; its one-off
 all-pairs build is reported separately (it happens once per run, not per cycle).
 
+The value term runs in the precision :func:`bbhgg._precision.fast_dtype` picks for this CPU (bf16 only where it
+is native); the same matching with bf16 forced (the default before that choice) is timed interleaved with it,
+round by round (``*_bf16_seconds``, ``graph_speedup_vs_bf16``).
+
     python benchmarks/hgg_cycle.py [--threads 2] [--repeat 5]
 """
 from __future__ import annotations
@@ -58,17 +62,22 @@ def main() -> None:
     out = {}
     for name, dist in (("euclidean", None), ("graph", graph)):
         s = HGGSampler(pool, value_fn, distance=dist, noise=0.0, value_range=(loss.q_min, loss.q_max))
-        s.match(init, desired)  # warm-up
-        times, parts = [], []
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            s.match(init, desired)
-            times.append(time.perf_counter() - t0)
+        forced = HGGSampler(pool, value_fn, distance=dist, noise=0.0, value_range=(loss.q_min, loss.q_max),
+                            value_bf16=True)
+        s.match(init, desired), forced.match(init, desired)  # warm-up
+        times, bf16_times = [], []
+        for _ in range(args.repeat):  # interleaved: the chosen precision, then bf16 forced
+            for sampler, into in ((s, times), (forced, bf16_times)):
+                t0 = time.perf_counter()
+                sampler.match(init, desired)
+                into.append(time.perf_counter() - t0)
         out[name] = statistics.median(times)
+        out[name + "_bf16"] = statistics.median(bf16_times)
         out[name + "_value_fraction"] = s.last_value_fraction
         ref = HGGSampler(pool, value_fn, distance=dist, noise=0.0)  # V at every point: the same goals
         assert torch.equal(ref.match(init, desired), s.match(init, desired))
-        print(f"{name:10s} matching {out[name]:.3f} s (median of {args.repeat}; V evaluated on "
+        print(f"{name:10s} matching {out[name]:.3f} s ({'bf16' if s.value_bf16 else 'fp32'} value term; bf16 "
+              f"forced: {out[name + '_bf16']:.3f} s; medians of {args.repeat}; V evaluated on "
               f"{100 * s.last_value_fraction:.0f} % of the points, same goals as on all)", flush=True)
     t0 = time.perf_counter()
     inputs = pool.init[:, None].expand(POOL, T + 1).clone()
@@ -79,6 +88,8 @@ def main() -> None:
     print(f"of which the batched critic call on {POOL * (T + 1)} points: {value_s:.3f} s; graph build {build_s:.1f} s")
     emit({"benchmark": "hgg_cycle", "pool": POOL, "points_per_trajectory": T + 1, "K": K, "threads": args.threads,
           "euclidean_seconds": out["euclidean"], "graph_seconds": out["graph"], "value_call_seconds": value_s,
+          "value_bf16": s.value_bf16, "euclidean_bf16_seconds": out["euclidean_bf16"],
+          "graph_bf16_seconds": out["graph_bf16"], "graph_speedup_vs_bf16": out["graph_bf16"] / out["graph"],
           "euclidean_value_fraction": out["euclidean_value_fraction"], "graph_value_fraction": out["graph_value_fraction"],
           "graph_build_seconds": build_s, "graph_matrix_mb": graph.nbytes / 2**20, "machine": machine()})
 

@@ -8,6 +8,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from tensordict import TensorDictBase
 
+from bbhgg._precision import fast_dtype
 from bbhgg.hgg.pool import TrajectoryPool
 
 __all__ = ["HGGSampler", "euclidean_pairwise"]
@@ -60,8 +61,10 @@ class HGGSampler:
             evaluated only at points within ``value_weight * (v_max - v_min)`` of their trajectory's closest
             point to some target: the others can never be the argmin, so the result is exact. Defaults to None
             (every point).
-        value_bf16 (bool): evaluate ``value_fn`` under bfloat16 autocast (about 2x faster on this CPU; the
-            value term is a small tie-breaker, bf16's ~0.4 % error moves it by under a millimetre). Defaults to True.
+        value_bf16 (bool, optional): evaluate ``value_fn`` under bfloat16 autocast (about 2x faster on a CPU with
+            native bf16, about 4x slower on one without; the value term is a small tie-breaker, bf16's ~0.4 %
+            error moves it by under a millimetre). Defaults to None: bf16 only where the CPU computes it
+            natively (:func:`bbhgg._precision.fast_dtype`), fp32 elsewhere.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -80,14 +83,14 @@ class HGGSampler:
                  distance: Callable | None = None, c: float = 3.0, value_weight: float = 0.002,
                  noise: float = 0.05, stop_threshold: float = 0.3, distance_threshold: float = 0.05,
                  generator: torch.Generator | None = None, value_range: tuple[float, float] | None = None,
-                 value_bf16: bool = True) -> None:
+                 value_bf16: bool | None = None) -> None:
         self.pool = pool
         self.value_fn = value_fn
         self.distance = distance
         self.c, self.value_weight, self.noise = float(c), float(value_weight), float(noise)
         self.stop_threshold, self.distance_threshold = float(stop_threshold), float(distance_threshold)
         self.generator = generator
-        self.value_bf16 = bool(value_bf16)
+        self.value_bf16 = fast_dtype() == torch.bfloat16 if value_bf16 is None else bool(value_bf16)
         self.value_range = None if value_range is None else (float(value_range[0]), float(value_range[1]))
         self.last_value_fraction = 1.0
         self.active = True
