@@ -11,6 +11,10 @@ empty image.
 64 -> 31 -> 15 -> 7; with ``input_pad = p`` the image is first padded by ``p`` pixels on each side, replicating
 its border, e.g. 72 -> 35 -> 17 -> 8 for ``p = 4``), are run as one fused conv (the slots' first layers share
 the input) and two grouped convs (``groups=K``), which is the same function as K separate blocks, and faster.
+They run in the channels_last memory format (:attr:`BboxEncoder.channels_last`), where oneDNN's direct kernels
+need no reorder of the 3-channel input; env pixels arrive in that layout anyway (a permuted ``[..., H, W, 3]``),
+other inputs (the dataset's NCHW tensors) are converted. The function is the same in either layout, the outputs
+agree to fp32 rounding; ``benchmarks/encoder_cost.py --layouts`` times both side by side.
 Three MLP heads shared by the slots map each slot's features to ``z_pos`` (mean, std logit), ``z_dim`` (mean, std
 logit; the half size) and the presence logit. Sampling as the authors: ``pos = tanh(z_pos)``, ``scale =
 sigmoid(z_dim)``, std ``softplus + 1e-15``, presence a relaxed Bernoulli (temperature 2.5) of the logit
@@ -243,6 +247,10 @@ class BboxEncoder(nn.Module):
         True
     """
 
+    #: Run the convs in the channels_last memory format (see the module docstring); False: the NCHW layout
+    #: (whatever the input's layout: env pixels arrive channels_last, being a permuted ``[..., H, W, 3]``).
+    channels_last: bool = True
+
     def __init__(self, cfg: BboxEncoderConfig = SMALL_BBOX) -> None:
         super().__init__()
         self.cfg = cfg
@@ -269,7 +277,9 @@ class BboxEncoder(nn.Module):
         self._check(x)
         b, k = x.shape[0], self.cfg.slots
         p = self.cfg.input_pad
-        h = self.convs(F.pad(x, (p, p, p, p), mode="replicate") if p else x).reshape(b, k, -1)
+        x = F.pad(x, (p, p, p, p), mode="replicate") if p else x
+        x = x.contiguous(memory_format=torch.channels_last if self.channels_last else torch.contiguous_format)
+        h = self.convs(x).reshape(b, k, -1)   # reshape reads the logical [B, K * C, H, W] order in any layout
         pos, dim = self.pos_head(h), self.dim_head(h)
         pres = 8.8 * torch.tanh(self.pres_head(h).squeeze(-1))
         return {"pos_mean": pos[..., :2], "pos_std": F.softplus(pos[..., 2:]) + 1e-15,

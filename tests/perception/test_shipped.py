@@ -46,3 +46,21 @@ def test_shipped_encoder_finds_the_puck(task):
     err = (seen - truth).norm(dim=-1)
     assert float(err.median()) < 0.02, err
     assert torch.isfinite(seen).all()
+
+
+def test_shipped_encoder_gives_the_same_boxes_in_both_memory_layouts():
+    """channels_last (the default) and NCHW convs are the same function: fp32-rounding agreement, any input layout."""
+    encoder = load_bbox_encoder(SHIPPED_ENCODER)
+    assert encoder.channels_last
+    torch.manual_seed(0)
+    x = torch.rand(6, 3, 64, 64)
+    outs = {}
+    for layout in (True, False):
+        encoder.channels_last = layout
+        for name, inp in (("nchw", x), ("cl", x.contiguous(memory_format=torch.channels_last))):
+            with torch.no_grad():
+                outs[layout, name] = encoder.posterior(inp)
+    ref = outs[False, "nchw"]
+    for q in outs.values():
+        for key in ref:
+            torch.testing.assert_close(q[key], ref[key], rtol=1e-5, atol=1e-5)
