@@ -11,7 +11,14 @@ For each task and n_envs, three variants are timed round-robin in the same run:
 * ``raw_batch``: ``mujoco.batch.Batch.step(nstep=n_substeps)`` alone on the same states (the env's engine with
   nothing around it), so ``env_vs_raw_batch`` is the env's own overhead.
 
-``env_vs_raw_mujoco`` is the worst task's env/raw ratio of steps per second at n_envs = 32 without pixels.
+* ``batch_step``: the honest baseline, ``mujoco.batch.Batch.step(nstep=n_substeps)`` of the same scene at the env's
+  thread count, applying the same actions the same way (the arm's mocap target at the gripper plus
+  ``ACTION_SCALE * a``) with the obstacles' mocap following the env's own recorded path, from the env's reset
+  states: the physics the env runs, with only the minimal Python a hand-written loop needs around it.
+
+``env_vs_batch_step`` (the headline; target at least 0.85 on every task) is the worst task's env/batch_step ratio
+of steps per second at n_envs = 32 without pixels; ``env_vs_raw_mujoco`` is the same against the one-thread
+``raw`` loop (a weaker baseline, kept for the record).
 ``pixel_ms_per_frame`` is (pixels - env) time per rendered frame.
 
     MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/env_throughput.py [--quick]
@@ -34,6 +41,7 @@ import torch  # noqa: E402
 from _common import emit, interleaved, machine  # noqa: E402
 
 from bbhgg.envs import make_env, task_names  # noqa: E402
+from bbhgg.envs.fetch import _QUAT_DELTA, ACTION_SCALE, quat_normalize  # noqa: E402
 
 
 def bench(task: str, n: int, steps: int, rounds: int) -> dict:
@@ -74,14 +82,46 @@ def bench(task: str, n: int, steps: int, rounds: int) -> dict:
         for _ in range(steps):
             batch.step(nstep=nsub)
 
+    # the honest baseline: the same scene, threads and actions on a bare Batch; the obstacles follow the path the
+    # env gives them (recorded from a twin env over one horizon)
+    nthread = min(n, os.cpu_count() or 1)      # the env's default (FetchObstacleEnv nthread=None)
+    twin = make_env(task, n, seed=0)
+    td = twin.reset()
+    obs_mocap, horizon = twin._obs_mocap, twin.horizon
+    path = []
+    for i in range(horizon):
+        td = twin.step(td.set("action", actions[i % 64]))["next"]
+        path.append(twin._mocap_pos[:, obs_mocap].copy())
+    twin.close()
+    base = mujoco.batch.Batch(model, nsim=n, nthread=nthread, persistent=True)
+    b_qpos, b_qvel, b_mpos, b_mquat = (base.bind(k) for k in ("qpos", "qvel", "mocap_pos", "mocap_quat"))
+    b_warm, b_xpos, b_xquat = base.bind("qacc_warmstart"), base.bind("xpos"), base.bind("xquat")
+    for name, arr in (("qpos", b_qpos), ("qvel", b_qvel), ("mocap_pos", b_mpos), ("mocap_quat", b_mquat)):
+        arr[:] = np.stack([getattr(d, name) for d in datas])
+    base.forward()
+    gbody, rm = env.ids.gripper_body, env.ids.robot_mocap
+    fingers = list(env.ids.finger_qpos)
+    bstate = {"k": 0}
+
+    def batch_step():
+        for _ in range(steps):
+            i = bstate["k"] = (bstate["k"] + 1) % 64
+            a = np.clip(actions[i].numpy().astype(np.float64), -1.0, 1.0)
+            b_mpos[:, obs_mocap] = path[bstate["k"] % horizon]
+            b_mpos[:, rm] = b_xpos[:, gbody] + ACTION_SCALE * a[:, :3]
+            b_mquat[:, rm] = quat_normalize(b_xquat[:, gbody] + _QUAT_DELTA)
+            base.step(nstep=nsub, stage=mujoco.mjtStage.mjSTAGE_ACC)
+            b_qpos[:, fingers] = 0.0
+
     t = interleaved({"env": make_step(env, "env"), "pixels": make_step(penv, "pixels"), "raw": raw,
-                     "raw_batch": raw_batch}, repeat=1, rounds=rounds)
+                     "raw_batch": raw_batch, "batch_step": batch_step}, repeat=1, rounds=rounds)
     env.close()
     penv.close()
     sps = {k: n * steps / v for k, v in t.items()}
     return {
         "env_sps": sps["env"], "pixels_sps": sps["pixels"], "raw_sps": sps["raw"],
-        "raw_batch_sps": sps["raw_batch"],
+        "raw_batch_sps": sps["raw_batch"], "batch_step_sps": sps["batch_step"], "nthread": nthread,
+        "env_vs_batch_step": sps["env"] / sps["batch_step"],
         "env_vs_raw": sps["env"] / sps["raw"],
         "env_vs_raw_batch": sps["env"] / sps["raw_batch"],
         "pixel_ms_per_frame": 1000 * (t["pixels"] - t["env"]) / (n * steps),
@@ -97,7 +137,7 @@ def main() -> None:
     rounds = 3 if args.quick else 5
     results = {}
     print(f"{'task':22s} {'n':>3s} {'env st/s':>9s} {'pix st/s':>9s} {'raw st/s':>9s} {'batch st/s':>10s} "
-          f"{'env/raw':>8s} {'env/batch':>9s} {'ms/frame':>8s}")
+          f"{'env/raw':>8s} {'env/batch':>9s} {'env/Batch.step':>14s} {'ms/frame':>8s}")
     for task in args.tasks:
         for n in (1, 8, 32):
             steps = max(4, (40 if args.quick else 120) // n)
@@ -105,11 +145,16 @@ def main() -> None:
             results[f"{task}/n{n}"] = {k: round(v, 4) for k, v in r.items()}
             print(f"{task:22s} {n:3d} {r['env_sps']:9.1f} {r['pixels_sps']:9.1f} {r['raw_sps']:9.1f} "
                   f"{r['raw_batch_sps']:10.1f} {r['env_vs_raw']:8.3f} {r['env_vs_raw_batch']:9.3f} "
+                  f"{r['env_vs_batch_step']:14.3f} "
                   f"{r['pixel_ms_per_frame']:8.3f}", flush=True)
     at32 = {t: results[f"{t}/n32"] for t in args.tasks}
     worst = min(at32, key=lambda t: at32[t]["env_vs_raw"])
+    worst_b = min(at32, key=lambda t: at32[t]["env_vs_batch_step"])
     emit({
         "benchmark": "env_throughput",
+        "env_vs_batch_step": at32[worst_b]["env_vs_batch_step"],
+        "env_vs_batch_step_task": worst_b,
+        "env_vs_batch_step_per_task": {t: at32[t]["env_vs_batch_step"] for t in args.tasks},
         "env_vs_raw_mujoco": at32[worst]["env_vs_raw"],
         "env_vs_raw_mujoco_task": worst,
         "pixel_ms_per_frame_max_n32": max(v["pixel_ms_per_frame"] for v in at32.values()),
