@@ -11,12 +11,15 @@ observation 25 + goal 3, action 4.
   losses, ``torch._foreach_lerp_`` for the targets): what a hand-rolled HER+DDPG does.
 * ``plain_fused_adam``: the same plain update with torch's fused Adam, the kernel bbhgg's optimisers use (so the
   share of bbhgg's lead that is only the kernel is visible);
+* ``plain_fast``: the fastest plain loop written here: ``plain_fused_adam`` with one fused Adam over both
+  networks (two parameter groups, one optimiser call) and the current and next inputs normalised in one call;
 * ``torchrl_stock``: TorchRL's own ``DDPGLoss`` forward (parameters swapped in and out per call) on the same
   batch, for reference (the notes measured it at about 0.75 of plain torch).
 
 The variants run round-robin in one process; ``ratio_vs_plain_torch`` = bbhgg / plain updates per second (the
 plain update with torch's default Adam, as a hand-written HER+DDPG has it); ``ratio_vs_plain_torch_fused_adam``
-against the plain update with the same fused Adam.
+against the plain update with the same fused Adam; ``ratio_vs_plain_fused`` (the headline, target at least 0.95)
+against the faster of ``plain_fused_adam`` and ``plain_fast``, the fastest plain-torch loop this script has.
 
     python benchmarks/learner_throughput.py [--threads 1] [--updates 200] [--rounds 5]
 """
@@ -57,7 +60,8 @@ def episodes(n: int) -> TensorDict:
 class Plain:
     """Hand-written HER sampling and DDPG update on flat tensors."""
 
-    def __init__(self, data: TensorDict, actor: torch.nn.Module, critic: torch.nn.Module, norm, fused: bool = False) -> None:
+    def __init__(self, data: TensorDict, actor: torch.nn.Module, critic: torch.nn.Module, norm, fused: bool = False,
+                 fast: bool = False) -> None:
         flat = data.reshape(-1)
         self.obs, self.obs2 = flat["observation"], flat["next", "observation"]
         self.goal, self.ag2 = flat["desired_goal"], flat["next", "achieved_goal"]
@@ -68,8 +72,14 @@ class Plain:
             p.requires_grad_(False)
         self.norm = norm
         kw = {"fused": True} if fused else {}
-        self.opt_a = torch.optim.Adam(actor.parameters(), 1e-3, **kw)
-        self.opt_c = torch.optim.Adam(critic.parameters(), 1e-3, **kw)
+        self.fast = fast
+        if fast:   # one optimiser, one (fused) call for both networks
+            self.opt_a = torch.optim.Adam([{"params": list(actor.parameters()), "lr": 1e-3},
+                                           {"params": list(critic.parameters()), "lr": 1e-3}], **kw)
+            self.opt_c = None
+        else:
+            self.opt_a = torch.optim.Adam(actor.parameters(), 1e-3, **kw)
+            self.opt_c = torch.optim.Adam(critic.parameters(), 1e-3, **kw)
         self.k = 0
 
     def sample(self):
@@ -84,8 +94,11 @@ class Plain:
 
     def update(self):
         obs, obs2, goal, act, reward = self.sample()
-        x = self.norm(torch.cat([obs, goal], -1))
-        x2 = self.norm(torch.cat([obs2, goal], -1))
+        if self.fast:
+            x, x2 = self.norm(torch.cat([torch.cat([obs, goal], -1), torch.cat([obs2, goal], -1)])).chunk(2)
+        else:
+            x = self.norm(torch.cat([obs, goal], -1))
+            x2 = self.norm(torch.cat([obs2, goal], -1))
         with torch.no_grad():
             q2 = self.t_critic(x2, self.t_actor(x2)).clamp(-50.0, 0.0)
             y = reward + 0.98 * q2
@@ -96,11 +109,13 @@ class Plain:
         loss_pi = -self.critic(x, pi).mean() + pi.pow(2).mean()
         for p in self.critic.parameters():
             p.requires_grad_(True)
-        self.opt_a.zero_grad(set_to_none=True)
-        self.opt_c.zero_grad(set_to_none=True)
+        for opt in (self.opt_a, self.opt_c):
+            if opt is not None:
+                opt.zero_grad(set_to_none=True)
         (loss_q + loss_pi).backward()
-        self.opt_a.step()
-        self.opt_c.step()
+        for opt in (self.opt_a, self.opt_c):
+            if opt is not None:
+                opt.step()
         self.k += 1
         if self.k % 20 == 0:
             with torch.no_grad():
@@ -153,6 +168,8 @@ def main() -> None:
     # the same with torch's fused Adam (what bbhgg's make_optimizers uses), so the gain of the kernel is visible
     plain_fused = Plain(data, copy.deepcopy(actor.module), copy.deepcopy(critic.module), copy.deepcopy(norm.norm),
                         fused=True)
+    plain_fast = Plain(data, copy.deepcopy(actor.module), copy.deepcopy(critic.module), copy.deepcopy(norm.norm),
+                       fused=True, fast=True)
 
     def block(fn):
         def run():
@@ -160,11 +177,12 @@ def main() -> None:
                 fn()
         return run
 
-    for fn in (bbhgg_update, plain.update, plain_fused.update, stock_update):  # warm up
+    for fn in (bbhgg_update, plain.update, plain_fused.update, plain_fast.update, stock_update):  # warm up
         for _ in range(10):
             fn()
     t = interleaved({"bbhgg": block(bbhgg_update), "plain": block(plain.update),
-                     "plain_fused_adam": block(plain_fused.update), "torchrl_stock": block(stock_update)},
+                     "plain_fused_adam": block(plain_fused.update), "plain_fast": block(plain_fast.update),
+                     "torchrl_stock": block(stock_update)},
                     repeat=1, rounds=args.rounds)
     ups = {k: args.updates / v for k, v in t.items()}
     for k, v in ups.items():
@@ -175,6 +193,8 @@ def main() -> None:
           "plain_fused_adam_updates_per_s": ups["plain_fused_adam"],
           "ratio_vs_plain_torch": ups["bbhgg"] / ups["plain"],
           "ratio_vs_plain_torch_fused_adam": ups["bbhgg"] / ups["plain_fused_adam"],
+          "plain_fast_updates_per_s": ups["plain_fast"],
+          "ratio_vs_plain_fused": ups["bbhgg"] / max(ups["plain_fused_adam"], ups["plain_fast"]),
           "stock_ratio_vs_plain_torch": ups["torchrl_stock"] / ups["plain"], "machine": machine()})
 
 
