@@ -49,7 +49,7 @@ from bbhgg.transforms import AssignmentTable, CollisionPenaltyReward, HGGGoalTra
 
 
 class TargetRNG:
-    """The generator of the target pairs drawn in this process, checkpointed like the envs' (``_rng``)."""
+    """The generator of the target pairs drawn in this process, checkpointed like the envs' (``rng``)."""
 
     def __init__(self, rng: np.random.Generator) -> None:
         self._rng = rng
@@ -67,7 +67,7 @@ def seed_everything(seed: int) -> None:
 
 def rng_state(envs) -> dict:
     return {"torch": torch.get_rng_state(), "numpy": np.random.get_state()[1].tolist(), "python": random.getstate()[1],
-            "envs": [json.dumps(e._rng.bit_generator.state) for e in envs]}
+            "envs": [json.dumps(e.rng.bit_generator.state) for e in envs]}
 
 
 def set_rng_state(state: dict, envs) -> None:
@@ -75,7 +75,7 @@ def set_rng_state(state: dict, envs) -> None:
     np.random.set_state(("MT19937", np.asarray(state["numpy"], dtype=np.uint32), 624, 0, 0.0))
     random.setstate((3, tuple(state["python"]), None))
     for e, s in zip(envs, state["envs"]):
-        e._rng.bit_generator.state = json.loads(s)
+        e.rng.bit_generator.state = json.loads(s)
 
 
 def _test_metrics(test: dict) -> dict:

@@ -58,6 +58,15 @@ class FetchObstacleEnv(EnvBase):
     * ``reward`` ``[1]``: ``-1`` away from the goal, ``0`` within the threshold; ``truncated`` at the horizon,
       ``terminated`` never.
 
+    Goals (the goal protocol of ``docs/transforms.md``): ``desired_goal`` is also in the env's state spec
+    (``"desired_goal" in env.full_state_spec``). A reset draws the reset envs' goals and outputs them; every step
+    computes ``reward`` and ``is_success`` against the ``desired_goal`` of the step's *input* tensordict (which
+    TorchRL carries over from the previous output, so a transform that replaces ``desired_goal`` in a reset's
+    output sets the goal of the episode), and outputs that goal again. A step input without ``desired_goal``
+    keeps the goals of the previous step. A reset input may carry ``object_start`` ``[2]``, the puck centre
+    ``(x, y)`` of each reset env (a NaN row: the env draws its own), placed after the env's own draws (which
+    still consume the generator, so the other draws do not move).
+
     Args:
         task: a task name (see :func:`bbhgg.envs.task_names`) or a :class:`~bbhgg.envs.tasks.TaskSpec`.
         n_envs: number of simulations.
@@ -157,6 +166,7 @@ class FetchObstacleEnv(EnvBase):
             obs["pixels"] = Bounded(0, 255, (n, s, s, 3), dtype=torch.uint8)
         self.observation_spec = Composite(obs, shape=bs)
         self.action_spec = Bounded(-1.0, 1.0, (n, 4), dtype=f32)
+        self.state_spec = Composite(desired_goal=Unbounded((n, 3), dtype=f32), shape=bs)
         self.reward_spec = Unbounded((n, 1), dtype=f32)
         self.done_spec = Composite(
             done=Categorical(2, (n, 1), dtype=torch.bool),
@@ -186,6 +196,28 @@ class FetchObstacleEnv(EnvBase):
     @property
     def step_count(self) -> np.ndarray:
         return self._k.copy()
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The env's numpy generator: starts, goals and obstacle speeds of every reset (seeded by ``set_seed``)."""
+        return self._rng
+
+    def rng_state(self) -> dict:
+        """The generator's state (a JSON-serialisable dict; :meth:`set_rng_state` restores it).
+
+        Examples:
+            >>> env = FetchObstacleEnv("FetchPush", 1, seed=0)
+            >>> state = env.rng_state()
+            >>> a = env.reset()["desired_goal"]
+            >>> env.set_rng_state(state)
+            >>> bool((env.reset()["desired_goal"] == a).all())
+            True
+        """
+        return self._rng.bit_generator.state
+
+    def set_rng_state(self, state: dict) -> None:
+        """Restore a state of :meth:`rng_state`."""
+        self._rng.bit_generator.state = state
 
     # -------------------------------------------------------------------------------------------------- reset
     def _write_start_rows(self, rows: np.ndarray) -> None:
@@ -260,8 +292,28 @@ class FetchObstacleEnv(EnvBase):
         if len(rows):
             self._write_start_rows(rows)
             self._sample_episode(rows)
+            start = None if tensordict is None else tensordict.get("object_start", None)
+            if start is not None:
+                self._place_object(start, rows)
             self._batch.forward(ids=rows)
         return self._observe(reward=False)
+
+    def _place_object(self, start: torch.Tensor, rows: np.ndarray) -> None:
+        """Put the puck of the reset ``rows`` at the reset input's ``object_start`` (NaN rows keep their draw)."""
+        xy = np.asarray(start.detach().cpu(), dtype=np.float64)
+        if xy.shape != (self.n_envs, 2):
+            raise ValueError(f"object_start must have shape ({self.n_envs}, 2), got {xy.shape}")
+        xy = xy[rows]
+        given = ~np.isnan(xy).any(-1)
+        if not np.isfinite(xy[given]).all():
+            raise ValueError("object_start holds inf")
+        rows, xy = rows[given], xy[given]
+        if len(rows):
+            a = self.ids.puck_qpos
+            self._qpos[rows, a:a + 2] = xy
+            self._qpos[rows, a + 2] = self.task.puck_z
+            self._qpos[rows, a + 3:a + 7] = [1.0, 0.0, 0.0, 0.0]
+            self._qvel[rows, self.ids.puck_dof:self.ids.puck_dof + 6] = 0.0
 
     # --------------------------------------------------------------------------------------------------- step
     def _check_action(self, action: torch.Tensor) -> np.ndarray:
@@ -274,8 +326,23 @@ class FetchObstacleEnv(EnvBase):
             raise ValueError("action contains NaN or inf; the simulation was not touched")
         return np.clip(a, -1.0, 1.0)
 
+    def _take_goal(self, goal: torch.Tensor | None) -> None:
+        """The step input's ``desired_goal`` becomes the goal of this step (rows that differ from the float32 goal
+        last output; the others keep the env's float64 copy)."""
+        if goal is None:
+            return
+        if tuple(goal.shape) != (self.n_envs, 3):
+            raise ValueError(f"desired_goal must have shape ({self.n_envs}, 3), got {tuple(goal.shape)}")
+        g = goal.detach().to("cpu", torch.float32).numpy()
+        changed = (g != self._goal.astype(np.float32)).any(-1)
+        if changed.any():
+            if not np.isfinite(g[changed]).all():
+                raise ValueError("desired_goal contains NaN or inf; the simulation was not touched")
+            self._goal[changed] = g[changed]
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         a = self._check_action(tensordict["action"])
+        self._take_goal(tensordict.get("desired_goal", None))
         self._k += 1
         self._place_obstacles(slice(None))
         g, rm = self.ids.gripper_body, self.ids.robot_mocap
@@ -360,16 +427,6 @@ class FetchObstacleEnv(EnvBase):
             r.close()
 
     # ------------------------------------------------------------------------------------------------- misc
-    def set_desired_goal(self, goal: torch.Tensor | np.ndarray, rows: np.ndarray | torch.Tensor | None = None) -> None:
-        """Overwrite the desired goal of some envs (``rows``; all by default), e.g. with HGG's goals at reset."""
-        g = np.asarray(goal.detach().cpu() if isinstance(goal, torch.Tensor) else goal, dtype=np.float64)
-        rows = np.arange(self.n_envs) if rows is None else np.asarray(rows.cpu() if isinstance(rows, torch.Tensor) else rows)
-        if rows.dtype == bool:
-            rows = np.flatnonzero(rows)
-        if g.shape[-1] != 3 or not np.isfinite(g).all():
-            raise ValueError(f"goals must be finite 3-vectors, got shape {g.shape}")
-        self._goal[rows] = np.broadcast_to(g, (len(rows), 3))
-
     def place(self, object_xy: np.ndarray | None = None, obstacle_xy: np.ndarray | None = None,
               rows: np.ndarray | None = None) -> TensorDictBase:
         """Put the puck (at rest on the table) and/or the obstacles at given centres and observe, without stepping.

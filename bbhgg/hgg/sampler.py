@@ -7,8 +7,9 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 from tensordict import TensorDictBase
+from torchrl.data import ReplayBuffer
 
-from bbhgg.hgg.pool import TrajectoryPool
+from bbhgg.hgg.pool import TrajectoryPool, pool_episodes
 
 __all__ = ["HGGSampler", "euclidean_pairwise"]
 
@@ -19,7 +20,7 @@ def euclidean_pairwise(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 class HGGSampler:
-    """Chooses HGG's exploration goals for ``K`` target pairs ``(ag0_j, g_j)`` from a :class:`TrajectoryPool`.
+    """Chooses HGG's exploration goals for ``K`` target pairs ``(ag0_j, g_j)`` from a replay buffer of episodes.
 
     For pool trajectory ``i`` (points ``ag_t^i``, initial inputs ``s_0^i``) and target ``j``::
 
@@ -44,7 +45,10 @@ class HGGSampler:
     original pads it); an empty pool returns the targets' own goals (the documented fallback, plus noise).
 
     Args:
-        pool (TrajectoryPool): the trajectory pool.
+        pool (TrajectoryPool or torchrl.data.ReplayBuffer): the candidate trajectories: a :class:`TrajectoryPool`
+            (a TorchRL replay buffer of whole episodes, read oldest first), or any TorchRL ``ReplayBuffer`` or
+            storage whose items are whole episodes with ``"achieved_goal"`` ``[T + 1, 3]`` and ``"init"``, the
+            initial inputs without the goal (:func:`~bbhgg.hgg.pool.pool_episodes`).
         value_fn: ``TensorDict [B] -> V [B]``; the TensorDict holds the pool's initial inputs with
             ``"desired_goal"`` set to the candidate goals.
 
@@ -76,7 +80,7 @@ class HGGSampler:
                 [0.2000, 0.0000, 0.0000]])
     """
 
-    def __init__(self, pool: TrajectoryPool, value_fn: Callable[[TensorDictBase], torch.Tensor], *,
+    def __init__(self, pool: TrajectoryPool | ReplayBuffer, value_fn: Callable[[TensorDictBase], torch.Tensor], *,
                  distance: Callable | None = None, c: float = 3.0, value_weight: float = 0.002,
                  noise: float = 0.05, stop_threshold: float = 0.3, distance_threshold: float = 0.05,
                  generator: torch.Generator | None = None, value_range: tuple[float, float] | None = None,
@@ -111,8 +115,7 @@ class HGGSampler:
         n = len(self.pool)
         if n == 0:
             return desired.clone()
-        achieved = self.pool.achieved                      # [n, T+1, 3]
-        init = self.pool.init                              # [n]
+        achieved, init = pool_episodes(self.pool)          # [n, T+1, 3], [n]
         if n < k:                                          # pad by repetition so every target gets an entry
             rep = -(-k // n)
             achieved, init = achieved.repeat(rep, 1, 1), init.repeat(rep)

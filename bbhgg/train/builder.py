@@ -210,7 +210,7 @@ class WorkerEnvFactory:
         from bbhgg.transforms import AssignedStartGoal
 
         return make_task_env(self.cfg, self.n_envs, self.seed, nthread=1,
-                             first=[AssignedStartGoal(self.table_path, self.n_total, self.offset)])
+                             first=[AssignedStartGoal(self.table_path, self.n_total, self.offset, reseed_torch=True)])
 
 
 def reward_fn(cfg: ExperimentConfig, distance_threshold: float):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -54,7 +55,7 @@ class CollisionPenaltyReward(Transform):
     """Replaces ``reward`` with eq. 14: ``eta`` on a collision, else 0 at the goal, else -1.
 
     A step collides when the puck box touches or overlaps any obstacle box (``d_i <= 0``). The flag is the
-    env's ``collision`` (SPEC §2: 2-D box overlap, touching counts); where a tensordict has no such key, it is
+    env's ``collision`` (2-D box overlap, touching counts; ``docs/tasks.md``); where a tensordict has no such key, it is
     computed from ``object_box`` and ``obstacle_boxes`` (:func:`bbhgg.geometry.boxes_overlap`), so the
     reward also works on boxes from the perception. The collision reward **replaces** the goal reward, also
     at the goal (so ``r in {0, -1, eta}``), as the authors' code does; the paper's eq. 14 lists the cases
@@ -69,21 +70,28 @@ class CollisionPenaltyReward(Transform):
     ``forward`` writes ``("next", "reward")`` the same way (but TorchRL's HER buffer runs its transform
     *before* relabelling: pass :meth:`reward_fn` to the buffer instead).
 
+    Like TorchRL's reward transforms (``RewardScaling``, ``BinarizeReward``), ``in_keys`` are the reward entries
+    it replaces and ``out_keys`` where the new rewards go (the same by default); the entries it reads to compute
+    them are keyword arguments.
+
     Args:
         eta (float): the collision reward, ``<= -1`` (``-1`` makes a collision cost as much as a step away
             from the goal, i.e. the plain reward except at the goal).
 
     Keyword Args:
-        distance_threshold (float): goal radius in metres. Defaults to 0.05 (SPEC §2).
+        in_keys (list of NestedKey): the reward entries replaced. Defaults to ``["reward"]``.
+        out_keys (list of NestedKey): where the rewards are written, one per in-key. Defaults to ``in_keys``.
+        distance_threshold (float): goal radius in metres. Defaults to 0.05 (the Fetch tasks' goal radius,
+            ``docs/tasks.md``).
         achieved_goal_key (NestedKey): Defaults to ``"achieved_goal"``.
         desired_goal_key (NestedKey): Defaults to ``"desired_goal"``.
         collision_key (NestedKey): Defaults to ``"collision"``.
         object_box_key (NestedKey): the puck box, for the fallback collision test. Defaults to ``"object_box"``.
         obstacle_boxes_key (NestedKey): the obstacle boxes, for the fallback. Defaults to ``"obstacle_boxes"``.
-        reward_key (NestedKey): the reward written. Defaults to ``"reward"``.
 
     Raises:
-        ValueError: ``eta > -1`` or not finite; a non-positive ``distance_threshold``.
+        ValueError: ``eta > -1`` or not finite; a non-positive ``distance_threshold``; in- and out-keys of
+            different lengths.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -103,20 +111,25 @@ class CollisionPenaltyReward(Transform):
         torch.Size([2, 1])
     """
 
-    def __init__(self, eta: float, *, distance_threshold: float = 0.05, achieved_goal_key: NestedKey = "achieved_goal",
-                 desired_goal_key: NestedKey = "desired_goal", collision_key: NestedKey = "collision",
-                 object_box_key: NestedKey = "object_box", obstacle_boxes_key: NestedKey = "obstacle_boxes",
-                 reward_key: NestedKey = "reward") -> None:
+    def __init__(self, eta: float, *, in_keys: Sequence[NestedKey] | None = None,
+                 out_keys: Sequence[NestedKey] | None = None, distance_threshold: float = 0.05,
+                 achieved_goal_key: NestedKey = "achieved_goal", desired_goal_key: NestedKey = "desired_goal",
+                 collision_key: NestedKey = "collision", object_box_key: NestedKey = "object_box",
+                 obstacle_boxes_key: NestedKey = "obstacle_boxes") -> None:
         eta = float(eta)
         if not math.isfinite(eta) or eta > -1.0:
             raise ValueError(f"eta must be a finite penalty <= -1 (eq. 14 asks eta < -1), got {eta}")
         if not distance_threshold > 0:
             raise ValueError(f"distance_threshold must be positive, got {distance_threshold}")
-        super().__init__(in_keys=[achieved_goal_key, desired_goal_key, collision_key], out_keys=[reward_key])
+        in_keys = ["reward"] if in_keys is None else list(in_keys)
+        out_keys = list(in_keys) if out_keys is None else list(out_keys)
+        if not in_keys or len(in_keys) != len(out_keys):
+            raise ValueError(f"in_keys and out_keys must be reward keys of the same length, got {in_keys}, {out_keys}")
+        super().__init__(in_keys=in_keys, out_keys=out_keys)
         self.eta = eta
         self.distance_threshold = float(distance_threshold)
         self.achieved_goal_key, self.desired_goal_key = achieved_goal_key, desired_goal_key
-        self.collision_key, self.reward_key = collision_key, reward_key
+        self.collision_key = collision_key
         self.object_box_key, self.obstacle_boxes_key = object_box_key, obstacle_boxes_key
 
     def collision(self, td: TensorDictBase) -> torch.Tensor:
@@ -148,25 +161,33 @@ class CollisionPenaltyReward(Transform):
         """
         return self._reward(td["next"])
 
+    def _write(self, td: TensorDictBase) -> TensorDictBase:
+        reward = self._reward(td)
+        for in_key, out_key in zip(self.in_keys, self.out_keys):
+            old = td.get(in_key, None)
+            td.set(out_key, reward if old is None or old.shape == reward.shape else reward.reshape(old.shape))
+        return td
+
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict.set(self.reward_key, self._reward(next_tensordict))
-        return next_tensordict
+        return self._write(next_tensordict)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict.set(("next", self.reward_key) if isinstance(self.reward_key, str) else ("next", *self.reward_key),
-                       self.reward_fn(tensordict))
+        """Transitions (a replay buffer's, a rollout's): the rewards of their ``"next"`` step."""
+        self._write(tensordict.get("next"))
         return tensordict
 
     def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
         if isinstance(reward_spec, Composite):
-            if self.reward_key in reward_spec.keys(True):
-                old = reward_spec[self.reward_key]
-                reward_spec[self.reward_key] = Unbounded(old.shape, dtype=_float(old.dtype), device=old.device)
+            for in_key, out_key in zip(self.in_keys, self.out_keys):
+                if in_key in reward_spec.keys(True):
+                    old = reward_spec[in_key]
+                    reward_spec[out_key] = Unbounded(old.shape, dtype=_float(old.dtype), device=old.device)
             return reward_spec
         return Unbounded(reward_spec.shape, dtype=_float(reward_spec.dtype), device=reward_spec.device)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(eta={self.eta}, distance_threshold={self.distance_threshold})"
+        return (f"{type(self).__name__}(eta={self.eta}, distance_threshold={self.distance_threshold}, "
+                f"in_keys={self.in_keys}, out_keys={self.out_keys})")
 
 
 def _float(dtype: torch.dtype) -> torch.dtype:

@@ -233,8 +233,9 @@ def test_success_threshold(envs):
     env = envs("FetchMovingObstacle", 2)
     td = env.reset()
     td = env.step(td.set("action", zeros(env)))["next"]
-    ag = td["achieved_goal"].double()
-    env.set_desired_goal(ag + torch.tensor([[0.0485, 0, 0], [0.0515, 0, 0]], dtype=torch.float64))
+    ag = td["achieved_goal"]
+    # the goal protocol: the step computes reward and success against its input's desired_goal
+    td.set("desired_goal", ag + torch.tensor([[0.0485, 0, 0], [0.0515, 0, 0]]))
     td = env.step(td.set("action", zeros(env)))["next"]
     d = (td["achieved_goal"] - td["desired_goal"]).norm(dim=-1)
     assert d[0] < 0.05 < d[1]

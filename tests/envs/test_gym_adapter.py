@@ -6,6 +6,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 
 gymnasium = pytest.importorskip("gymnasium")
 
@@ -81,7 +82,11 @@ def test_compute_reward_matches_env_reward(adapter):
     obs, _ = adapter.reset(seed=5)
     # goal at the puck, then the gripper drives into the puck and pushes it away: the first steps succeed
     # (reward 0), the later ones fail (-1), so both cases occur
-    adapter.env.set_desired_goal(obs["achieved_goal"])
+    # the goal at the puck, through the goal protocol: one resting step of the inner env with that desired_goal
+    # (the adapter's steps carry no goal, so the env keeps it)
+    td = adapter.env.step(TensorDict({"action": torch.zeros(1, 4), "desired_goal": torch.as_tensor(obs["achieved_goal"])[None]},
+                                     batch_size=[1]))["next"]
+    obs = {k: td[k][0].numpy() for k in ("observation", "achieved_goal", "desired_goal")}
     ag, dg, rewards, success = [], [], [], []
     for _ in range(adapter.horizon):
         grip, puck = obs["observation"][0:3], obs["observation"][3:6]

@@ -166,12 +166,14 @@ def test_transform_hands_goals_to_the_env():
     sampler = HGGSampler(make_pool(trajs), zero_value, noise=0.0, value_weight=0.0)
     env = TransformedEnv(make_env("FetchPush", 3, seed=0), HGGGoalTransform(sampler))
     td = env.reset()
-    # every env pursues a point of the pool (noise 0), and the env itself holds that goal
+    # every env pursues a point of the pool (noise 0), and the env's step uses that goal (the goal protocol)
     pts = sampler.pool.achieved.reshape(-1, 3).double()
     assert torch.cdist(td["desired_goal"].double(), pts).min(1).values.max() < 1e-6
-    np.testing.assert_allclose(env.base_env._goal, td["desired_goal"].double().numpy(), atol=1e-6)
     td = env.step(td.set("action", torch.zeros(3, 4)))
     torch.testing.assert_close(td["next", "desired_goal"], td["desired_goal"])
+    np.testing.assert_allclose(env.base_env.get_state()["goal"], td["desired_goal"].double().numpy(), atol=1e-6)
+    d = (td["next", "achieved_goal"] - td["desired_goal"]).norm(dim=-1, keepdim=True)
+    assert torch.equal(td["next", "reward"], (d < 0.05).float() - 1)
     # disabled: the env's own goals pass through
     env2 = TransformedEnv(make_env("FetchPush", 3, seed=0), HGGGoalTransform(sampler, enabled=False))
     ref = make_env("FetchPush", 3, seed=0).reset()
