@@ -395,6 +395,10 @@ class AssignedStartGoal(Transform):
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         return next_tensordict
 
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """A tensordict passes through: the assignments act at an env's reset only."""
+        return tensordict
+
     def transform_observation_spec(self, observation_spec: TensorSpec) -> TensorSpec:
         return _goal_spec(self, observation_spec, self.out_keys[0])
 
