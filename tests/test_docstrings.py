@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import doctest
 import importlib
+import logging
 import importlib.util
 import pkgutil
 
@@ -19,7 +20,13 @@ def test_docstring_examples(name):
     if name in OPTIONAL and importlib.util.find_spec(OPTIONAL[name]) is None:
         pytest.skip(f"{name} needs the optional {OPTIONAL[name]}")
     module = importlib.import_module(name)
-    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
+    torchrl_logger = logging.getLogger("torchrl")      # its INFO lines (e.g. "Initialized LazyTensorStorage") go
+    level = torchrl_logger.level                       # to stdout, where doctest would read them as output
+    torchrl_logger.setLevel(logging.WARNING)
+    try:
+        result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
+    finally:
+        torchrl_logger.setLevel(level)
     assert result.failed == 0, f"{result.failed} of {result.attempted} docstring examples of {name} failed (run " \
                                f"`python -m pytest --doctest-modules {module.__file__}` to see them)"
 
