@@ -7,14 +7,16 @@ message, before anything is built.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+import types
+import typing
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from typing import Any, Union
 
 from bbhgg.envs.tasks import TASKS
 from bbhgg.train.paper import reach_line
 
-__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "parse_config", "fingerprints_match", "resolve_device",
-           "penalty_eta", "penalty_is_scheduled", "METHODS", "DISTANCES"]
+__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "ConfigError", "parse_config", "fingerprints_match",
+           "resolve_device", "penalty_eta", "penalty_is_scheduled", "METHODS", "DISTANCES", "RANGES"]
 
 METHODS = ("her", "hgg", "ghgg", "real", "bbox_hgg")
 DISTANCES = ("euclidean", "graph")
@@ -131,6 +133,8 @@ class ExperimentConfig:
     device: str = "cpu"               # networks, replay storage and updates: cpu | cuda[:k] | auto; envs stay on the CPU
     run_dir: str = "runs/default"
     resume: bool = True
+    overwrite: bool = False           # resume=false into a folder that holds a run: move that run aside to
+                                      # <run_dir>.old-<UTC time> and start afresh (else such a start is refused)
     save_replay: bool = True
     keep_best: int = 5                # "best" checkpoints kept (the newest; ~6 MB each, no replay buffer)
     best_at_final_eta: bool = False   # "best" only among the tests of cycles trained at the method's final eta
@@ -150,8 +154,8 @@ class ExperimentConfig:
     def fingerprint(self) -> dict:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
-        for k in ("run_dir", "resume", "threads", "device", "collector_workers", "eval_episodes", "eval_every",
-                  "eval_async", "save_replay", "keep_best", "fork_from", "max_cycles",
+        for k in ("run_dir", "resume", "overwrite", "threads", "device", "collector_workers", "eval_episodes",
+                  "eval_every", "eval_async", "save_replay", "keep_best", "fork_from", "max_cycles",
                   "max_cycles_after_hgg_stop", "reach_line", "stop_at_reach"):
             d.pop(k)
         d["task"].pop("epochs")
@@ -215,23 +219,160 @@ def fingerprints_match(saved: dict, current: dict) -> bool:
     return True
 
 
-def _build(cls, values: dict[str, Any]):
+class ConfigError(ValueError):
+    """A config that cannot run; its message is one line naming the field (what ``recipes/train.py`` prints)."""
+
+
+# The range of every numeric field that has one (a null stays allowed where the annotation is Optional), and
+# "nonblank" for a string that must say something. Declared once here: parse_config checks every field of the
+# three dataclasses by its annotation (type) and by this table (range); a test checks every key names a field.
+# An interval is "(lo, hi)" / "[lo, hi]" with open or closed ends; a note in the second slot says why.
+RANGES: dict[str, str | tuple[str, str]] = {
+    "seed": "[0, inf)", "cycles": "(0, inf)", "max_cycles": "(0, inf)", "max_cycles_after_hgg_stop": "(0, inf)",
+    "episodes": "(0, inf)", "updates_per_episode": "(0, inf)", "batch_size": "(0, inf)",
+    "gamma": ("(0, 1)", "the discount; q_min's default is eta / (1 - gamma)"),
+    "q_min": ("(-inf, 0)", "the target-Q clip is [q_min, 0]"),
+    "lr_actor": "(0, inf)", "lr_critic": "(0, inf)", "tau": ("(0, 1]", "the soft target update's weight"),
+    "action_l2": "[0, inf)", "hidden": "(0, inf)", "depth": "(0, inf)", "buffer_episodes": "(0, inf)",
+    "energy_uniform": "[0, 1]", "energy_uniform_below": "[0, inf)", "her_ratio": "[0, 1]", "warmup_steps": "[0, inf)",
+    "explore_eps": "[0, 1]", "explore_sigma": "[0, inf)", "eval_episodes": "(0, inf)", "eval_every": "(0, inf)",
+    "threads": "(0, inf)", "collector_workers": "(0, inf)", "keep_best": "(0, inf)", "run_dir": "nonblank",
+    "fork_from": "nonblank", "device": "nonblank",
+    "task.name": "nonblank", "task.epochs": "(0, inf)",
+    "method.name": "nonblank", "method.graph_grid": "[2, inf)", "method.regions_episodes": "(0, inf)",
+    "method.regions_steps": "(0, inf)", "method.max_obstacle_distance": "(0, inf)", "method.hgg_c": "[0, inf)",
+    "method.hgg_lipschitz": "(0, inf)", "method.hgg_value_weight": "[0, inf)", "method.hgg_pool": "(0, inf)",
+    "method.hgg_noise": "[0, inf)", "method.hgg_stop": "[0, inf)",
+    "method.eta": ("(-inf, -1]", "a penalty at least as bad as a step away from the goal"),
+    "method.eta_warmup_cycles": "[0, inf)", "method.eta_after_hgg_stop": "[0, inf)",
+    "method.eta_ramp_cycles": "[0, inf)",
+    "method.eta_final": ("(-inf, -1]", "a penalty at least as bad as a step away from the goal"),
+    "method.eta_final_after": "[0, inf)",
+}
+
+
+def _type_name(tp) -> str:
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) in (Union, types.UnionType):
+        names = [_type_name(a) for a in args if a is not type(None)]
+        return " or ".join(names) + (" or null" if type(None) in args else "")
+    if typing.get_origin(tp) is list:
+        return f"a list of {_type_name(args[0])}" if args else "a list"
+    return {bool: "a bool", int: "an int", float: "a number", str: "a string"}.get(tp, getattr(tp, "__name__", str(tp)))
+
+
+def _coerce(tp, value):
+    """``value`` as a ``tp`` (an int is a float, a tuple a list), or ``TypeError`` where it is not one."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        for a in args:
+            if a is not type(None):
+                try:
+                    return _coerce(a, value)
+                except TypeError:
+                    pass
+        raise TypeError
+    if origin is list:
+        if not isinstance(value, (list, tuple)):
+            raise TypeError
+        return [_coerce(args[0], v) for v in value] if args else list(value)
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    elif tp is Any:
+        return value
+    raise TypeError
+
+
+def _interval(spec: str) -> tuple[float, float, bool, bool]:
+    lo, hi = (float(x) for x in spec[1:-1].split(","))
+    return lo, hi, spec[0] == "(", spec[-1] == ")"
+
+
+def _range_message(spec: str) -> str:
+    lo, hi, lo_open, hi_open = _interval(spec)
+    if hi == math.inf and lo == 0:
+        return "must be positive" if lo_open else "must be >= 0"
+    if hi == math.inf:
+        return f"must be {'>' if lo_open else '>='} {lo:g}"
+    if lo == -math.inf:
+        return "must be negative" if hi == 0 and hi_open else f"must be {'<' if hi_open else '<='} {hi:g}"
+    return f"must be in {spec}"
+
+
+def _check_range(name: str, value, rule) -> None:
+    spec, note = (rule, "") if isinstance(rule, str) else rule
+    note = f" ({note})" if note else ""
+    if spec == "nonblank":
+        if isinstance(value, str) and not value.strip():
+            raise ConfigError(f"{name} must not be empty or blank{note}, got {value!r}")
+        return
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{name} {_range_message(spec)} and finite{note}, got {value}")
+    lo, hi, lo_open, hi_open = _interval(spec)
+    if value < lo or value > hi or (lo_open and value == lo) or (hi_open and value == hi):
+        raise ConfigError(f"{name} {_range_message(spec)}{note}, got {value!r}")
+
+
+def _build(cls, values: Any, prefix: str = ""):
+    """``cls(**values)`` with every field checked by its annotation's type and its :data:`RANGES` rule."""
+    if not isinstance(values, dict):
+        raise ConfigError(f"{prefix.rstrip('.') or cls.__name__} must be a mapping of fields, got {values!r}")
     known = {f.name for f in fields(cls)}
     unknown = set(values) - known
     if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys: {sorted(unknown)}; known: {sorted(known)}")
-    return cls(**values)
+        raise ConfigError(f"unknown {cls.__name__} keys: {sorted(unknown)}; known: {sorted(known)}")
+    hints = typing.get_type_hints(cls)
+    checked = {}
+    for name, value in values.items():
+        tp = hints[name]
+        if is_dataclass(tp):                # a nested config (task, method): built by the caller
+            checked[name] = value
+            continue
+        try:
+            value = _coerce(tp, value)
+        except TypeError:
+            raise ConfigError(f"{prefix}{name} must be {_type_name(tp)}, got {value!r} "
+                              f"({type(value).__name__})") from None
+        rule = RANGES.get(prefix + name)
+        if rule is not None and value is not None:
+            _check_range(prefix + name, value, rule)
+        checked[name] = value
+    return cls(**checked)
 
 
 def parse_config(cfg: Any) -> ExperimentConfig:
     """A composed hydra/OmegaConf config (or a plain dict) -> a validated :class:`ExperimentConfig`.
 
+    Every field is checked against its annotation (an int where an int is due, not a bool; an int is a float)
+    and against its range in :data:`RANGES`, then the fields against each other; each refusal is one line.
+
     Raises:
-        ValueError: unknown method, task or distance; ``eta > -1``; non-positive sizes.
+        ConfigError: (a ``ValueError``) a field of the wrong type or out of its range, an unknown key, method,
+            task or distance, or fields that contradict each other.
 
     Examples:
         >>> parse_config({"task": {"name": "FetchPush", "epochs": 1}, "method": {"name": "hgg", "hgg": True}}).method.hgg
         True
+        >>> parse_config({"gamma": 1})
+        Traceback (most recent call last):
+        ...
+        bbhgg.train.config.ConfigError: gamma must be in (0, 1) (the discount; q_min's default is eta / (1 - gamma)), got 1.0
+        >>> parse_config({"seed": 1.5})
+        Traceback (most recent call last):
+        ...
+        bbhgg.train.config.ConfigError: seed must be an int, got 1.5 (float)
     """
     try:
         from omegaconf import OmegaConf
@@ -240,80 +381,55 @@ def parse_config(cfg: Any) -> ExperimentConfig:
             cfg = OmegaConf.to_container(cfg, resolve=True)
     except ImportError:  # pragma: no cover
         pass
+    if not isinstance(cfg, dict):
+        raise ConfigError(f"a config is a mapping of fields, got {type(cfg).__name__}")
     cfg = {k: v for k, v in dict(cfg).items() if k != "hydra"}
-    task = _build(TaskConfig, cfg.pop("task", {}) or {})
-    method = _build(MethodConfig, cfg.pop("method", {}) or {})
+    task = _build(TaskConfig, cfg.pop("task", {}) or {}, "task.")
+    method = _build(MethodConfig, cfg.pop("method", {}) or {}, "method.")
     exp = _build(ExperimentConfig, {**cfg, "task": task, "method": method})
     if task.name not in TASKS:
-        raise ValueError(f"unknown task {task.name!r}; known tasks: {', '.join(TASKS)}")
+        raise ConfigError(f"unknown task {task.name!r}; known tasks: {', '.join(TASKS)}")
     if method.name not in METHODS:
-        raise ValueError(f"unknown method {method.name!r}; known methods: {', '.join(METHODS)}")
+        raise ConfigError(f"unknown method {method.name!r}; known methods: {', '.join(METHODS)}")
     if method.distance not in DISTANCES:
-        raise ValueError(f"unknown distance {method.distance!r}; known: {', '.join(DISTANCES)}")
+        raise ConfigError(f"unknown distance {method.distance!r}; known: {', '.join(DISTANCES)}")
     if method.boxes not in BOX_SOURCES:
-        raise ValueError(f"unknown boxes source {method.boxes!r}; known: {', '.join(BOX_SOURCES)}")
+        raise ConfigError(f"unknown boxes source {method.boxes!r}; known: {', '.join(BOX_SOURCES)}")
     if method.hold_unseen and method.boxes != "encoder":
-        raise ValueError("method.hold_unseen holds the encoder's puck box: it needs method.boxes=encoder")
+        raise ConfigError("method.hold_unseen holds the encoder's puck box: it needs method.boxes=encoder")
     if method.box_heights and method.boxes != "encoder":
-        raise ValueError("method.box_heights maps the encoder's boxes: it needs method.boxes=encoder")
+        raise ConfigError("method.box_heights maps the encoder's boxes: it needs method.boxes=encoder")
     if method.simulator_collision and method.boxes != "encoder":
-        raise ValueError("method.simulator_collision replaces the encoder's collision flag: it needs method.boxes=encoder")
+        raise ConfigError("method.simulator_collision replaces the encoder's collision flag: it needs method.boxes=encoder")
     if method.simulator_puck and method.boxes != "encoder":
-        raise ValueError("method.simulator_puck replaces the encoder's puck box: it needs method.boxes=encoder")
+        raise ConfigError("method.simulator_puck replaces the encoder's puck box: it needs method.boxes=encoder")
     if method.simulator_puck and method.hold_unseen:
-        raise ValueError("method.hold_unseen holds the encoder's puck box, which method.simulator_puck replaces")
+        raise ConfigError("method.hold_unseen holds the encoder's puck box, which method.simulator_puck replaces")
     if method.max_obstacle_distance is not None:
         if not method.state_extension:
-            raise ValueError("method.max_obstacle_distance caps the state extension's distances: it needs "
-                             "method.state_extension=true")
-        if not (math.isfinite(method.max_obstacle_distance) and method.max_obstacle_distance > 0):
-            raise ValueError(f"method.max_obstacle_distance must be positive and finite or null, got "
-                             f"{method.max_obstacle_distance}")
+            raise ConfigError("method.max_obstacle_distance caps the state extension's distances: it needs "
+                              "method.state_extension=true")
     if exp.energy_uniform_below > 0 and not (exp.energy and exp.energy_uniform > 0):
-        raise ValueError("energy_uniform_below needs energy_uniform > 0 (and energy=true): it says when the share starts")
+        raise ConfigError("energy_uniform_below needs energy_uniform > 0 (and energy=true): it says when the share starts")
     if method.graph_obstacles not in GRAPH_OBSTACLES:
-        raise ValueError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
-    if method.eta_warmup_cycles < 0:
-        raise ValueError(f"method.eta_warmup_cycles must be >= 0, got {method.eta_warmup_cycles}")
-    if method.eta_after_hgg_stop is not None and method.eta_after_hgg_stop < 0:
-        raise ValueError(f"method.eta_after_hgg_stop must be >= 0 or null, got {method.eta_after_hgg_stop}")
-    if method.eta_ramp_cycles < 0:
-        raise ValueError(f"method.eta_ramp_cycles must be >= 0, got {method.eta_ramp_cycles}")
-    if method.eta > -1:
-        raise ValueError(f"eta must be <= -1 (a penalty at least as bad as a step away from the goal), got {method.eta}")
+        raise ConfigError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta_final is not None:
         if method.eta == -1:
-            raise ValueError("method.eta_final needs the penalty transform: set method.eta below -1 as well")
+            raise ConfigError("method.eta_final needs the penalty transform: set method.eta below -1 as well")
         if method.eta_final > method.eta:
-            raise ValueError(f"method.eta_final must be <= method.eta (a harsher penalty), got {method.eta_final} "
-                             f"after {method.eta}")
-    if method.eta_final_after < 0:
-        raise ValueError(f"method.eta_final_after must be >= 0, got {method.eta_final_after}")
-    for name in ("cycles", "episodes", "updates_per_episode", "batch_size", "buffer_episodes", "hidden", "depth",
-                 "eval_episodes", "eval_every", "threads", "collector_workers"):
-        if getattr(exp, name) <= 0:
-            raise ValueError(f"{name} must be positive, got {getattr(exp, name)}")
-    if task.epochs <= 0:
-        raise ValueError(f"task.epochs must be positive, got {task.epochs}")
-    for name in ("max_cycles", "max_cycles_after_hgg_stop"):
-        if getattr(exp, name) is not None and getattr(exp, name) <= 0:
-            raise ValueError(f"{name} must be positive or null, got {getattr(exp, name)}")
+            raise ConfigError(f"method.eta_final must be <= method.eta (a harsher penalty), got {method.eta_final} "
+                              f"after {method.eta}")
     if exp.max_cycles_after_hgg_stop is not None and not method.hgg:
-        raise ValueError("max_cycles_after_hgg_stop counts from HGG's stop: it needs a method with HGG (method.hgg=true)")
+        raise ConfigError("max_cycles_after_hgg_stop counts from HGG's stop: it needs a method with HGG (method.hgg=true)")
     if exp.reach_line is not None:
-        exp.reach_line = [float(v) for v in exp.reach_line]
         if len(exp.reach_line) != 3 or not all(0.0 <= v <= 1.0 for v in exp.reach_line):
-            raise ValueError(f"reach_line is a test success in [0, 1] per N = 0, 2, 4, got {exp.reach_line}")
+            raise ConfigError(f"reach_line is a test success in [0, 1] per N = 0, 2, 4, got {exp.reach_line}")
     if exp.stop_at_reach and exp.reach_line is None and reach_line(task.name) is None:
-        raise ValueError(f"stop_at_reach needs a line: the paper has none for {task.name}; set reach_line")
-    if exp.q_min is not None and not exp.q_min < 0:
-        raise ValueError(f"q_min must be negative (the target-Q clip is [q_min, 0]), got {exp.q_min}")
+        raise ConfigError(f"stop_at_reach needs a line: the paper has none for {task.name}; set reach_line")
     if exp.episodes % exp.collector_workers:
-        raise ValueError(f"episodes ({exp.episodes}) must split evenly over collector_workers ({exp.collector_workers})")
+        raise ConfigError(f"episodes ({exp.episodes}) must split evenly over collector_workers ({exp.collector_workers})")
     if not (exp.device in ("cpu", "cuda", "auto") or exp.device.startswith("cuda:")):
-        raise ValueError(f"device must be cpu, cuda, cuda:<k> or auto, got {exp.device!r}")
-    if not 0.0 <= exp.her_ratio <= 1.0:
-        raise ValueError("her_ratio must be in [0, 1]")
+        raise ConfigError(f"device must be cpu, cuda, cuda:<k> or auto, got {exp.device!r}")
     return exp
 
 

@@ -196,7 +196,7 @@ class TestPenaltySchedule:
 
     @pytest.mark.parametrize("method, match", [
         ({"eta": -1.0, "eta_final": -5.0}, "needs the penalty transform"),
-        ({"eta": -2.0, "eta_final": -0.5}, "eta_final must be <= method.eta"),
+        ({"eta": -2.0, "eta_final": -0.5}, "eta_final must be <= -1"),     # its range before the pair
         ({"eta": -5.0, "eta_final": -2.0}, "eta_final must be <= method.eta"),
         ({"eta": -2.0, "eta_final": -5.0, "eta_final_after": -1}, "eta_final_after must be >= 0"),
     ])
