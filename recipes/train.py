@@ -17,6 +17,7 @@ import copy
 import json
 import os
 import random
+import sys
 import time
 from pathlib import Path
 
@@ -45,6 +46,7 @@ from bbhgg.train.builder import (WorkerEnvFactory, check_perception_digest, make
 from bbhgg.train.paper import meets_line, reach_line  # noqa: E402
 from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
 from bbhgg.train.provenance import record_start  # noqa: E402
+from bbhgg.train.run_folder import RunFolder, RunFolderError  # noqa: E402
 from bbhgg.transforms import AssignmentTable, CollisionPenaltyReward, HGGGoalTransform  # noqa: E402
 
 
@@ -98,14 +100,25 @@ def _tested_state(state: dict, result: dict, payload: dict | None, **counters: f
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
 def main(dcfg: DictConfig) -> float:
-    cfg = parse_config(dcfg)
-    run_dir = Path(hydra.utils.to_absolute_path(cfg.run_dir))
+    try:                                    # every field by type and range, before anything is written
+        cfg = parse_config(dcfg)
+        device = resolve_device(cfg.device)  # the learner's device; the envs and the acting policy stay on the CPU
+    except ValueError as e:                 # one line naming the field, exit status 2, no run folder made
+        print(e, file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
+    # the run folder: locked for this process before anything is written there (a second trainer is refused with
+    # a line naming this one); resume=false into a folder holding a run is refused unless overwrite=true moves it
+    run_folder = RunFolder(hydra.utils.to_absolute_path(cfg.run_dir))
+    try:
+        resuming = run_folder.lock().prepare(cfg.resume, cfg.overwrite)
+    except RunFolderError as e:
+        raise SystemExit(str(e)) from None
+    run_dir = run_folder.path
     torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
     method, epochs = cfg.method, cfg.task.epochs
 
     # --- envs: training envs (one per episode of a cycle) with HGG's goals at reset; separate test envs ------
-    device = resolve_device(cfg.device)     # the learner's device; the envs and the acting policy stay on the CPU
     pool = TrajectoryPool(method.hgg_pool)
     sampler = HGGSampler(pool, lambda td: agent.loss.value(agent.normalizer.normalize(td.to(device))).squeeze(-1).cpu(),
                          c=method.hgg_c, noise=method.hgg_noise, stop_threshold=method.hgg_stop,
@@ -173,7 +186,6 @@ def main(dcfg: DictConfig) -> float:
                 "cpu_time": 0.0, "hgg_stopped_at": None, "energy_starved_at": None,
                 "reached_at": None, "reach_stop_at": None}   # the first test at reach_line (its cycle), the stop
     digest = perception_digest(cfg)
-    resuming = cfg.resume and (run_dir / "latest").exists()
     if resuming or cfg.fork_from:
         source = run_dir if resuming else Path(hydra.utils.to_absolute_path(cfg.fork_from))
         one_folder = not resuming and (source / "state.pt").exists()    # a fork from one checkpoint folder
@@ -226,10 +238,12 @@ def main(dcfg: DictConfig) -> float:
                                        init_random_frames=max(0, cfg.warmup_steps - counters["env_steps"]))
         batches = iter(collector)
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+    run_folder.write_text("config.json", json.dumps(cfg.to_dict(), indent=2))
     record_start(run_dir, start="resumed" if resuming else "forked" if cfg.fork_from else "new",   # machine, versions,
                  cycle=counters["cycle"])                                                         # commit: starts.jsonl
+    # the logs as at the checkpoint (a fresh start: none): rows of the cycles redone after a kill are logged once
+    for warning in run_folder.restore_logs(state.get("logs") if resuming else {}):
+        print(f"warning: {warning}", flush=True)
     logger = CSVLogger(exp_name="log", log_dir=str(run_dir))
 
     # --- training ------------------------------------------------------------------------------------------
@@ -385,6 +399,7 @@ def main(dcfg: DictConfig) -> float:
             "opt_critic": opt_critic.state_dict(), "sampler": sampler.state_dict(),
             "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_rng, target_rng]),
             "test": test, "tests": tester.state_dict() if tester is not None else None,
+            "logs": run_folder.log_state(),  # every log file's length, fsynced: a resume cuts the logs back to it
         }
         if best is not None:                    # before "latest": a kill in between redoes this cycle and its test
             step, result, payload = best
@@ -414,7 +429,8 @@ def main(dcfg: DictConfig) -> float:
     if tester is not None:
         tester.close()
     result = {"task": cfg.task.name, "method": method.name, "seed": cfg.seed, **counters}
-    (run_dir / "result.json").write_text(json.dumps(result, indent=2))
+    run_folder.write_text("result.json", json.dumps(result, indent=2))
+    run_folder.release()
     print(json.dumps(result), flush=True)
     return counters["best_success"]
 

@@ -1,4 +1,7 @@
 # The paper's Fig. 9 protocol (SPEC §7): python recipes/evaluate.py run_dir=runs/FetchPush/her/seed0
+defaults:
+  - _self_
+  - override hydra/job_logging: stdout   # nothing of hydra's in the run folder (it may be missing, or training)
 run_dir: ???
 tag: best            # best = the checkpoint with the highest training-test success; or latest, or a folder
                      # (best-000092: an earlier best, kept by train.py's keep_best)
@@ -7,5 +10,5 @@ tolerances: [0, 2, 4]
 seed: 20261213       # test episodes differ from the training and the training-test ones
 hydra:
   run:
-    dir: ${run_dir}/.hydra
+    dir: .
   output_subdir: null

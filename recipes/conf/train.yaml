@@ -4,6 +4,7 @@ defaults:
   - method: her
   - _self_
   - experiment: paper   # last: an experiment preset overrides the values above
+  - override hydra/job_logging: stdout   # no <run_dir>/.hydra/train.log: the run folder is written only under its lock
 
 seed: 0
 batch_size: 256
@@ -44,7 +45,7 @@ run_dir: runs/${task.name}/${method.name}/seed${seed}
 
 hydra:
   run:
-    dir: ${run_dir}/.hydra
+    dir: .           # nothing of hydra's in the run folder: it is written only under its lock
   sweep:                 # --multirun: hydra's own files; every run still writes to its own run_dir
     dir: runs/.multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
