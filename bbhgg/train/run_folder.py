@@ -90,7 +90,7 @@ class RunFolder:
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
         self._fd: int | None = None
-        self._lock_before: bytes | None = None     # the lock file's bytes before this start wrote its own
+        self._lock_before = None            # the lock file's bytes and stat before this start wrote its own
         self._fork_hook_set = False
 
     # --- the lock ------------------------------------------------------------------------------------------
@@ -140,7 +140,7 @@ class RunFolder:
             raise RunFolderError(f"{self.path} is in use by {who}: a second trainer would mix its checkpoints and "
                                  f"logs with that one's; wait for it to end or use another run_dir") from None
         if before is not None:
-            before = self._read_all(fd)
+            before = (self._read_all(fd), os.fstat(fd))
         self._fd, self._lock_before = fd, before
         record = {"pid": os.getpid(), "host": socket.gethostname(), "started": _utc_now(), "argv": sys.argv[1:]}
         os.ftruncate(fd, 0)
@@ -175,8 +175,10 @@ class RunFolder:
             if self._lock_before is None:
                 self.lock_path.unlink(missing_ok=True)
             else:
+                data, st = self._lock_before
                 os.ftruncate(self._fd, 0)
-                os.pwrite(self._fd, self._lock_before, 0)
+                os.pwrite(self._fd, data, 0)
+                os.utime(self._fd, ns=(st.st_atime_ns, st.st_mtime_ns))
         fcntl.flock(self._fd, fcntl.LOCK_UN)
         os.close(self._fd)
         self._fd = None

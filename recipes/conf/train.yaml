@@ -32,6 +32,7 @@ threads: 2
 collector_workers: 1   # >1: TorchRL MultiSyncCollector over that many worker processes (HGG goals via a shared table)
 device: cpu      # networks, replay storage and updates: cpu | cuda | cuda:<k> | auto (envs stay on the CPU)
 resume: true
+overwrite: false  # true: resume=false into a folder holding a run moves that run to <run_dir>.old-<UTC time>/ first (else refused)
 save_replay: true
 keep_best: 5     # the newest "best" checkpoints kept (best-<cycle>/, ~6 MB each): evaluate.py tag=best-000092
 best_at_final_eta: false   # true: "best" only among the tests of cycles at the method's final eta (eta_final, else eta)
