@@ -88,3 +88,67 @@ def test_resumed_run_repeats_an_uninterrupted_one(tmp_path, workers):
     split = {k: _scalars(tmp_path / "split", k) for k in keys}
     assert [row[0] for row in whole["train/pool"]] == [1, 2, 3, 4]
     assert whole == split
+
+
+# --- kills at chosen points: the logs of a killed and resumed run equal an uninterrupted run's (issue 50, point 5)
+KILLER = '''
+import os, runpy, signal, sys
+import bbhgg.train, bbhgg.train.update
+point, at = os.environ["BBHGG_KILL_POINT"], int(os.environ["BBHGG_KILL_AT"])
+save, update, calls = bbhgg.train.save_checkpoint, bbhgg.train.update.ddpg_update, [0]
+def save_checkpoint(run_dir, step, state, *args, **kwargs):
+    if point == "before_checkpoint" and kwargs.get("tag", "latest") == "latest" and step == at:
+        os.kill(os.getpid(), signal.SIGKILL)     # the cycle's rows are logged, its checkpoint not written
+    return save(run_dir, step, state, *args, **kwargs)
+def ddpg_update(*args, **kwargs):
+    calls[0] += 1
+    if point == "update" and calls[0] == at:
+        os.kill(os.getpid(), signal.SIGKILL)     # in the middle of a cycle's updates
+    return update(*args, **kwargs)
+bbhgg.train.save_checkpoint, bbhgg.train.update.ddpg_update = save_checkpoint, ddpg_update
+sys.argv = sys.argv[1:]
+runpy.run_path(sys.argv[0], run_name="__main__")
+'''
+
+
+def _all_scalars(run_dir) -> dict[str, list[str]]:
+    root = Path(run_dir) / "log" / "scalars"
+    return {p.relative_to(root).as_posix(): p.read_text().splitlines() for p in sorted(root.rglob("*.csv"))}
+
+
+def _without_timings(logs: dict[str, list[str]]) -> dict[str, list[str]]:
+    """The time/* files (wall-clock and CPU seconds) by their steps only; every other file row by row."""
+    return {k: [r.split(",")[0] for r in rows] if k.startswith("time/") else rows for k, rows in logs.items()}
+
+
+@pytest.mark.parametrize("eval_async", [False, True])
+def test_killed_and_resumed_runs_log_what_an_uninterrupted_run_logs(tmp_path, eval_async):
+    """Killed -9 after cycle 2's rows are logged but before its checkpoint, then (resumed) in the middle of cycle
+    4's updates, then resumed to the end: every CSV file equals an uninterrupted run's, row by row (the time/*
+    files' steps; their seconds differ), no step logged twice or missing, with the tests in this process or in a
+    worker (eval_async, logged when they arrive at their own, earlier, step)."""
+    common = ["cycles=5", f"eval_async={str(eval_async).lower()}"]
+    whole = tmp_path / "whole"
+    p = subprocess.run(_cmd(whole, *common), capture_output=True, text=True, env=ENV, timeout=600)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    killer = tmp_path / "killer.py"
+    killer.write_text(KILLER)
+    run = tmp_path / "killed"
+    per_cycle = 4 * 2           # episodes x updates_per_episode; the second start does cycles 2, 3, then 4 (killed)
+    for point, at in (("before_checkpoint", 2), ("update", 2 * per_cycle + per_cycle // 2)):
+        env = {**ENV, "BBHGG_KILL_POINT": point, "BBHGG_KILL_AT": str(at), "PYTHONPATH": str(ROOT)}
+        p = subprocess.run([sys.executable, str(killer), *_cmd(run, *common)[1:]], capture_output=True, text=True,
+                           env=env, timeout=600)
+        assert p.returncode == -signal.SIGKILL, p.stdout[-2000:] + p.stderr[-2000:]
+        saved = int((run / "latest").read_text().strip().split("-")[-1])
+        assert saved == {"before_checkpoint": 1, "update": 3}[point]
+        logged = int(_all_scalars(run)["train/success.csv"][-1].split(",")[0])
+        assert logged == {"before_checkpoint": 2, "update": 3}[point]    # rows past the checkpoint, or none
+    p = subprocess.run(_cmd(run, *common), capture_output=True, text=True, env=ENV, timeout=600)
+    assert p.returncode == 0 and "resumed from" in p.stdout, p.stdout[-2000:] + p.stderr[-2000:]
+    expected, got = _without_timings(_all_scalars(whole)), _without_timings(_all_scalars(run))
+    assert sorted(got) == sorted(expected)
+    for name in expected:
+        assert got[name] == expected[name], name
+    steps = [int(r.split(",")[0]) for r in got["train/success.csv"]]
+    assert steps == [1, 2, 3, 4, 5] and [int(r.split(",")[0]) for r in got["test/success.csv"]] == steps
