@@ -16,7 +16,7 @@ from bbhgg.envs import FetchObstacleEnv, make_env
 from bbhgg.modules import InputNormalizer, make_actor_critic
 from bbhgg.objectives import HERDDPGLoss
 from bbhgg.replay import goal_reward
-from bbhgg.train.checkpoint import load_checkpoint
+from bbhgg.train.checkpoint import CheckpointError, load_checkpoint
 from bbhgg.train.config import ExperimentConfig, parse_config
 
 __all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files",
@@ -283,10 +283,25 @@ def restore_run(run_dir: str | Path, tag: str = "best", n_envs: int = 100, seed:
 
     Raises:
         CheckpointError: no readable checkpoint ``tag`` in ``run_dir``.
-        ValueError: the checkpoint was made with other encoder or index files (:func:`check_perception_digest`).
+        ValueError: a missing, unreadable or invalid ``config.json`` (one line); the checkpoint was made with other
+            encoder or index files (:func:`check_perception_digest`).
     """
     run_dir = Path(run_dir)
-    cfg = parse_config(json.loads((run_dir / "config.json").read_text()))
+    try:
+        text = (run_dir / "config.json").read_text()
+    except OSError as e:
+        raise ValueError(f"{run_dir / 'config.json'} cannot be read: {e.strerror or e}") from None
+    try:
+        saved = json.loads(text)
+    except ValueError as e:
+        raise ValueError(f"{run_dir / 'config.json'} is not valid JSON ({e})") from None
+    try:
+        cfg = parse_config(saved)
+    except ValueError as e:
+        raise ValueError(f"{run_dir / 'config.json'} is not a valid config: {e}") from None
+    if "/" in tag or tag in ("", ".", ".."):
+        raise CheckpointError(f"tag must name a pointer (best, latest, reached) or a checkpoint folder of the run, "
+                              f"got {tag!r}")
     state, folder = load_checkpoint(run_dir, tag)
     check_perception_digest(state.get("perception"), perception_digest(cfg), folder)
     env = make_task_env(cfg, n_envs, seed)

@@ -257,7 +257,8 @@ def _type_name(tp) -> str:
         names = [_type_name(a) for a in args if a is not type(None)]
         return " or ".join(names) + (" or null" if type(None) in args else "")
     if typing.get_origin(tp) is list:
-        return f"a list of {_type_name(args[0])}" if args else "a list"
+        plural = {bool: "bools", int: "ints", float: "numbers", str: "strings"}
+        return f"a list of {plural.get(args[0], _type_name(args[0]))}" if args else "a list"
     return {bool: "a bool", int: "an int", float: "a number", str: "a string"}.get(tp, getattr(tp, "__name__", str(tp)))
 
 

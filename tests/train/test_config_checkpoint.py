@@ -348,3 +348,82 @@ def test_simulator_puck_keeps_the_simulators_puck_box_under_the_encoders_obstacl
     with pytest.raises(ValueError, match="which method.simulator_puck replaces"):
         parse_config({"method": {"name": "bbox_hgg", "boxes": "encoder", "simulator_puck": True,
                                  "hold_unseen": True}})
+
+
+# --- every field by type and range, one line each (issue 50, point 8) -------------------------------------------
+@pytest.mark.parametrize("bad, message", [
+    ({"episodes": "abc"}, "episodes must be an int, got 'abc' (str)"),
+    ({"gamma": [1]}, "gamma must be a number, got [1] (list)"),
+    ({"seed": 1.5}, "seed must be an int, got 1.5 (float)"),
+    ({"seed": True}, "seed must be an int, got True (bool)"),            # a bool is no int here
+    ({"energy": 1}, "energy must be a bool, got 1 (int)"),
+    ({"run_dir": 3}, "run_dir must be a string, got 3 (int)"),
+    ({"reach_line": [0.5, "x", 0.5]}, "reach_line must be a list of numbers or null"),
+    ({"method": {"hgg_c": "big"}}, "method.hgg_c must be a number, got 'big' (str)"),
+    ({"task": {"epochs": 2.5}}, "task.epochs must be an int, got 2.5 (float)"),
+    ({"method": "hgg"}, "method must be a mapping of fields"),
+    ({"gamma": 1}, "gamma must be in (0, 1)"),
+    ({"gamma": 0.0}, "gamma must be in (0, 1)"),
+    ({"gamma": float("nan")}, "gamma must be in (0, 1) and finite"),
+    ({"explore_eps": 5}, "explore_eps must be in [0, 1], got 5.0"),
+    ({"her_ratio": -0.1}, "her_ratio must be in [0, 1]"),
+    ({"energy_uniform": 1.5}, "energy_uniform must be in [0, 1]"),
+    ({"explore_sigma": -1}, "explore_sigma must be >= 0, got -1.0"),
+    ({"warmup_steps": -100}, "warmup_steps must be >= 0, got -100"),
+    ({"seed": -1}, "seed must be >= 0"),
+    ({"tau": 0}, "tau must be in (0, 1]"),
+    ({"tau": 1.5}, "tau must be in (0, 1]"),
+    ({"lr_actor": 0}, "lr_actor must be positive, got 0.0"),
+    ({"lr_critic": -1e-3}, "lr_critic must be positive"),
+    ({"keep_best": 0}, "keep_best must be positive"),
+    ({"run_dir": ""}, "run_dir must not be empty or blank, got ''"),
+    ({"run_dir": "   "}, "run_dir must not be empty or blank"),
+    ({"fork_from": ""}, "fork_from must not be empty or blank"),
+    ({"method": {"hgg_noise": -0.1}}, "method.hgg_noise must be >= 0"),
+    ({"method": {"graph_grid": 1}}, "method.graph_grid must be >= 2"),
+    ({"method": {"eta_final_after": -2}}, "method.eta_final_after must be >= 0"),
+])
+def test_config_fields_are_checked_by_type_and_range(bad, message):
+    with pytest.raises(ValueError) as e:
+        parse_config(bad)
+    assert type(e.value).__name__ == "ConfigError" and message in str(e.value) and "\n" not in str(e.value), str(e.value)
+
+
+def test_ints_are_floats_and_the_defaults_pass():
+    from bbhgg.train.config import ExperimentConfig
+
+    cfg = parse_config({"tau": 1, "gamma": 0.5, "reach_line": [1, 1, 1]})
+    assert cfg.tau == 1.0 and type(cfg.tau) is float and cfg.reach_line == [1.0, 1.0, 1.0]
+    assert parse_config(ExperimentConfig().to_dict()).to_dict() == ExperimentConfig().to_dict()
+
+
+def test_every_range_rule_names_a_field():
+    """The range table is the only place a rule is declared: each key is a field of the three configs."""
+    from dataclasses import fields
+
+    from bbhgg.train.config import RANGES, ExperimentConfig, MethodConfig, TaskConfig
+
+    names = ({f.name for f in fields(ExperimentConfig)} | {f"task.{f.name}" for f in fields(TaskConfig)}
+             | {f"method.{f.name}" for f in fields(MethodConfig)})
+    assert set(RANGES) <= names, set(RANGES) - names
+
+
+def test_overwrite_is_not_in_the_fingerprint():
+    assert parse_config({"overwrite": True}).fingerprint() == parse_config({}).fingerprint()
+
+
+def test_train_refuses_a_bad_config_in_one_line_before_making_the_run_folder(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    run = tmp_path / "run"
+    p = subprocess.run([sys.executable, str(root / "recipes" / "train.py"), "experiment=small", "task=FetchPush",
+                        f"run_dir={run}", "gamma=1"], capture_output=True, text=True,
+                       env={**os.environ, "MUJOCO_GL": "egl"}, timeout=120)
+    lines = (p.stdout + p.stderr).strip().splitlines()
+    assert p.returncode == 2 and lines == ["gamma must be in (0, 1) (the discount; q_min's default is eta / "
+                                           "(1 - gamma)), got 1.0"], (p.returncode, lines)
+    assert not run.exists()

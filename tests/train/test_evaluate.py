@@ -87,3 +87,65 @@ def test_evaluate_adds_the_outcomes_only_when_given_the_goal_centres():
     assert with_outcomes["outcome_untouched"] == 1.0 and with_outcomes["outcome_failed_distance"] is None
     assert with_outcomes["outcome_clean"] == with_outcomes["success_N0"] == 0.0
     assert with_outcomes["outcome_episodes_goal0"] + with_outcomes["outcome_episodes_goal1"] == pytest.approx(1.0)
+
+
+# --- recipes/evaluate.py: every bad input is one line and a non-zero exit (issue 50, point 8) -------------------
+def _evaluate_main():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "recipes" / "evaluate.py"
+    spec = importlib.util.spec_from_file_location("evaluate_recipe", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
+def _folder(tmp_path, config):
+    run = tmp_path / "run"
+    run.mkdir()
+    if config is not None:
+        (run / "config.json").write_text(config)
+    return run
+
+
+@pytest.mark.parametrize("config, overrides, message", [
+    ("absent", {}, "no run folder"),
+    (None, {}, "config.json cannot be read"),
+    ("{not json", {}, "config.json is not valid JSON"),
+    ('{"gamma": 1}', {}, "config.json is not a valid config: gamma must be in (0, 1)"),
+    ('{"episodes": "abc"}', {}, "config.json is not a valid config: episodes must be an int, got 'abc' (str)"),
+    ('[1, 2]', {}, "config.json is not a valid config: a config is a mapping"),
+    ("{}", {}, "no 'best' checkpoint in"),
+    ("{}", {"tag": "nonsense"}, "no 'nonsense' checkpoint in"),
+    ("{}", {"tag": "../elsewhere"}, "tag must name a pointer"),
+    ("{}", {"episodes": 0}, "episodes must be a positive int, got 0"),
+    ("{}", {"episodes": "abc"}, "episodes must be a positive int, got 'abc'"),
+    ("{}", {"tolerances": 3}, "tolerances must be a list of non-negative ints"),
+])
+def test_evaluate_answers_bad_input_with_one_line(tmp_path, config, overrides, message):
+    from omegaconf import OmegaConf
+
+    run = tmp_path / "run" if config == "absent" else _folder(tmp_path, config)
+    before = sorted(p.name for p in run.iterdir()) if run.exists() else None
+    cfg = OmegaConf.create({"run_dir": str(run), "tag": "best", "episodes": 4, "tolerances": [0, 2, 4],
+                            "seed": 1, **overrides})
+    with pytest.raises(SystemExit) as e:
+        _evaluate_main()(cfg)
+    text = str(e.value.code)
+    assert message in text and "\n" not in text, text
+    assert (sorted(p.name for p in run.iterdir()) if run.exists() else None) == before     # nothing written
+
+
+def test_evaluate_cli_refusal_is_one_line_and_creates_no_folder(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    p = subprocess.run([sys.executable, str(root / "recipes" / "evaluate.py"), f"run_dir={tmp_path / 'missing'}"],
+                       capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"}, timeout=120)
+    lines = (p.stdout + p.stderr).strip().splitlines()
+    assert p.returncode != 0 and len(lines) == 1 and "no run folder" in lines[0], lines
+    assert not (tmp_path / "missing").exists()
