@@ -4,6 +4,7 @@ defaults:
   - method: her
   - _self_
   - experiment: paper   # last: an experiment preset overrides the values above
+  - override hydra/job_logging: stdout   # no <run_dir>/.hydra/train.log: the run folder is written only under its lock
 
 seed: 0
 batch_size: 256
@@ -31,6 +32,7 @@ threads: 2
 collector_workers: 1   # >1: TorchRL MultiSyncCollector over that many worker processes (HGG goals via a shared table)
 device: cpu      # networks, replay storage and updates: cpu | cuda | cuda:<k> | auto (envs stay on the CPU)
 resume: true
+overwrite: false  # true: resume=false into a folder holding a run moves that run to <run_dir>.old-<UTC time>/ first (else refused)
 save_replay: true
 keep_best: 5     # the newest "best" checkpoints kept (best-<cycle>/, ~6 MB each): evaluate.py tag=best-000092
 best_at_final_eta: false   # true: "best" only among the tests of cycles at the method's final eta (eta_final, else eta)
@@ -45,7 +47,7 @@ logger: csv       # csv | tensorboard | wandb | mlflow: the CSV under <run_dir>/
 
 hydra:
   run:
-    dir: ${run_dir}/.hydra
+    dir: .           # nothing of hydra's in the run folder: it is written only under its lock
   sweep:                 # --multirun: hydra's own files; every run still writes to its own run_dir
     dir: runs/.multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
