@@ -17,7 +17,7 @@ ROOT = Path(bbhgg.__file__).parent
 #: Lowest first. A package may import the packages of the layers below its own, never its own layer's siblings
 #: nor anything above.
 LAYERS: list[tuple[str, ...]] = [
-    ("geometry", "serialization"),          # box geometry on tensors; pickle-free files of tensors
+    ("geometry", "serialization", "_precision"),  # box geometry; pickle-free files of tensors; the CPU's fast dtype
     ("graph", "modules", "replay"),         # distance graphs, networks, replay buffers: no env
     ("envs", "hgg", "objectives"),          # the simulator; HGG on distances and buffers; the DDPG loss on networks
     ("perception",),                        # the object dataset renders the envs' scene
