@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> dict:
     probe = env.rollout(2, break_when_any_done=False).select(*keys, strict=False)[0, 0]      # one step's row
     agent = make_agent(cfg, env)
     env.close()
-    opt_a, opt_c = make_optimizers(agent.loss, cfg.lr_actor, cfg.lr_critic)
+    opt_a, opt_c = make_optimizers(agent.loss, cfg.learner.lr_actor, cfg.learner.lr_critic)
     for p in agent.loss.parameters():                 # Adam moments of realistic size
         p.grad = torch.zeros_like(p)
     opt_a.step()

@@ -207,7 +207,7 @@ def read_replay(folder: Path, cfg):
     task = get_task(cfg.task.name)
     rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon_of(cfg),
                                capacity_episodes=capacity_episodes, energy=cfg.energy,
-                               energy_uniform=cfg.energy_uniform, her_ratio=cfg.her_ratio, batch_size=cfg.batch_size)
+                               her_ratio=cfg.her_ratio, batch_size=cfg.batch_size)
     rb.load_from(replay, verify=True)
     return rb
 

@@ -1,15 +1,15 @@
 """Train and evaluate HER / HGG / G-HGG / Real on a task, HGG-paper style (paper Sec. III-C to V-D). Reads top to bottom.
 
-    python recipes/train.py task=FetchPush method=her                 # the paper's schedule
+    python recipes/train.py benchmark=FetchMovingObstacle seed=0     # one named config per result (conf/benchmark)
     python recipes/train.py task=FetchPush method=hgg experiment=small # a few minutes
-    python recipes/train.py ... seed=3 task.epochs=5 run_dir=runs/x   # any field of recipes/conf/*.yaml
+    python recipes/train.py ... seed=3 task.epochs=5 run_dir=runs/x   # any field of bbhgg.train.config's dataclasses
 
 Per cycle: reset the envs (HGG matches one exploration goal per env), roll out one episode in each with
 exploration, store the episodes, update the normaliser and the trajectory pool, then ``updates_per_episode``
 DDPG updates per episode with a soft target update after each group, then test ``eval_episodes`` deterministic
 episodes. Logs go through TorchRL's CSV logger to ``<run_dir>/``; ``<run_dir>/latest`` and ``best`` point at
-atomic checkpoints (and ``reached`` at the first tested policy that meets ``reach_line``, by default the paper's
-line of the task; ``stop_at_reach=true`` ends the run there); rerunning the same command resumes after a kill.
+atomic checkpoints (``best``: the best per-cycle test of the whole run; ``reached``: the first tested policy at the
+paper's line of the task); rerunning the same command resumes after a kill.
 """
 from __future__ import annotations
 
@@ -34,19 +34,20 @@ from torchrl.collectors import MultiSyncCollector  # noqa: E402
 from torchrl.envs import TransformedEnv  # noqa: E402
 from torchrl.envs.utils import RandomPolicy  # noqa: E402
 from torchrl.modules import AdditiveGaussianModule, EGreedyModule  # noqa: E402
-from torchrl.objectives import SoftUpdate  # noqa: E402
 
 from bbhgg.graph import UNREACHABLE  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import AsyncTester, CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
 from bbhgg.train.checkpoint import MANIFEST, list_checkpoints  # noqa: E402
-from bbhgg.train.config import fingerprints_match, penalty_eta, penalty_is_scheduled, resolve_device  # noqa: E402
+from bbhgg.train.config import fingerprints_match, register_configs, resolve_device  # noqa: E402
 from bbhgg.train.builder import (WorkerEnvFactory, check_perception_digest, make_agent, make_distance,  # noqa: E402
                                  make_task_env, perception_digest, policy_keys, reward_fn)
 from bbhgg.train.loggers import make_logger  # noqa: E402
 from bbhgg.train.paper import meets_line, reach_line  # noqa: E402
-from bbhgg.train.update import ddpg_update, make_optimizers, sync_module  # noqa: E402
+from bbhgg.train.learner import LEARNERS  # noqa: E402
+from bbhgg.train.schedules import PenaltySchedule  # noqa: E402
+from bbhgg.train.update import sync_module  # noqa: E402
 from bbhgg.train.provenance import record_start  # noqa: E402
 from bbhgg.train.run_folder import RunFolder, RunFolderError  # noqa: E402
 from bbhgg.transforms import AssignmentTable, CollisionPenaltyReward, HGGGoalTransform  # noqa: E402
@@ -100,6 +101,9 @@ def _tested_state(state: dict, result: dict, payload: dict | None, **counters: f
     return {**payload, "counters": {**payload["counters"], **counters}, "test": result}
 
 
+register_configs()   # the dataclasses: the schema and the defaults of recipes/conf/train.yaml
+
+
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
 def main(dcfg: DictConfig) -> float:
     try:                                    # every field by type and range, before anything is written
@@ -142,8 +146,7 @@ def main(dcfg: DictConfig) -> float:
     loss, normalizer = agent.loss, agent.normalizer
     # the policy that acts in the envs: the learner's own on the CPU, else a CPU copy synced after every cycle
     policy = agent.policy if device.type == "cpu" else copy.deepcopy(agent.policy).to("cpu")
-    target_update = SoftUpdate(loss, tau=cfg.tau)
-    opt_actor, opt_critic = make_optimizers(loss, cfg.lr_actor, cfg.lr_critic)
+    learner = LEARNERS[cfg.learner.name](loss, cfg.learner)   # its optimisers and soft target update (ddpg | td3)
     act_spec = env.action_spec_unbatched    # per env, so the same modules act in envs of any batch size
     explore = TensorDictSequential(
         policy,
@@ -155,28 +158,25 @@ def main(dcfg: DictConfig) -> float:
     # --- HGG's distance (Euclidean, or a graph from the method's obstacle source) and value scale ----------
     sampler.distance = make_distance(cfg, env, seed=cfg.seed)
     sampler.value_range = (loss.q_min, loss.q_max)
-    if method.hgg_value_weight is None:  # the authors' scaling: max_dis over 1000 target pairs of the task
-        pairs = [base_env.reset() for _ in range(max(1, 1000 // cfg.episodes))]
-        d = torch.cat([torch.as_tensor(sampler.distance(p["achieved_goal"].double(), p["desired_goal"].double()))
-                       for p in pairs])
-        max_dis = float(d[d < UNREACHABLE].max()) if (d < UNREACHABLE).any() else 1.0
-        sampler.value_weight = HGGSampler.default_value_weight(max_dis, gamma=cfg.gamma,
-                                                               lipschitz=method.hgg_lipschitz)
-    else:
-        sampler.value_weight = method.hgg_value_weight
+    # the authors' scaling: max_dis over 1000 target pairs of the task
+    pairs = [base_env.reset() for _ in range(max(1, 1000 // cfg.episodes))]
+    d = torch.cat([torch.as_tensor(sampler.distance(p["achieved_goal"].double(), p["desired_goal"].double()))
+                   for p in pairs])
+    max_dis = float(d[d < UNREACHABLE].max()) if (d < UNREACHABLE).any() else 1.0
+    sampler.value_weight = HGGSampler.default_value_weight(max_dis, gamma=cfg.gamma, lipschitz=method.hgg_lipschitz)
     init_keys = [k for k in policy_keys(cfg) if k != "desired_goal"]   # s_0 of the pool's trajectories
     target_rng = TargetRNG(np.random.default_rng([cfg.seed, 7]))     # target pairs drawn here (collector_workers > 1)
 
     # --- replay: whole episodes, HER "future" on ag_{t+1..T}, energy-based prioritisation -------------------
+    schedule = PenaltySchedule.from_method(method)   # eta per cycle (eq. 14 with a warm-up and a ramp)
     stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
     rb = HindsightReplayBuffer(reward_fn(cfg, task.distance_threshold), horizon=horizon,
                                capacity_episodes=cfg.buffer_episodes, energy=cfg.energy,
-                               energy_uniform=cfg.energy_uniform, her_ratio=cfg.her_ratio,
-                               batch_size=cfg.batch_size, device=device,
-                               recompute="all" if penalty_is_scheduled(method) else "relabelled")
+                               her_ratio=cfg.her_ratio, batch_size=cfg.batch_size, device=device,
+                               recompute="all" if schedule.is_scheduled else "relabelled")
     # the collision penalty's holders (the env's reward transform, HER's reward callable): an eta warm-up
     # runs the first cycles with eta = -1 and switches them to method.eta after, in a step or a ramp
-    # (penalty_eta; every sampled reward follows).
+    # (the PenaltySchedule; every sampled reward follows).
     # Collector workers keep their own reward transforms at method.eta; with a warm-up HER recomputes every
     # sampled reward here, so what the workers stored is never learned from.
     her_penalty = getattr(rb.reward_fn, "__self__", None)
@@ -185,8 +185,7 @@ def main(dcfg: DictConfig) -> float:
 
     # --- resume --------------------------------------------------------------------------------------------
     counters = {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0,
-                "cpu_time": 0.0, "hgg_stopped_at": None, "energy_starved_at": None,
-                "reached_at": None, "reach_stop_at": None}   # the first test at reach_line (its cycle), the stop
+                "cpu_time": 0.0, "hgg_stopped_at": None, "reached_at": None}   # reached: the first test at the line
     digest = perception_digest(cfg)
     if resuming or cfg.fork_from:
         source = run_dir if resuming else Path(hydra.utils.to_absolute_path(cfg.fork_from))
@@ -204,22 +203,18 @@ def main(dcfg: DictConfig) -> float:
             check_perception_digest(state.get("perception"), digest, run_dir)
         except ValueError as e:
             raise SystemExit(str(e)) from None
-        loss.load_state_dict(state["loss"])
+        learner.load_state_dict(state)      # the loss, both optimisers and the learner's counters
         if policy is not agent.policy:
             sync_module(agent.policy, policy)
-        opt_actor.load_state_dict(state["opt_actor"])
-        opt_critic.load_state_dict(state["opt_critic"])
         sampler.load_state_dict(state["sampler"])
         sampler.value_weight = state["value_weight"]
         counters.update(state["counters"])
         if not resuming:                    # a fork: its own best among its own tests, none of the source's queued
             counters["best_success"] = -1.0
-            counters["reached_at"] = counters["reach_stop_at"] = None
+            counters["reached_at"] = None
             state["tests"] = None
         if method.hgg and not sampler.active and counters["hgg_stopped_at"] is None:   # a checkpoint from before
             counters["hgg_stopped_at"] = counters["cycle"] - 1                        # the counter: stopped by now
-        if cfg.stop_at_reach and counters["reached_at"] is not None and counters["reach_stop_at"] is None:
-            counters["reach_stop_at"] = counters["cycle"]   # reached in a start without the stop: stop now
         set_rng_state(state["rng"], [base_env, eval_rng, target_rng])
         if tester is not None and state.get("tests"):
             tester.load_state_dict(state["tests"])           # the tests still queued at the checkpoint, again
@@ -228,6 +223,7 @@ def main(dcfg: DictConfig) -> float:
                 rb.load_from(folder / "replay", verify=False)
             except ValueError as e:
                 raise SystemExit(f"cannot {'resume' if resuming else 'fork'} from {folder}: {e}") from None
+        schedule.load_state_dict({"hgg_stopped_at": counters["hgg_stopped_at"]})
         print(f"{'resumed' if resuming else 'forked'} from {folder} at cycle {counters['cycle']} ({counters['env_steps']} env steps, "
               f"replay {rb.n_episodes} episodes)", flush=True)
     # --- collection: the batched env here, or TorchRL's MultiSyncCollector over worker processes, whose envs get
@@ -252,31 +248,16 @@ def main(dcfg: DictConfig) -> float:
     logger = make_logger(cfg.logger, run_dir, exp_name="log")   # CSV, teed to TensorBoard / W&B / MLflow
 
     # --- training ------------------------------------------------------------------------------------------
-    def budget() -> int:
-        """The cycles this start runs to: task.epochs x cycles, capped by max_cycles and, once HGG's curriculum
-        has stopped, by max_cycles_after_hgg_stop counted from the first cycle without it, and with stop_at_reach
-        by the cycle at which a test first met reach_line."""
-        n = epochs * cfg.cycles if cfg.max_cycles is None else min(epochs * cfg.cycles, cfg.max_cycles)
-        if cfg.max_cycles_after_hgg_stop is not None and counters["hgg_stopped_at"] is not None:
-            n = min(n, counters["hgg_stopped_at"] + 1 + cfg.max_cycles_after_hgg_stop)
-        if cfg.stop_at_reach and counters["reach_stop_at"] is not None:
-            n = min(n, counters["reach_stop_at"])
-        return n
-
-    total_cycles = budget()
-    line = reach_line(cfg.task.name, cfg.reach_line)   # {N: (value, relation)}, or None: nothing to reach
+    total_cycles = epochs * cfg.cycles if cfg.max_cycles is None else min(epochs * cfg.cycles, cfg.max_cycles)
+    line = reach_line(cfg.task.name)       # the paper's line of the task {N: (value, relation)}, or None
     t_start = time.perf_counter() - counters["wall_clock"]
     cpu_start = time.process_time() - counters["cpu_time"]
     while counters["cycle"] < total_cycles:
         t0 = time.perf_counter()
         cycle = counters["cycle"]
-        eta = penalty_eta(method, cycle, counters["hgg_stopped_at"])
+        eta = schedule.eta_at(cycle)
         for p in penalties:
             p.eta = eta
-        if cfg.energy:                      # the uniform share of the energy sampling: from the start, from full
-            share_on = ((not cfg.energy_uniform_at_full_eta or eta <= method.eta)        # eta, or once starved
-                        and (cfg.energy_uniform_below <= 0 or counters["energy_starved_at"] is not None))
-            rb.sampler.uniform = cfg.energy_uniform if share_on else 0.0
         warm = counters["env_steps"] < cfg.warmup_steps
         if workers > 1:
             # this process draws the target pairs, matches them (HGG) and hands starts and goals to the workers
@@ -310,17 +291,17 @@ def main(dcfg: DictConfig) -> float:
         if method.hgg and hgg_goals.last_goals is not None:
             if not sampler.update_stop(hgg_goals.last_goals, hgg_goals.last_targets) and counters["hgg_stopped_at"] is None:
                 counters["hgg_stopped_at"] = cycle                              # the penalty's second warm-up
-                total_cycles = budget()
+                schedule.observe(cycle, hgg_active=False)
 
         t1 = time.perf_counter()
         stats = []
         if counters["env_steps"] >= cfg.warmup_steps:
             for _ in range(cfg.episodes):
                 for _ in range(cfg.updates_per_episode):
-                    out = ddpg_update(loss, rb.sample(), opt_actor, opt_critic)
+                    out = learner.update(rb.sample())
                     counters["updates"] += 1
                 stats.append(out)
-                target_update.step()
+                learner.target_update()
         if policy is not agent.policy:
             sync_module(agent.policy, policy)
         if workers > 1:
@@ -346,8 +327,6 @@ def main(dcfg: DictConfig) -> float:
         train_success = batch["next", "is_success"][:, -1].float().mean().item()
         # how often this cycle's episodes are drawn against their buffer share (near 0: starved, a parked policy)
         newest_ratio = rb.sampler.sampling_ratio(new_rows // horizon, rb.n_episodes) if cfg.energy else 1.0
-        if cfg.energy_uniform_below > 0 and counters["energy_starved_at"] is None and newest_ratio < cfg.energy_uniform_below:
-            counters["energy_starved_at"] = cycle                           # the share from the next cycle on
         metrics = {
             "train/success": train_success, "train/hgg_active": float(method.hgg and sampler.active),
             "train/pool": float(len(pool)), "time/collect": t_collect, "time/update": t_update,
@@ -355,7 +334,7 @@ def main(dcfg: DictConfig) -> float:
                                          if hgg_goals.last_goals is not None else 0.0),
             "time/eval": t_eval, "time/wall_clock": counters["wall_clock"],
             "time/cpu": counters["cpu_time"], "train/eta": eta,
-            "train/energy_uniform": rb.sampler.uniform if cfg.energy else 0.0,
+            "train/energy_uniform": rb.sampler.uniform if cfg.energy else 0.0,   # 0: the share is gone
             "train/energy_newest_ratio": newest_ratio,
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
         }
@@ -371,37 +350,24 @@ def main(dcfg: DictConfig) -> float:
         for k, v in metrics.items():
             logger.log_scalar(k, v, step=counters["cycle"])
         best = None                             # the best of the tests handed back this cycle, if one beats the record
-        reached = None                          # the first test ever to meet reach_line, if handed back this cycle
-        handed = []
-        while arrived:
-            for step, result, payload in arrived:
-                if payload is not None:         # an asynchronous test: logged at its own cycle, with its cost
-                    for k, v in {**_test_metrics(result), "time/test_wall": result["seconds"],
-                                 "time/test_cpu": result["cpu_seconds"]}.items():
-                        logger.log_scalar(k, v, step=step)
-                if line is not None and counters["reached_at"] is None and reached is None and meets_line(result, line):
-                    reached = (step, result, payload)
-                if cfg.best_at_final_eta and (penalty_eta(method, step - 1, counters["hgg_stopped_at"])
-                                              > method.final_eta + 1e-6):
-                    continue                    # a test of a cycle trained under a milder penalty than the final one
-                if result["success"] > counters["best_success"]:
-                    counters["best_success"] = result["success"]
-                    best = (step, result, payload)
-            handed += arrived
-            # once the line stops the run, the tests still queued are logged and ranked too (the next call: none left)
-            stopping = reached is not None and cfg.stop_at_reach and tester is not None
-            arrived = tester.wait_all() if stopping else []
+        reached = None                          # the first test ever at the paper's line, if handed back this cycle
+        for step, result, payload in arrived:
+            if payload is not None:             # an asynchronous test: logged at its own cycle, with its cost
+                for k, v in {**_test_metrics(result), "time/test_wall": result["seconds"],
+                             "time/test_cpu": result["cpu_seconds"]}.items():
+                    logger.log_scalar(k, v, step=step)
+            if line is not None and counters["reached_at"] is None and reached is None and meets_line(result, line):
+                reached = (step, result, payload)
+            if result["success"] > counters["best_success"]:
+                counters["best_success"] = result["success"]
+                best = (step, result, payload)
+        handed = arrived
         if reached is not None:
             counters["reached_at"] = reached[0]
-            if cfg.stop_at_reach:
-                counters["reach_stop_at"] = counters["cycle"]
-                total_cycles = budget()
-            print(f"the test of cycle {reached[0]} meets reach_line {line}"
-                  + ("; the run stops here (stop_at_reach)" if cfg.stop_at_reach else ""), flush=True)
+            print(f"the test of cycle {reached[0]} meets the paper's line {line}", flush=True)
         state = {
-            "config": cfg.fingerprint(), "perception": digest, "loss": loss.state_dict(),
-            "opt_actor": opt_actor.state_dict(),
-            "opt_critic": opt_critic.state_dict(), "sampler": sampler.state_dict(),
+            "config": cfg.fingerprint(), "perception": digest, **learner.state_dict(),
+            "schedule": schedule.state_dict(), "sampler": sampler.state_dict(),
             "value_weight": sampler.value_weight, "counters": dict(counters), "rng": rng_state([base_env, eval_rng, target_rng]),
             "test": test, "tests": tester.state_dict() if tester is not None else None,
             "logs": run_folder.log_state(),  # every log file's length, fsynced: a resume cuts the logs back to it

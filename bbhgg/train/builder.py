@@ -11,13 +11,14 @@ from pathlib import Path
 
 import torch
 from torchrl.envs import Compose, EnvBase, TransformedEnv
+from torchrl.objectives import LossModule
 
 from bbhgg.envs import FetchObstacleEnv, make_env
 from bbhgg.modules import InputNormalizer, make_actor_critic
-from bbhgg.objectives import HERDDPGLoss
 from bbhgg.replay import goal_reward
 from bbhgg.train.checkpoint import CheckpointError, load_checkpoint
-from bbhgg.train.config import ExperimentConfig, parse_config
+from bbhgg.train.config import ExperimentConfig, parse_config, upgrade_saved
+from bbhgg.train.learner import LEARNERS
 
 __all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files",
            "perception_digest", "check_perception_digest", "WorkerEnvFactory", "RestoredRun", "restore_run"]
@@ -29,7 +30,7 @@ class Agent:
     policy: torch.nn.Module
     actor: torch.nn.Module
     critic: torch.nn.Module
-    loss: HERDDPGLoss
+    loss: LossModule                # the learner's (cfg.learner): HERDDPGLoss, or HERTD3Loss
 
 
 def policy_keys(cfg: ExperimentConfig) -> list[str]:
@@ -135,21 +136,13 @@ def check_perception_digest(saved: dict | None, current: dict | None, where) -> 
 
 
 def _perception(cfg: ExperimentConfig) -> list:
-    """``pixels -> slot boxes -> object_box / obstacle_boxes / collision`` when the method's boxes come from images
-    (``collision`` left as the simulator's with ``method.simulator_collision``; ``object_box`` left as the
-    simulator's with ``method.simulator_puck``)."""
+    """``pixels -> slot boxes -> object_box / obstacle_boxes / collision`` when the method's boxes come from images."""
     if cfg.method.boxes != "encoder":
         return []
     from bbhgg.transforms import BboxEncoderTransform, SlotsToBoxes
 
     encoder, index = perception_files(cfg)
-    heights = {}
-    if cfg.method.box_heights:
-        heights = box_heights(cfg.task.name)
-    return [BboxEncoderTransform(encoder),
-            SlotsToBoxes.from_index_file(index, hold_unseen=cfg.method.hold_unseen, **heights,
-                                         keep_object_box=cfg.method.simulator_puck,
-                                         collision_key=None if cfg.method.simulator_collision else "collision")]
+    return [BboxEncoderTransform(encoder), SlotsToBoxes.from_index_file(index)]
 
 
 def box_heights(task: str) -> dict:
@@ -175,10 +168,9 @@ def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=(), fi
                   nthread: int | None = None) -> EnvBase:
     """The task env with the method's transforms, ``first`` ones before them and ``extra`` ones after.
 
-    In order: ``first`` (e.g. :class:`~bbhgg.transforms.AssignedStartGoal`), the perception (``boxes=encoder``: the BboxEncoder on the env's ``pixels``, then the slots mapped to
-    the simulator's box keys, which it overwrites, and ``collision`` from the encoder's boxes, or the simulator's with
-    ``method.simulator_collision``), the state
-    extension, the collision reward, then ``extra``.
+    In order: ``first`` (e.g. :class:`~bbhgg.transforms.AssignedStartGoal`), the perception (``boxes=encoder``: the
+    BboxEncoder on the env's ``pixels``, then the slots mapped to the simulator's box keys and ``collision``, which
+    it overwrites), the state extension, the collision reward, then ``extra``.
     """
     base = make_env(cfg.task.name, n_envs, seed=seed, from_pixels=cfg.method.boxes == "encoder", nthread=nthread)
     transforms = list(first) + _perception(cfg) + _extensions(cfg, base) + list(extra)
@@ -228,7 +220,9 @@ def make_agent(cfg: ExperimentConfig, env: EnvBase) -> Agent:
     normalizer = InputNormalizer(keys, [spec[k].shape[-1] for k in keys])
     policy, actor, critic = make_actor_critic(normalizer, env.action_spec.shape[-1], hidden=cfg.hidden, depth=cfg.depth)
     q_min = min(cfg.method.final_eta, -1.0) / (1.0 - cfg.gamma) if cfg.q_min is None else cfg.q_min
-    loss = HERDDPGLoss(actor, critic, normalizer, gamma=cfg.gamma, action_l2=cfg.action_l2, q_min=q_min)
+    bounds = (float(env.action_spec.space.low.min()), float(env.action_spec.space.high.max()))
+    loss = LEARNERS[cfg.learner.name].make_loss(cfg.learner, actor, critic, normalizer, gamma=cfg.gamma,
+                                                action_l2=cfg.action_l2, q_min=q_min, q_max=0.0, bounds=bounds)
     return Agent(normalizer, policy, actor, critic, loss)
 
 
@@ -296,7 +290,7 @@ def restore_run(run_dir: str | Path, tag: str = "best", n_envs: int = 100, seed:
     except ValueError as e:
         raise ValueError(f"{run_dir / 'config.json'} is not valid JSON ({e})") from None
     try:
-        cfg = parse_config(saved)
+        cfg = parse_config(upgrade_saved(saved))   # a run folder of an older version: in today's fields
     except ValueError as e:
         raise ValueError(f"{run_dir / 'config.json'} is not a valid config: {e}") from None
     if "/" in tag or tag in ("", ".", ".."):

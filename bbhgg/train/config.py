@@ -10,13 +10,13 @@ import math
 import types
 import typing
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
-from typing import Any, Union
+from typing import Any, Optional, Union
 
 from bbhgg.envs.tasks import TASKS
-from bbhgg.train.paper import reach_line
+from bbhgg.train.learner import LEARNERS, LearnerConfig
 
-__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "ConfigError", "parse_config", "fingerprints_match",
-           "resolve_device", "penalty_eta", "penalty_is_scheduled", "METHODS", "DISTANCES", "RANGES"]
+__all__ = ["TaskConfig", "MethodConfig", "ExperimentConfig", "LearnerConfig", "ConfigError", "parse_config",
+           "fingerprints_match", "upgrade_saved", "resolve_device", "register_configs", "METHODS", "DISTANCES", "RANGES"]
 
 METHODS = ("her", "hgg", "ghgg", "real", "bbox_hgg")
 DISTANCES = ("euclidean", "graph")
@@ -44,39 +44,28 @@ class MethodConfig:
     regions_episodes: int = 5         # random-action rollouts that estimate the always-occupied regions
     regions_steps: int = 50
     state_extension: bool = False     # obstacle_features (eq. 13) as policy inputs
-    max_obstacle_distance: float | None = None  # state extension: cap of its distances, metres (None: uncapped, as
+    max_obstacle_distance: Optional[float] = None  # state extension: cap of its distances, metres (None: uncapped, as
                                       # the paper); an unseen puck's ~140 m sentinel otherwise blows up their
                                       # normalisation (ObstacleStateExtension max_distance; not in the paper)
     hgg_c: float = 3.0
     hgg_lipschitz: float = 5.0
-    hgg_value_weight: float | None = None   # None: the authors' (1 - gamma) * max_dis / L
     hgg_pool: int = 1000
     hgg_noise: float = 0.05
     hgg_stop: float = 0.3
     eta: float = -1.0                 # collision penalty of eq. 14; -1 = no reward extension
     eta_warmup_cycles: int = 0        # the penalty is -1 for this many cycles, then eta (not in the paper); unlike
                                       # eta = -1 (no transform) a collision step at the goal still costs -1, not 0
-    eta_after_hgg_stop: int | None = None  # with HGG: the penalty also waits until HGG's curriculum has been
+    eta_after_hgg_stop: Optional[int] = None  # with HGG: the penalty also waits until HGG's curriculum has been
                                       # stopped for this many cycles (None: no such wait; not in the paper)
     eta_ramp_cycles: int = 0          # once on, the penalty goes linearly from -1 to eta over this many cycles
                                       # (0: a step to eta; not in the paper)
-    eta_final: float | None = None    # a second, harsher penalty (<= eta): a step from eta to this once the penalty has
+    eta_final: Optional[float] = None    # a second, harsher penalty (<= eta): a step from eta to this once the penalty has
                                       # been at eta for eta_final_after cycles (None: eta to the end; not in the paper)
     eta_final_after: int = 0
     boxes: str = "simulator"          # where object_box / obstacle_boxes come from: simulator | encoder (pixels)
-    encoder: str | None = None        # boxes=encoder: a recipes/train_bbox_encoder.py output; None: the shipped one
-    index_dir: str | None = None      # boxes=encoder: recipes/index_inference.py's <task>.json files for that encoder;
+    encoder: Optional[str] = None        # boxes=encoder: a recipes/train_bbox_encoder.py output; None: the shipped one
+    index_dir: Optional[str] = None      # boxes=encoder: recipes/index_inference.py's <task>.json files for that encoder;
                                       # None: the shipped ones (only with the shipped encoder)
-    hold_unseen: bool = False         # boxes=encoder: an unseen puck keeps its last seen box (SlotsToBoxes; not in
-                                      # the paper): a puck hidden in a tall obstacle's shadow still collides
-    box_heights: bool = False         # boxes=encoder: a box is the footprint of an object of the task's height
-                                      # whose silhouette the encoder found (SlotsToBoxes obstacle_tops; not in the
-                                      # paper): the top view spreads a tall obstacle's top face outwards
-    simulator_collision: bool = False # boxes=encoder: the collision flag (penalty, eq. 14) from the simulator's boxes,
-                                      # the rest from the encoder's (a diagnostic ablation, not in the paper)
-    simulator_puck: bool = False      # boxes=encoder: the puck's box from the simulator (its centre is in the
-                                      # observation anyway), only the obstacles' from the encoder (SlotsToBoxes
-                                      # keep_object_box; not in the paper, which loses the puck where it is hidden)
 
     @property
     def final_eta(self) -> float:
@@ -91,36 +80,27 @@ class MethodConfig:
 
 @dataclass
 class ExperimentConfig:
-    """The schedule, the learner and the run folder."""
+    """The schedule, the learner and the run folder: the defaults of every run (``recipes/conf/train.yaml`` restates
+    none of them; a benchmark config, ``recipes/conf/benchmark/<Task>.yaml``, holds what one result changes)."""
 
     task: TaskConfig = field(default_factory=TaskConfig)
     method: MethodConfig = field(default_factory=MethodConfig)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)   # ddpg (the paper's) | td3; lr_actor, lr_critic, tau
     seed: int = 0
     cycles: int = 20                  # per epoch
-    max_cycles: int | None = None     # stop after this many cycles in all, before task.epochs x cycles (None: run
+    max_cycles: Optional[int] = None  # stop after this many cycles in all, before task.epochs x cycles (None: run
                                       # those); a later start with a larger value resumes the same run
-    max_cycles_after_hgg_stop: int | None = None   # stop this many cycles after HGG's curriculum stopped (the run
-                                      # ends at cycle hgg_stop + n, hgg_stop the first cycle that logs
-                                      # train/hgg_active 0), a budget counted from the stop; a run whose
-                                      # curriculum never stops goes to the schedule's end; None: no such limit
     episodes: int = 50                # per cycle (= parallel envs)
     updates_per_episode: int = 20
     batch_size: int = 256
     gamma: float = 0.98
-    q_min: float | None = None        # lower target-Q (and HGG V) clip; None: min(eta, -1) / (1 - gamma)
-    lr_actor: float = 1e-3
-    lr_critic: float = 1e-3
-    tau: float = 0.05
+    q_min: Optional[float] = None     # lower target-Q (and HGG V) clip; None: min(eta, -1) / (1 - gamma); the
+                                      # authors' code clipped at -1 / (1 - gamma) = -50 whatever eta
     action_l2: float = 1.0
     hidden: int = 256
     depth: int = 3
     buffer_episodes: int = 10_000
     energy: bool = True
-    energy_uniform: float = 0.0       # share of uniform episode draws mixed into the energy's (0: the original)
-    energy_uniform_at_full_eta: bool = False   # the share only from the first cycle at the method's full eta
-    energy_uniform_below: float = 0.0  # > 0: the share only once a cycle's new episodes were drawn below this
-                                       # ratio of their buffer share (train/energy_newest_ratio; a parked
-                                       # policy's episodes starved by the energy), then for good; 0: off
     her_ratio: float = 0.8
     warmup_steps: int = 10_000
     explore_eps: float = 0.3
@@ -138,16 +118,8 @@ class ExperimentConfig:
                                       # <run_dir>.old-<UTC time> and start afresh (else such a start is refused)
     save_replay: bool = True
     keep_best: int = 5                # "best" checkpoints kept (the newest; ~6 MB each, no replay buffer)
-    best_at_final_eta: bool = False   # "best" only among the tests of cycles trained at the method's final eta
-                                      # (eta_final if set, else eta): the pick is a policy of the penalty reported,
-                                      # not of a milder one before a step (not in the whole-run best rule; a fork does the same)
-    fork_from: str | None = None      # start a new run_dir from another run's checkpoint (a run folder: its latest,
+    fork_from: Optional[str] = None   # start a new run_dir from another run's checkpoint (a run folder: its latest,
                                       # or one checkpoint folder), with this config; ignored once run_dir has its own
-    reach_line: list[float] | None = None   # test success at N = 0, 2, 4 to reach (met from the value up): the
-                                      # first test that meets it is kept as the "reached" checkpoint; None: the
-                                      # paper's Bbox-HGG line of the task (bbhgg.train.paper; none for FetchPush)
-    stop_at_reach: bool = False       # end the run once a test meets that line (its checkpoint "reached", the
-                                      # tests still queued waited for); a later start with false goes on
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -155,12 +127,31 @@ class ExperimentConfig:
     def fingerprint(self) -> dict:
         """What a checkpoint must agree on to be resumed (the schedule may be extended)."""
         d = self.to_dict()
-        for k in ("run_dir", "logger", "resume", "overwrite", "threads", "device", "collector_workers", "eval_episodes",
-                  "eval_every", "eval_async", "save_replay", "keep_best", "fork_from", "max_cycles",
-                  "max_cycles_after_hgg_stop", "reach_line", "stop_at_reach"):
+        for k in EXECUTION:
             d.pop(k)
         d["task"].pop("epochs")
         return _without_unused(d)
+
+
+#: the execution settings: how a run is carried out, not what it learns (not in the fingerprint)
+EXECUTION = ("run_dir", "logger", "resume", "overwrite", "threads", "device", "collector_workers", "eval_episodes",
+             "eval_every", "eval_async", "save_replay", "keep_best", "fork_from", "max_cycles")
+
+
+def register_configs() -> None:
+    """Register the dataclasses with hydra's ConfigStore as the schema of ``recipes/conf/train.yaml``
+    (``train_schema``), so the dataclasses are the one source of defaults and every YAML group (task, method,
+    learner, experiment, benchmark) holds only what it changes.
+
+    Examples:
+        >>> register_configs()
+        >>> from hydra.core.config_store import ConfigStore
+        >>> "train_schema.yaml" in ConfigStore.instance().repo
+        True
+    """
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="train_schema", node=ExperimentConfig)
 
 
 def resolve_device(device: str):
@@ -185,23 +176,60 @@ def _without_unused(fingerprint: dict) -> dict:
     if method.get("boxes", "simulator") != "encoder":
         method.pop("encoder", None)
         method.pop("index_dir", None)
-        method.pop("hold_unseen", None)
-        method.pop("box_heights", None)
-        method.pop("simulator_collision", None)
-        method.pop("simulator_puck", None)
     return {**fingerprint, "method": method} if "method" in fingerprint else fingerprint
+
+
+# Knobs removed from the configs (git history keeps them), at the value that made them inert: a run folder written
+# before they went is resumable only if it left them there (else it trained something these configs cannot say).
+_REMOVED = {"max_cycles_after_hgg_stop": None, "energy_uniform": 0.0, "energy_uniform_at_full_eta": False,
+            "energy_uniform_below": 0.0, "best_at_final_eta": False, "reach_line": None, "stop_at_reach": False}
+_REMOVED_METHOD = {"hgg_value_weight": None, "hold_unseen": False, "box_heights": False,
+                   "simulator_collision": False, "simulator_puck": False}
+
+
+def upgrade_saved(saved: dict) -> dict:
+    """A config or fingerprint saved by an older version (a run folder's ``config.json``, a checkpoint's
+    ``config``) in today's fields: the learner's rates moved into ``learner``, the removed knobs dropped where they
+    held their inert value.
+
+    Raises:
+        ConfigError: it set a removed knob (that run trained something today's configs cannot say).
+
+    Examples:
+        >>> upgrade_saved({"seed": 1, "lr_actor": 1e-4, "stop_at_reach": False})
+        {'seed': 1, 'learner': {'lr_actor': 0.0001}}
+    """
+    d = dict(saved)
+    for k, inert in _REMOVED.items():
+        if k in d and d.pop(k) != inert:
+            raise ConfigError(f"{k} was removed from the configs (git history keeps it); this run set it")
+    if isinstance(d.get("method"), dict):
+        d["method"] = dict(d["method"])
+        for k, inert in _REMOVED_METHOD.items():
+            if k in d["method"] and d["method"].pop(k) != inert:
+                raise ConfigError(f"method.{k} was removed from the configs (git history keeps it); this run set it")
+    if "learner" not in d and any(k in d for k in ("lr_actor", "lr_critic", "tau")):
+        d["learner"] = {k: d.pop(k) for k in ("lr_actor", "lr_critic", "tau") if k in d}
+    return d
 
 
 def fingerprints_match(saved: dict, current: dict) -> bool:
     """Does a checkpoint's fingerprint agree with this run's? Fields added to the configs after the checkpoint
-    was written count as agreeing when this run leaves them at their defaults (older runs stay resumable).
+    was written count as agreeing when this run leaves them at their defaults (older runs stay resumable), and so
+    do knobs removed since, where the checkpoint left them inert.
 
     Examples:
         >>> cfg = parse_config({"method": {"name": "real"}})
         >>> old = cfg.fingerprint(); del old["method"]["eta_warmup_cycles"]
         >>> fingerprints_match(old, cfg.fingerprint())
         True
+        >>> fingerprints_match({**cfg.fingerprint(), "stop_at_reach": True}, cfg.fingerprint())   # a removed knob
+        False
     """
+    try:
+        saved = upgrade_saved(saved)
+    except ConfigError:
+        return False
     saved, current = _without_unused(saved), _without_unused(current)
     defaults = ExperimentConfig().fingerprint()
     defaults["method"] = asdict(MethodConfig())
@@ -226,23 +254,25 @@ class ConfigError(ValueError):
 
 # The range of every numeric field that has one (a null stays allowed where the annotation is Optional), and
 # "nonblank" for a string that must say something. Declared once here: parse_config checks every field of the
-# three dataclasses by its annotation (type) and by this table (range); a test checks every key names a field.
+# four dataclasses by its annotation (type) and by this table (range); a test checks every key names a field.
 # An interval is "(lo, hi)" / "[lo, hi]" with open or closed ends; a note in the second slot says why.
 RANGES: dict[str, str | tuple[str, str]] = {
-    "seed": "[0, inf)", "cycles": "(0, inf)", "max_cycles": "(0, inf)", "max_cycles_after_hgg_stop": "(0, inf)",
+    "seed": "[0, inf)", "cycles": "(0, inf)", "max_cycles": "(0, inf)",
     "episodes": "(0, inf)", "updates_per_episode": "(0, inf)", "batch_size": "(0, inf)",
     "gamma": ("(0, 1)", "the discount; q_min's default is eta / (1 - gamma)"),
     "q_min": ("(-inf, 0)", "the target-Q clip is [q_min, 0]"),
-    "lr_actor": "(0, inf)", "lr_critic": "(0, inf)", "tau": ("(0, 1]", "the soft target update's weight"),
+    "learner.name": "nonblank", "learner.lr_actor": "(0, inf)", "learner.lr_critic": "(0, inf)",
+    "learner.tau": ("(0, 1]", "the soft target update's weight"), "learner.policy_delay": "(0, inf)",
+    "learner.policy_noise": "[0, inf)", "learner.noise_clip": "[0, inf)", "learner.critics": "(0, inf)",
     "action_l2": "[0, inf)", "hidden": "(0, inf)", "depth": "(0, inf)", "buffer_episodes": "(0, inf)",
-    "energy_uniform": "[0, 1]", "energy_uniform_below": "[0, inf)", "her_ratio": "[0, 1]", "warmup_steps": "[0, inf)",
+    "her_ratio": "[0, 1]", "warmup_steps": "[0, inf)",
     "explore_eps": "[0, 1]", "explore_sigma": "[0, inf)", "eval_episodes": "(0, inf)", "eval_every": "(0, inf)",
     "threads": "(0, inf)", "collector_workers": "(0, inf)", "keep_best": "(0, inf)", "run_dir": "nonblank",
     "fork_from": "nonblank", "device": "nonblank",
     "task.name": "nonblank", "task.epochs": "(0, inf)",
     "method.name": "nonblank", "method.graph_grid": "[2, inf)", "method.regions_episodes": "(0, inf)",
     "method.regions_steps": "(0, inf)", "method.max_obstacle_distance": "(0, inf)", "method.hgg_c": "[0, inf)",
-    "method.hgg_lipschitz": "(0, inf)", "method.hgg_value_weight": "[0, inf)", "method.hgg_pool": "(0, inf)",
+    "method.hgg_lipschitz": "(0, inf)", "method.hgg_pool": "(0, inf)",
     "method.hgg_noise": "[0, inf)", "method.hgg_stop": "[0, inf)",
     "method.eta": ("(-inf, -1]", "a penalty at least as bad as a step away from the goal"),
     "method.eta_warmup_cycles": "[0, inf)", "method.eta_after_hgg_stop": "[0, inf)",
@@ -351,7 +381,10 @@ def _build(cls, values: Any, prefix: str = ""):
         if rule is not None and value is not None:
             _check_range(prefix + name, value, rule)
         checked[name] = value
-    return cls(**checked)
+    try:
+        return cls(**checked)
+    except ValueError as e:                 # a check of the dataclass's own (LearnerConfig): one line still
+        raise ConfigError(f"{prefix}{e}" if prefix else str(e)) from None
 
 
 def parse_config(cfg: Any) -> ExperimentConfig:
@@ -388,7 +421,11 @@ def parse_config(cfg: Any) -> ExperimentConfig:
     cfg = {k: v for k, v in dict(cfg).items() if k != "hydra"}
     task = _build(TaskConfig, cfg.pop("task", {}) or {}, "task.")
     method = _build(MethodConfig, cfg.pop("method", {}) or {}, "method.")
-    exp = _build(ExperimentConfig, {**cfg, "task": task, "method": method})
+    learner = cfg.pop("learner", {}) or {}
+    if isinstance(learner, dict) and learner.get("name", "ddpg") not in LEARNERS:
+        raise ConfigError(f"unknown learner {learner.get('name')!r}; known: {', '.join(LEARNERS)}")
+    learner = _build(LearnerConfig, learner, "learner.")
+    exp = _build(ExperimentConfig, {**cfg, "task": task, "method": method, "learner": learner})
     if task.name not in TASKS:
         raise ConfigError(f"unknown task {task.name!r}; known tasks: {', '.join(TASKS)}")
     if method.name not in METHODS:
@@ -401,22 +438,10 @@ def parse_config(cfg: Any) -> ExperimentConfig:
 
     if exp.logger not in LOGGERS:
         raise ConfigError(f"unknown logger {exp.logger!r}; known: {', '.join(LOGGERS)}")
-    if method.hold_unseen and method.boxes != "encoder":
-        raise ConfigError("method.hold_unseen holds the encoder's puck box: it needs method.boxes=encoder")
-    if method.box_heights and method.boxes != "encoder":
-        raise ConfigError("method.box_heights maps the encoder's boxes: it needs method.boxes=encoder")
-    if method.simulator_collision and method.boxes != "encoder":
-        raise ConfigError("method.simulator_collision replaces the encoder's collision flag: it needs method.boxes=encoder")
-    if method.simulator_puck and method.boxes != "encoder":
-        raise ConfigError("method.simulator_puck replaces the encoder's puck box: it needs method.boxes=encoder")
-    if method.simulator_puck and method.hold_unseen:
-        raise ConfigError("method.hold_unseen holds the encoder's puck box, which method.simulator_puck replaces")
     if method.max_obstacle_distance is not None:
         if not method.state_extension:
             raise ConfigError("method.max_obstacle_distance caps the state extension's distances: it needs "
                               "method.state_extension=true")
-    if exp.energy_uniform_below > 0 and not (exp.energy and exp.energy_uniform > 0):
-        raise ConfigError("energy_uniform_below needs energy_uniform > 0 (and energy=true): it says when the share starts")
     if method.graph_obstacles not in GRAPH_OBSTACLES:
         raise ConfigError(f"unknown graph_obstacles {method.graph_obstacles!r}; known: {', '.join(GRAPH_OBSTACLES)}")
     if method.eta_final is not None:
@@ -425,75 +450,8 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         if method.eta_final > method.eta:
             raise ConfigError(f"method.eta_final must be <= method.eta (a harsher penalty), got {method.eta_final} "
                               f"after {method.eta}")
-    if exp.max_cycles_after_hgg_stop is not None and not method.hgg:
-        raise ConfigError("max_cycles_after_hgg_stop counts from HGG's stop: it needs a method with HGG (method.hgg=true)")
-    if exp.reach_line is not None:
-        if len(exp.reach_line) != 3 or not all(0.0 <= v <= 1.0 for v in exp.reach_line):
-            raise ConfigError(f"reach_line is a test success in [0, 1] per N = 0, 2, 4, got {exp.reach_line}")
-    if exp.stop_at_reach and exp.reach_line is None and reach_line(task.name) is None:
-        raise ConfigError(f"stop_at_reach needs a line: the paper has none for {task.name}; set reach_line")
     if exp.episodes % exp.collector_workers:
         raise ConfigError(f"episodes ({exp.episodes}) must split evenly over collector_workers ({exp.collector_workers})")
     if not (exp.device in ("cpu", "cuda", "auto") or exp.device.startswith("cuda:")):
         raise ConfigError(f"device must be cpu, cuda, cuda:<k> or auto, got {exp.device!r}")
     return exp
-
-
-def penalty_is_scheduled(method: MethodConfig) -> bool:
-    """Does :func:`penalty_eta` change during a run (a warm-up, a wait for HGG's stop or a ramp before ``eta``)?
-
-    Then stored collision rewards go stale and every sampled reward must be recomputed.
-
-    Examples:
-        >>> penalty_is_scheduled(MethodConfig(eta=-5.0, eta_ramp_cycles=20)), penalty_is_scheduled(MethodConfig(eta=-5.0))
-        (True, False)
-        >>> penalty_is_scheduled(MethodConfig(eta=-1.0, eta_warmup_cycles=30))    # -1 throughout
-        False
-    """
-    if method.eta == -1.0:
-        return False
-    return bool(method.eta_warmup_cycles or method.eta_ramp_cycles or method.eta_final is not None
-                or (method.hgg and method.eta_after_hgg_stop is not None))
-
-
-def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) -> float:
-    """The collision penalty eta of eq. 14 in force during ``cycle`` (counted from 0).
-
-    The penalty is off (eta = -1, a collision step costs what any step away from the goal costs) for the first
-    ``method.eta_warmup_cycles`` cycles and, when ``method.eta_after_hgg_stop`` is set and the method uses HGG,
-    until HGG has run that many cycles on the targets after its stop rule fired (at the end of cycle
-    ``hgg_stopped_at``). Once both have passed, the penalty steps to ``method.eta`` or, with
-    ``method.eta_ramp_cycles`` = R > 0, goes linearly from -1 to ``eta`` over R cycles (the first penalised cycle
-    runs at -1 + (eta + 1) / R). With ``method.eta_final`` set, once the penalty has been at ``eta`` for
-    ``method.eta_final_after`` cycles it steps to ``eta_final``. None of this is in the paper: a penalty switched
-    on while the curriculum still has to cross an obstacle's lane teaches the agent to park in front of it, and a
-    mild eta that keeps the push leaves collisions cheap (FetchDoubleObstacle: -2, then -5; docs/results.md).
-
-    Examples:
-        >>> m = MethodConfig(name="real", hgg=True, eta=-5.0, eta_warmup_cycles=30, eta_after_hgg_stop=10)
-        >>> penalty_eta(m, 40, hgg_stopped_at=None), penalty_eta(m, 42, 32), penalty_eta(m, 43, 32)
-        (-1.0, -1.0, -5.0)
-        >>> penalty_eta(MethodConfig(eta=-3.0), 0, None)
-        -3.0
-        >>> r = MethodConfig(eta=-5.0, eta_warmup_cycles=10, eta_ramp_cycles=4)
-        >>> [penalty_eta(r, c, None) for c in range(9, 15)]
-        [-1.0, -2.0, -3.0, -4.0, -5.0, -5.0]
-        >>> f = MethodConfig(eta=-2.0, eta_warmup_cycles=10, eta_ramp_cycles=2, eta_final=-5.0, eta_final_after=3)
-        >>> [penalty_eta(f, c, None) for c in range(9, 16)]    # full eta from cycle 11: 11, 12, 13 at -2
-        [-1.0, -1.5, -2.0, -2.0, -2.0, -5.0, -5.0]
-    """
-    if cycle < method.eta_warmup_cycles:
-        return -1.0
-    start = method.eta_warmup_cycles                       # the first cycle with the penalty on
-    if method.hgg and method.eta_after_hgg_stop is not None:
-        if hgg_stopped_at is None or cycle <= hgg_stopped_at + method.eta_after_hgg_stop:
-            return -1.0
-        start = max(start, hgg_stopped_at + method.eta_after_hgg_stop + 1)
-    if method.eta_final is not None:
-        full = start + max(method.eta_ramp_cycles, 1) - 1   # the first cycle at eta
-        if cycle >= full + method.eta_final_after:
-            return float(method.eta_final)
-    if method.eta_ramp_cycles > 0:
-        share = min(1.0, (cycle - start + 1) / method.eta_ramp_cycles)
-        return float(-1.0 + share * (method.eta + 1.0))
-    return float(method.eta)

@@ -1,11 +1,9 @@
-"""Schedules of a training run as small objects with a ``state_dict``: the collision penalty's eta and the energy
-sampler's uniform share.
+"""Schedules of a training run as small objects with a ``state_dict``: the collision penalty's eta.
 
-Each is built from a run's config (:meth:`PenaltySchedule.from_method`, :meth:`EnergyShareSchedule.from_config`),
-answers what holds during a cycle, learns the events it depends on through ``observe`` (HGG's curriculum stop, the
-newest episodes starved by the energy), and keeps those events in its ``state_dict``, so a resumed run continues
-the same schedule. None of these schedules is in the paper (eq. 14 has one fixed eta; the energy prioritisation of
-the HGG code has no uniform share); docs/results.md records why they exist.
+A schedule is built from a run's config (:meth:`PenaltySchedule.from_method`), answers what holds during a cycle,
+learns the events it depends on through ``observe`` (HGG's curriculum stop) and keeps those events in its
+``state_dict``, so a resumed run continues the same schedule. The schedule is not in the paper (eq. 14 has one
+fixed eta); docs/results.md records why it exists.
 
 Examples:
     >>> from bbhgg.train.config import MethodConfig
@@ -20,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["PenaltySchedule", "EnergyShareSchedule"]
+__all__ = ["PenaltySchedule"]
 
 
 @dataclass
@@ -33,8 +31,8 @@ class PenaltySchedule:
     :meth:`observe`). Once both have passed, the penalty steps to ``eta`` or, with ``ramp_cycles`` = R > 0, goes
     linearly from -1 to ``eta`` over R cycles (the first penalised cycle runs at -1 + (eta + 1) / R). With
     ``final_eta`` set, once the penalty has been at ``eta`` for ``final_after`` cycles it steps to ``final_eta``.
-    The same values as :func:`bbhgg.train.config.penalty_eta` (``MethodConfig`` fields ``eta``,
-    ``eta_warmup_cycles``, ``eta_after_hgg_stop``, ``eta_ramp_cycles``, ``eta_final``, ``eta_final_after``).
+    Built from the ``MethodConfig`` fields ``eta``, ``eta_warmup_cycles``, ``eta_after_hgg_stop``,
+    ``eta_ramp_cycles``, ``eta_final``, ``eta_final_after``.
 
     Attributes:
         eta (float): the penalty (<= -1).
@@ -99,7 +97,7 @@ class PenaltySchedule:
     @property
     def is_scheduled(self) -> bool:
         """Does eta change during a run? Then stored collision rewards go stale and every sampled reward must be
-        recomputed (:func:`bbhgg.train.config.penalty_is_scheduled`)."""
+        recomputed."""
         if self.eta == -1.0:
             return False
         return bool(self.warmup_cycles or self.ramp_cycles or self.final_eta is not None
@@ -138,73 +136,3 @@ class PenaltySchedule:
     def load_state_dict(self, state: dict) -> None:
         v = state["hgg_stopped_at"]
         self.hgg_stopped_at = None if v is None else int(v)
-
-
-@dataclass
-class EnergyShareSchedule:
-    """The share of uniform episode draws mixed into the energy sampler's (``EnergySampler.uniform``) per cycle.
-
-    ``uniform`` from the first cycle on, except that with ``at_full_eta`` it waits for the first cycle whose eta is
-    at the method's ``eta`` (``eta <= full_eta``), and with ``below`` > 0 it waits until a cycle's newest episodes
-    were drawn at less than ``below`` times their buffer share (``train/energy_newest_ratio``, learnt through
-    :meth:`observe`; then for good). Without the energy sampler (``energy=False``) the share is 0. The training
-    recipe's ``energy_uniform``, ``energy_uniform_at_full_eta`` and ``energy_uniform_below`` fields.
-
-    Attributes:
-        uniform (float): the share once on, in [0, 1].
-        at_full_eta (bool): wait for the method's full eta.
-        full_eta (float): that eta (the method's ``eta``).
-        below (float): the starvation ratio that switches the share on (0: no such wait).
-        energy (bool): the run uses the energy sampler.
-        starved_at (int, optional): the cycle whose newest episodes were first starved (state).
-
-    Examples:
-        >>> s = EnergyShareSchedule(uniform=0.3, below=0.2)
-        >>> s.share(eta=-1.0)
-        0.0
-        >>> s.observe(7, newest_ratio=0.05); s.share(eta=-1.0), s.state_dict()
-        (0.3, {'starved_at': 7})
-        >>> EnergyShareSchedule(uniform=0.3, at_full_eta=True, full_eta=-3.0).share(eta=-2.0)
-        0.0
-    """
-
-    uniform: float = 0.0
-    at_full_eta: bool = False
-    full_eta: float = -1.0
-    below: float = 0.0
-    energy: bool = True
-    starved_at: int | None = None
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.uniform <= 1.0:
-            raise ValueError(f"uniform must be in [0, 1], got {self.uniform}")
-        if self.below < 0:
-            raise ValueError(f"below must be >= 0, got {self.below}")
-
-    @classmethod
-    def from_config(cls, cfg: Any, starved_at: int | None = None) -> EnergyShareSchedule:
-        """From an :class:`~bbhgg.train.config.ExperimentConfig` (``energy``, ``energy_uniform*``, ``method.eta``)."""
-        return cls(uniform=float(cfg.energy_uniform), at_full_eta=bool(cfg.energy_uniform_at_full_eta),
-                   full_eta=float(cfg.method.eta), below=float(cfg.energy_uniform_below), energy=bool(cfg.energy),
-                   starved_at=starved_at)
-
-    def share(self, eta: float) -> float:
-        """The uniform share for a cycle trained at penalty ``eta``, given the starvation observed so far."""
-        if not self.energy:
-            return 0.0
-        on = ((not self.at_full_eta or eta <= self.full_eta)
-              and (self.below <= 0 or self.starved_at is not None))
-        return float(self.uniform) if on else 0.0
-
-    def observe(self, cycle: int, newest_ratio: float) -> None:
-        """Record ``cycle``'s ``newest_ratio`` (``EnergySampler.sampling_ratio`` of its new episodes): the first
-        below ``below`` is kept as ``starved_at``, and the share is on from the next cycle."""
-        if self.energy and self.below > 0 and self.starved_at is None and newest_ratio < self.below:
-            self.starved_at = int(cycle)
-
-    def state_dict(self) -> dict:
-        return {"starved_at": self.starved_at}
-
-    def load_state_dict(self, state: dict) -> None:
-        v = state["starved_at"]
-        self.starved_at = None if v is None else int(v)

@@ -7,6 +7,16 @@ import torch
 from bbhgg.train import CheckpointError, load_checkpoint, parse_config, save_checkpoint
 from bbhgg.train.checkpoint import CheckpointWarning, list_checkpoints
 from bbhgg.train.config import fingerprints_match
+from bbhgg.train.schedules import PenaltySchedule
+
+
+def penalty_eta(method, cycle, hgg_stopped_at):
+    """The eta the loop uses during ``cycle`` given HGG's stop (the PenaltySchedule built from the method)."""
+    return PenaltySchedule.from_method(method, hgg_stopped_at=hgg_stopped_at).eta_at(cycle)
+
+
+def penalty_is_scheduled(method):
+    return PenaltySchedule.from_method(method).is_scheduled
 
 
 @pytest.mark.parametrize("bad, match", [
@@ -18,13 +28,10 @@ from bbhgg.train.config import fingerprints_match
     ({"lr": 0.1}, "unknown ExperimentConfig keys"),
     ({"q_min": 5.0}, "q_min must be negative"),
     ({"method": {"name": "real", "graph_obstacles": "sometimes"}}, "unknown graph_obstacles"),
-    ({"method": {"name": "real", "hold_unseen": True}}, "hold_unseen holds the encoder's puck box"),
     ({"max_cycles": 0}, "max_cycles must be positive"),
-    ({"max_cycles_after_hgg_stop": -3}, "max_cycles_after_hgg_stop must be positive"),
-    ({"method": {"name": "her"}, "max_cycles_after_hgg_stop": 40}, "it needs a method with HGG"),
-    ({"task": {"name": "FetchPush"}, "stop_at_reach": True}, "the paper has none for FetchPush; set reach_line"),
-    ({"reach_line": [0.8, 0.9]}, "reach_line is a test success in"),
-    ({"reach_line": [0.8, 0.9, 1.5]}, "reach_line is a test success in"),
+    ({"stop_at_reach": True}, "unknown ExperimentConfig keys"),          # a removed knob
+    ({"method": {"name": "real", "hold_unseen": True}}, "unknown MethodConfig keys"),
+    ({"learner": {"name": "sac"}}, "unknown learner 'sac'; known: ddpg, td3"),
 ])
 def test_bad_configs(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -37,11 +44,24 @@ def test_fingerprint_ignores_schedule_length_and_paths():
     b = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "run_dir": "b"})
     c = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "seed": 3})
     d = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "max_cycles": 7})
-    e = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "max_cycles_after_hgg_stop": 40})
-    f = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "reach_line": [0.5, 0.6, 0.6],
-                      "stop_at_reach": True})
+    e = parse_config({"task": {"name": "FetchPush", "epochs": 5}, "method": m, "eval_every": 3, "threads": 1})
     assert a.fingerprint() == b.fingerprint() == d.fingerprint() == e.fingerprint() != c.fingerprint()
-    assert f.fingerprint() == a.fingerprint()                # the line and the stop on it: a resumable choice
+
+
+def test_fingerprints_of_run_folders_from_before_the_knob_removal():
+    """A checkpoint written with the former top-level lr_actor / lr_critic / tau and the removed knobs at their
+    inert values is resumable; one that set a removed knob, or another learning rate, is not."""
+    cfg = parse_config({"method": {"name": "real", "hgg": True, "eta": -5.0}})
+    old = cfg.fingerprint()
+    old.update(old.pop("learner"))
+    del old["name"], old["policy_delay"], old["policy_noise"], old["noise_clip"], old["critics"]
+    old.update({"energy_uniform": 0.0, "energy_uniform_at_full_eta": False, "energy_uniform_below": 0.0,
+                "best_at_final_eta": False})
+    old["method"] = {**old["method"], "hgg_value_weight": None}
+    assert fingerprints_match(old, cfg.fingerprint())
+    assert not fingerprints_match({**old, "energy_uniform": 0.3}, cfg.fingerprint())
+    assert not fingerprints_match({**old, "best_at_final_eta": True}, cfg.fingerprint())
+    assert not fingerprints_match({**old, "lr_actor": 1e-4}, cfg.fingerprint())
 
 
 def test_checkpoint_round_trip_and_pointer(tmp_path):
@@ -85,6 +105,16 @@ def test_killed_write_keeps_previous(tmp_path, monkeypatch):
 def test_fingerprints_of_older_checkpoints_still_match():
     """A field added later (absent from an old checkpoint) matches only while this run keeps its default."""
     from bbhgg.train.config import fingerprints_match
+from bbhgg.train.schedules import PenaltySchedule
+
+
+def penalty_eta(method, cycle, hgg_stopped_at):
+    """The eta the loop uses during ``cycle`` given HGG's stop (the PenaltySchedule built from the method)."""
+    return PenaltySchedule.from_method(method, hgg_stopped_at=hgg_stopped_at).eta_at(cycle)
+
+
+def penalty_is_scheduled(method):
+    return PenaltySchedule.from_method(method).is_scheduled
 
     cfg = parse_config({"task": {"name": "FetchMovingObstacle"}, "method": {"name": "real", "hgg": True}})
     old = cfg.fingerprint()
@@ -116,19 +146,13 @@ class TestPenaltySchedule:
         return MethodConfig(**{"name": "real", "hgg": True, "eta": -5.0, **kw})
 
     def test_no_warmup_is_eta_from_the_start(self):
-        from bbhgg.train.config import penalty_eta
-
         assert penalty_eta(self._method(), 0, None) == -5.0
 
     def test_fixed_warmup(self):
-        from bbhgg.train.config import penalty_eta
-
         m = self._method(eta_warmup_cycles=30)
         assert [penalty_eta(m, c, None) for c in (0, 29, 30)] == [-1.0, -1.0, -5.0]
 
     def test_waits_for_hgg_stop(self):
-        from bbhgg.train.config import penalty_eta
-
         m = self._method(eta_warmup_cycles=30, eta_after_hgg_stop=10)
         assert penalty_eta(m, 100, None) == -1.0          # HGG never stopped: no penalty
         # stop rule fired at the end of cycle 32: cycles 33..42 run on the targets without the penalty
@@ -137,8 +161,6 @@ class TestPenaltySchedule:
         assert [penalty_eta(m, c, 3) for c in (13, 29, 30)] == [-1.0, -1.0, -5.0]
 
     def test_without_hgg_the_stop_wait_is_ignored(self):
-        from bbhgg.train.config import penalty_eta
-
         m = self._method(hgg=False, eta_after_hgg_stop=10)
         assert penalty_eta(m, 0, None) == -5.0
 
@@ -147,16 +169,12 @@ class TestPenaltySchedule:
             parse_config({"method": {"name": "real", "eta_after_hgg_stop": -1}})
 
     def test_ramp_after_fixed_warmup(self):
-        from bbhgg.train.config import penalty_eta
-
         m = self._method(eta_warmup_cycles=30, eta_ramp_cycles=8)
         etas = [penalty_eta(m, c, None) for c in range(29, 40)]
         assert etas[0] == -1.0 and etas[1] == pytest.approx(-1.5) and etas[8:] == [-5.0] * 3
         assert all(a > b for a, b in zip(etas[:9], etas[1:9]))          # strictly down to eta, then flat
 
     def test_ramp_starts_after_the_hgg_stop_wait(self):
-        from bbhgg.train.config import penalty_eta
-
         m = self._method(eta_warmup_cycles=30, eta_after_hgg_stop=0, eta_ramp_cycles=4)
         assert penalty_eta(m, 40, None) == -1.0                         # HGG still running
         # stopped at the end of cycle 44: the ramp runs over cycles 45..48
@@ -165,8 +183,6 @@ class TestPenaltySchedule:
         assert [penalty_eta(m, c, 5) for c in (29, 30, 33)] == [-1.0, -2.0, -5.0]
 
     def test_which_schedules_need_every_reward_recomputed(self):
-        from bbhgg.train.config import penalty_is_scheduled
-
         assert not penalty_is_scheduled(self._method())                              # eta from the start
         assert penalty_is_scheduled(self._method(eta_warmup_cycles=1))
         assert penalty_is_scheduled(self._method(eta_ramp_cycles=5))
@@ -179,8 +195,6 @@ class TestPenaltySchedule:
             parse_config({"method": {"name": "real", "eta_ramp_cycles": -1}})
 
     def test_final_eta_after_the_ramp(self):
-        from bbhgg.train.config import penalty_eta, penalty_is_scheduled
-
         # FetchDoubleObstacle's -2 then -5: HGG stopped at the end of cycle 55, ramp over 56..75, -2 for 45 cycles
         m = self._method(eta=-2.0, eta_warmup_cycles=30, eta_after_hgg_stop=0, eta_ramp_cycles=20, eta_final=-5.0,
                          eta_final_after=45)
@@ -234,38 +248,6 @@ def _assert_older_checkpoints_resume_at_the_default(task: str, method: dict, fie
     assert fingerprints_match(old, default.fingerprint()) and not fingerprints_match(old, changed.fingerprint())
 
 
-def test_hold_unseen_reaches_the_envs_transform():
-    from bbhgg.train.builder import make_task_env
-    from bbhgg.transforms import SlotsToBoxes
-
-    for hold in (False, True):
-        cfg = parse_config({"task": {"name": "FetchSlideObstacle"},
-                            "method": {"name": "bbox_hgg", "boxes": "encoder", "hold_unseen": hold}})
-        env = make_task_env(cfg, 1, 0)
-        (slots,) = [t for t in env.transform if isinstance(t, SlotsToBoxes)]
-        assert slots.hold_unseen is hold
-        env.close()
-    _assert_older_checkpoints_resume_at_the_default("FetchSlideObstacle", {"name": "bbox_hgg", "boxes": "encoder"},
-                                                    "hold_unseen", True)
-
-
-def test_box_heights_reach_the_envs_transform():
-    from bbhgg.train.builder import make_task_env
-    from bbhgg.transforms import SlotsToBoxes
-
-    for on in (False, True):
-        cfg = parse_config({"task": {"name": "FetchSlideObstacle"},
-                            "method": {"name": "bbox_hgg", "boxes": "encoder", "box_heights": on}})
-        env = make_task_env(cfg, 1, 0)
-        (slots,) = [t for t in env.transform if isinstance(t, SlotsToBoxes)]
-        assert slots.obstacle_tops == ([0.2] if on else None) and slots.object_top == (0.04 if on else 0.0)
-        env.close()
-    _assert_older_checkpoints_resume_at_the_default("FetchSlideObstacle", {"name": "bbox_hgg", "boxes": "encoder"},
-                                                    "box_heights", True)
-    with pytest.raises(ValueError, match="box_heights maps the encoder's boxes"):
-        parse_config({"method": {"name": "real", "box_heights": True}})
-
-
 def test_load_one_checkpoint_folder_by_name(tmp_path):
     for step in (3, 7):
         save_checkpoint(tmp_path, step, {"step": step}, tag="best", keep=2)
@@ -297,60 +279,6 @@ def test_max_obstacle_distance_reaches_the_envs_transform():
             parse_config({"method": {"name": "real", "state_extension": True, "max_obstacle_distance": bad}})
 
 
-def _slide_rollouts(**variant) -> dict:
-    """``next`` boxes and flag of 40 seeded random actions on 4 FetchSlideObstacle envs, for the Real method
-    (``"real"``), the encoder's boxes (``"encoder"``) and the encoder's boxes with the ``variant`` method fields."""
-    from bbhgg.train.builder import make_task_env
-
-    actions = torch.rand(40, 4, 4, generator=torch.Generator().manual_seed(0)) * 2 - 1
-    runs = {}
-    for label, method in [("real", {"name": "real"}), ("variant", {"name": "bbox_hgg", "boxes": "encoder", **variant}),
-                          ("encoder", {"name": "bbox_hgg", "boxes": "encoder"})]:
-        env = make_task_env(parse_config({"task": {"name": "FetchSlideObstacle"}, "method": method}), 4, 0)
-        steps = iter(actions)
-        td = env.rollout(40, lambda td: td.set("action", next(steps)), break_when_any_done=False)
-        runs[label] = td["next"].select("collision", "object_box", "obstacle_boxes")
-        env.close()
-    return runs
-
-
-def test_simulator_collision_keeps_the_envs_flag_under_the_encoders_boxes():
-    """simulator_collision: the encoder's boxes reach the agent, the collision flag stays the simulator's (the
-    Real method's flag step for step); by default the encoder's boxes make the flag."""
-    runs = _slide_rollouts(simulator_collision=True)
-    sim_flag, real, encoder = runs["variant"], runs["real"], runs["encoder"]
-    assert real["collision"].any()
-    assert torch.equal(sim_flag["collision"], real["collision"])
-    assert not torch.equal(encoder["collision"], real["collision"])      # the encoder's boxes flag other steps
-    assert not torch.equal(sim_flag["object_box"], real["object_box"])   # ... and are what the agent reads
-    torch.testing.assert_close(sim_flag["object_box"], encoder["object_box"])
-    _assert_older_checkpoints_resume_at_the_default("FetchSlideObstacle", {"name": "bbox_hgg", "boxes": "encoder"},
-                                                    "simulator_collision", True)
-    with pytest.raises(ValueError, match="simulator_collision replaces the encoder's collision flag"):
-        parse_config({"method": {"name": "real", "simulator_collision": True}})
-
-
-def test_simulator_puck_keeps_the_simulators_puck_box_under_the_encoders_obstacles():
-    """simulator_puck: the agent reads the simulator's puck box (the Real method's step for step) and the
-    encoder's obstacle boxes, and the flag is their overlap; refused without the encoder and with the hold."""
-    from bbhgg.geometry import boxes_overlap
-
-    runs = _slide_rollouts(simulator_puck=True)
-    sim_puck, real, encoder = runs["variant"], runs["real"], runs["encoder"]
-    torch.testing.assert_close(sim_puck["object_box"], real["object_box"])
-    assert not torch.equal(encoder["object_box"], real["object_box"])
-    torch.testing.assert_close(sim_puck["obstacle_boxes"], encoder["obstacle_boxes"])
-    flag = boxes_overlap(sim_puck["object_box"].unsqueeze(-2), sim_puck["obstacle_boxes"]).any(-1, keepdim=True)
-    assert torch.equal(sim_puck["collision"], flag) and flag.any()
-    _assert_older_checkpoints_resume_at_the_default("FetchSlideObstacle", {"name": "bbox_hgg", "boxes": "encoder"},
-                                                    "simulator_puck", True)
-    with pytest.raises(ValueError, match="simulator_puck replaces the encoder's puck box"):
-        parse_config({"method": {"name": "real", "simulator_puck": True}})
-    with pytest.raises(ValueError, match="which method.simulator_puck replaces"):
-        parse_config({"method": {"name": "bbox_hgg", "boxes": "encoder", "simulator_puck": True,
-                                 "hold_unseen": True}})
-
-
 # --- every field by type and range, one line each (issue 50, point 8) -------------------------------------------
 @pytest.mark.parametrize("bad, message", [
     ({"episodes": "abc"}, "episodes must be an int, got 'abc' (str)"),
@@ -359,7 +287,6 @@ def test_simulator_puck_keeps_the_simulators_puck_box_under_the_encoders_obstacl
     ({"seed": True}, "seed must be an int, got True (bool)"),            # a bool is no int here
     ({"energy": 1}, "energy must be a bool, got 1 (int)"),
     ({"run_dir": 3}, "run_dir must be a string, got 3 (int)"),
-    ({"reach_line": [0.5, "x", 0.5]}, "reach_line must be a list of numbers or null"),
     ({"method": {"hgg_c": "big"}}, "method.hgg_c must be a number, got 'big' (str)"),
     ({"task": {"epochs": 2.5}}, "task.epochs must be an int, got 2.5 (float)"),
     ({"method": "hgg"}, "method must be a mapping of fields"),
@@ -368,14 +295,15 @@ def test_simulator_puck_keeps_the_simulators_puck_box_under_the_encoders_obstacl
     ({"gamma": float("nan")}, "gamma must be in (0, 1) and finite"),
     ({"explore_eps": 5}, "explore_eps must be in [0, 1], got 5.0"),
     ({"her_ratio": -0.1}, "her_ratio must be in [0, 1]"),
-    ({"energy_uniform": 1.5}, "energy_uniform must be in [0, 1]"),
     ({"explore_sigma": -1}, "explore_sigma must be >= 0, got -1.0"),
     ({"warmup_steps": -100}, "warmup_steps must be >= 0, got -100"),
     ({"seed": -1}, "seed must be >= 0"),
-    ({"tau": 0}, "tau must be in (0, 1]"),
-    ({"tau": 1.5}, "tau must be in (0, 1]"),
-    ({"lr_actor": 0}, "lr_actor must be positive, got 0.0"),
-    ({"lr_critic": -1e-3}, "lr_critic must be positive"),
+    ({"learner": {"tau": 0}}, "learner.tau must be in (0, 1]"),
+    ({"learner": {"tau": 1.5}}, "learner.tau must be in (0, 1]"),
+    ({"learner": {"lr_actor": 0}}, "learner.lr_actor must be positive, got 0.0"),
+    ({"learner": {"lr_critic": -1e-3}}, "learner.lr_critic must be positive"),
+    ({"learner": {"policy_delay": 0}}, "learner.policy_delay must be positive"),
+    ({"lr_actor": 1e-3}, "unknown ExperimentConfig keys"),          # moved into learner
     ({"keep_best": 0}, "keep_best must be positive"),
     ({"run_dir": ""}, "run_dir must not be empty or blank, got ''"),
     ({"run_dir": "   "}, "run_dir must not be empty or blank"),
@@ -393,19 +321,19 @@ def test_config_fields_are_checked_by_type_and_range(bad, message):
 def test_ints_are_floats_and_the_defaults_pass():
     from bbhgg.train.config import ExperimentConfig
 
-    cfg = parse_config({"tau": 1, "gamma": 0.5, "reach_line": [1, 1, 1]})
-    assert cfg.tau == 1.0 and type(cfg.tau) is float and cfg.reach_line == [1.0, 1.0, 1.0]
+    cfg = parse_config({"learner": {"tau": 1}, "gamma": 0.5})
+    assert cfg.learner.tau == 1.0 and type(cfg.learner.tau) is float
     assert parse_config(ExperimentConfig().to_dict()).to_dict() == ExperimentConfig().to_dict()
 
 
 def test_every_range_rule_names_a_field():
-    """The range table is the only place a rule is declared: each key is a field of the three configs."""
+    """The range table is the only place a rule is declared: each key is a field of the four configs."""
     from dataclasses import fields
 
-    from bbhgg.train.config import RANGES, ExperimentConfig, MethodConfig, TaskConfig
+    from bbhgg.train.config import RANGES, ExperimentConfig, LearnerConfig, MethodConfig, TaskConfig
 
     names = ({f.name for f in fields(ExperimentConfig)} | {f"task.{f.name}" for f in fields(TaskConfig)}
-             | {f"method.{f.name}" for f in fields(MethodConfig)})
+             | {f"method.{f.name}" for f in fields(MethodConfig)} | {f"learner.{f.name}" for f in fields(LearnerConfig)})
     assert set(RANGES) <= names, set(RANGES) - names
 
 

@@ -1,13 +1,41 @@
-"""Schedules: PenaltySchedule gives penalty_eta's values on a grid of configs, cycles and HGG stops (learnt through
-observe, as the training loop learns it); EnergyShareSchedule the training loop's uniform share; both resume."""
+"""Schedules: PenaltySchedule gives the values of the training loop's former rule (``penalty_eta``, kept below as the
+reference) on a grid of configs, cycles and HGG stops (learnt through observe, as the training loop learns it), and
+resumes."""
 from __future__ import annotations
 
 import itertools
 
 import pytest
 
-from bbhgg.train.config import ExperimentConfig, MethodConfig, penalty_eta, penalty_is_scheduled
-from bbhgg.train.schedules import EnergyShareSchedule, PenaltySchedule
+from bbhgg.train.config import MethodConfig
+from bbhgg.train.schedules import PenaltySchedule
+
+
+# the reference: the rule the training loop read from the config before the schedule object (git history)
+def penalty_is_scheduled(method: MethodConfig) -> bool:
+    if method.eta == -1.0:
+        return False
+    return bool(method.eta_warmup_cycles or method.eta_ramp_cycles or method.eta_final is not None
+                or (method.hgg and method.eta_after_hgg_stop is not None))
+
+
+def penalty_eta(method: MethodConfig, cycle: int, hgg_stopped_at: int | None) -> float:
+    if cycle < method.eta_warmup_cycles:
+        return -1.0
+    start = method.eta_warmup_cycles                       # the first cycle with the penalty on
+    if method.hgg and method.eta_after_hgg_stop is not None:
+        if hgg_stopped_at is None or cycle <= hgg_stopped_at + method.eta_after_hgg_stop:
+            return -1.0
+        start = max(start, hgg_stopped_at + method.eta_after_hgg_stop + 1)
+    if method.eta_final is not None:
+        full = start + max(method.eta_ramp_cycles, 1) - 1   # the first cycle at eta
+        if cycle >= full + method.eta_final_after:
+            return float(method.eta_final)
+    if method.eta_ramp_cycles > 0:
+        share = min(1.0, (cycle - start + 1) / method.eta_ramp_cycles)
+        return float(-1.0 + share * (method.eta + 1.0))
+    return float(method.eta)
+
 
 METHODS = [
     MethodConfig(name=name, hgg=hgg, eta=eta, eta_warmup_cycles=w, eta_after_hgg_stop=after, eta_ramp_cycles=r,
@@ -58,48 +86,3 @@ def test_penalty_schedule_state_round_trip_and_validation():
     for bad in ({"eta": -0.5}, {"warmup_cycles": -1}, {"after_hgg_stop": -1}, {"eta": -2.0, "final_eta": -1.5}):
         with pytest.raises(ValueError):
             PenaltySchedule(**bad)
-
-
-def reference_share(cfg, eta, starved_at):
-    """recipes/train.py's inline rule (as of this commit), copied: the share the loop sets before a cycle."""
-    method = cfg.method
-    share_on = ((not cfg.energy_uniform_at_full_eta or eta <= method.eta)
-                and (cfg.energy_uniform_below <= 0 or starved_at is not None))
-    return cfg.energy_uniform if share_on else 0.0
-
-
-def test_energy_share_schedule_reproduces_the_training_loop():
-    ratios = [1.0, 0.9, 0.5, 0.3, 0.05, 0.6, 0.01, 1.2] * 3
-    n = 0
-    for uniform, at_full, below, (eta, ramp) in itertools.product(
-            [0.0, 0.2, 0.5], [False, True], [0.0, 0.1, 0.4], [(-1.0, 0), (-3.0, 0), (-3.0, 6)]):
-        cfg = ExperimentConfig(method=MethodConfig(eta=eta, eta_warmup_cycles=4, eta_ramp_cycles=ramp),
-                               energy_uniform=uniform, energy_uniform_at_full_eta=at_full, energy_uniform_below=below)
-        penalty, share = PenaltySchedule.from_method(cfg.method), EnergyShareSchedule.from_config(cfg)
-        starved_at = None
-        for cycle, ratio in enumerate(ratios):
-            e = penalty.eta_at(cycle)
-            assert share.share(e) == reference_share(cfg, e, starved_at), (cfg, cycle)
-            share.observe(cycle, ratio)
-            if cfg.energy_uniform_below > 0 and starved_at is None and ratio < cfg.energy_uniform_below:
-                starved_at = cycle
-            n += 1
-        assert share.starved_at == starved_at
-    assert n == 54 * len(ratios)
-    off = EnergyShareSchedule.from_config(ExperimentConfig(energy=False, energy_uniform=0.0))
-    off.observe(0, 0.0)
-    assert off.share(-1.0) == 0.0 and off.starved_at is None
-
-
-def test_energy_share_state_round_trip_and_validation():
-    a = EnergyShareSchedule(uniform=0.25, below=0.3)
-    a.observe(3, 0.5)
-    a.observe(4, 0.1)
-    b = EnergyShareSchedule(uniform=0.25, below=0.3)
-    assert b.share(-1.0) == 0.0
-    b.load_state_dict(a.state_dict())
-    assert b.starved_at == 4 and b.share(-1.0) == 0.25
-    with pytest.raises(ValueError):
-        EnergyShareSchedule(uniform=1.5)
-    with pytest.raises(ValueError):
-        EnergyShareSchedule(below=-0.1)

@@ -68,67 +68,20 @@ def test_train_resume_and_refuse(tmp_path, method):
 def test_fork_starts_a_new_run_from_a_checkpoint_with_another_config(tmp_path):
     src, fork = tmp_path / "src", tmp_path / "fork"
     train(src, "method=hgg")
-    # another config (the uniform share of the energy sampling) from the source's cycle-1 checkpoint folder
-    p = train(fork, "method=hgg", f"fork_from={src / 'latest-000001'}", "energy_uniform=0.3", "task.epochs=2")
+    # another config (the exploration's epsilon) from the source's cycle-1 checkpoint folder
+    p = train(fork, "method=hgg", f"fork_from={src / 'latest-000001'}", "explore_eps=0.2", "task.epochs=2")
     assert "forked from" in p.stdout and "latest-000001 at cycle 1" in p.stdout
     result = json.loads((fork / "result.json").read_text())
     assert result["cycle"] == 4 and result["env_steps"] == 4 * 4 * 50            # the counters go on
     cfg = json.loads((fork / "config.json").read_text())
-    assert cfg["energy_uniform"] == 0.3 and cfg["fork_from"].endswith("latest-000001")
+    assert cfg["explore_eps"] == 0.2 and cfg["fork_from"].endswith("latest-000001")
     assert [int(r.split(",")[0]) for r in (fork / "log/scalars/test/success.csv").read_text().split()] == [2, 3, 4]
     assert (fork / "best").exists() and not (src / "latest-000004").exists()    # the source is left as it was
-    p = train(fork, "method=hgg", f"fork_from={src / 'latest-000001'}", "energy_uniform=0.3", "task.epochs=3")
+    p = train(fork, "method=hgg", f"fork_from={src / 'latest-000001'}", "explore_eps=0.2", "task.epochs=3")
     assert "resumed from" in p.stdout and json.loads((fork / "result.json").read_text())["cycle"] == 6
     assert [(r["start"], r["cycle"]) for r in read_starts(fork)] == [("forked", 1), ("resumed", 4)]
     p = train(tmp_path / "other", "method=hgg", "task=FetchMovingObstacle", f"fork_from={src}", check=False)
     assert p.returncode != 0 and "it is a FetchPush run" in (p.stdout + p.stderr)
-
-
-def test_energy_uniform_from_the_full_penalty(tmp_path):
-    run = tmp_path / "u"
-    train(run, "task=FetchMovingObstacle", "method=real", "method.graph_grid=30", "method.regions_episodes=2",
-          "method.eta_warmup_cycles=1", "method.eta_ramp_cycles=0", "energy_uniform=0.3",
-          "energy_uniform_at_full_eta=true")
-    logs = run / "log" / "scalars" / "train"
-    series = {k: [float(r.split(",")[1]) for r in (logs / f"{k}.csv").read_text().split()]
-              for k in ("eta", "energy_uniform", "energy_newest_ratio")}
-    ratio = series.pop("energy_newest_ratio")
-    assert series == {"eta": [-1.0, -5.0], "energy_uniform": [0.0, 0.3]}    # no share before the penalty's full eta
-    assert len(ratio) == 2 and all(0.0 <= r for r in ratio)      # the cycle's episodes' draw share / buffer share
-    assert ratio[0] == pytest.approx(1.0)                        # cycle 1: its episodes are the whole buffer
-
-
-def test_energy_uniform_once_the_newest_episodes_are_starved(tmp_path):
-    """energy_uniform_below: the share is off until a cycle's new episodes are drawn below that ratio of their
-    buffer share, then on for good, across a resume. Cycle 1's episodes are the whole buffer (ratio 1), so a
-    threshold of 2 fires there and the share is on from cycle 2; without energy_uniform the option is refused."""
-    run = tmp_path / "starved"
-    train(run, "method=hgg", "energy_uniform=0.3", "energy_uniform_below=2.0")
-    train(run, "method=hgg", "energy_uniform=0.3", "energy_uniform_below=2.0", "task.epochs=2")    # resumed
-    logs = run / "log" / "scalars" / "train"
-    read = lambda k: [float(r.split(",")[1]) for r in (logs / f"{k}.csv").read_text().split()]
-    assert read("energy_uniform") == [0.0, 0.3, 0.3, 0.3]
-    assert read("energy_newest_ratio")[0] == pytest.approx(1.0)
-    assert json.loads((run / "result.json").read_text())["energy_starved_at"] == 0       # fired in cycle 1, kept
-    p = train(tmp_path / "bad", "method=hgg", "energy_uniform_below=0.1", check=False)
-    assert p.returncode != 0 and "energy_uniform_below needs energy_uniform" in (p.stdout + p.stderr)
-
-
-def test_best_at_final_eta_picks_only_tests_at_the_final_penalty(tmp_path):
-    """eta -1 in cycle 1, -5 in cycles 2-3: with best_at_final_eta the "best" checkpoints are of cycles 2-3 only,
-    whatever cycle 1 scored; without it, cycle 1's test is a candidate (the first test always sets the record)."""
-    common = ["task=FetchMovingObstacle", "method=real", "method.graph_grid=30", "method.regions_episodes=2",
-              "method.eta_warmup_cycles=1", "method.eta_ramp_cycles=0", "cycles=3"]
-    run = tmp_path / "final"
-    train(run, *common, "best_at_final_eta=true")
-    eta = [float(r.split(",")[1]) for r in (run / "log" / "scalars" / "train" / "eta.csv").read_text().split()]
-    assert eta == [-1.0, -5.0, -5.0]
-    bests = sorted(int(b.name.split("-")[1]) for b in run.glob("best-[0-9]*"))
-    assert bests and bests[0] == 2, bests                                # cycle 1 (eta -1) is never picked
-    assert json.loads((run / "config.json").read_text())["best_at_final_eta"] is True
-    plain = tmp_path / "plain"
-    train(plain, *common)
-    assert sorted(plain.glob("best-[0-9]*"))[0].name == "best-000001"    # the default rule: every test competes
 
 
 def test_unknown_method_is_refused(tmp_path):
@@ -273,59 +226,3 @@ def test_max_cycles_stops_early_with_a_test_and_a_checkpoint_then_resumes(tmp_pa
     assert "resumed from" in p.stdout
     assert json.loads((run / "result.json").read_text())["cycle"] == 4
     assert [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()] == [2, 3, 4]
-
-
-def test_max_cycles_after_hgg_stop_counts_the_budget_from_the_stop(tmp_path):
-    """A stop rule that fires on the first matched cycle (the first cycle logging hgg_active 0 is cycle 2):
-    max_cycles_after_hgg_stop=1 of a 6-cycle schedule ends the run at cycle 3, tested and checkpointed; a later
-    start with 2 resumes it to cycle 4, not to the schedule's end."""
-    run = tmp_path / "run"
-    common = ["method=hgg", "method.hgg_stop=-1", "task.epochs=3", "eval_every=2"]
-    train(run, *common, "max_cycles_after_hgg_stop=1")
-    active = [float(r.split(",")[1]) for r in (run / "log/scalars/train/hgg_active.csv").read_text().split()]
-    assert active == [1.0, 0.0, 0.0], active
-    result = json.loads((run / "result.json").read_text())
-    assert result["cycle"] == 3 and (run / "latest").read_text().strip() == "latest-000003"
-    tested = [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()]
-    assert tested == [2, 3]                                  # every 2 cycles, and after the last one
-    p = train(run, *common, "max_cycles_after_hgg_stop=2")
-    assert "resumed from" in p.stdout
-    assert json.loads((run / "result.json").read_text())["cycle"] == 4
-
-
-def test_reach_line_keeps_the_first_test_that_meets_it_and_stop_at_reach_ends_the_run(tmp_path):
-    """A line every test meets ([0, 0, 0]): the test of cycle 1 is kept as "reached" and, with stop_at_reach, the
-    4-cycle run ends at cycle 1; the same command resumes to nothing more, a start with stop_at_reach=false goes on
-    to the schedule's end and keeps the first reached checkpoint."""
-    run = tmp_path / "run"
-    common = ["method=hgg", "task.epochs=2", "reach_line=[0,0,0]"]
-    p = train(run, *common, "stop_at_reach=true")
-    assert "the test of cycle 1 meets reach_line" in p.stdout and "stop_at_reach" in p.stdout
-    result = json.loads((run / "result.json").read_text())
-    assert (result["cycle"], result["reached_at"], result["reach_stop_at"]) == (1, 1, 1)
-    assert (run / "reached").read_text().strip() == "reached-000001"
-    assert (run / "latest").read_text().strip() == "latest-000001"
-    state, _ = load_checkpoint(run, "reached-000001")
-    logged = [float(r.split(",")[1]) for r in (run / "log/scalars/test/success_N0.csv").read_text().split()]
-    assert state["counters"]["cycle"] == 1 and state["test"]["success_N0"] == pytest.approx(logged[0])
-    p = train(run, *common, "stop_at_reach=true")                     # stopped for good under the same command
-    assert "resumed from" in p.stdout and json.loads((run / "result.json").read_text())["cycle"] == 1
-    p = train(run, *common, "stop_at_reach=false")
-    result = json.loads((run / "result.json").read_text())
-    assert (result["cycle"], result["reached_at"]) == (4, 1) and "meets reach_line" not in p.stdout
-    assert sorted(x.name for x in run.glob("reached-*")) == ["reached-000001"]
-    tested = [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()]
-    assert tested == [1, 2, 3, 4]
-
-
-def test_stop_at_reach_with_tests_in_a_worker_waits_for_the_queued_tests(tmp_path):
-    """With eval_async the test of cycle 1 comes back cycles later (the worker builds its env first: ~17 tiny
-    cycles here); the run stops at the cycle it came back in, well before the 60-cycle schedule's end, after the
-    tests still queued (every tested cycle up to the stop is logged)."""
-    run = tmp_path / "run"
-    train(run, "method=hgg", "task.epochs=30", "eval_async=true", "reach_line=[0,0,0]", "stop_at_reach=true")
-    result = json.loads((run / "result.json").read_text())
-    assert result["reached_at"] == 1 and 1 <= result["cycle"] == result["reach_stop_at"] < 60
-    assert (run / "reached").read_text().strip() == "reached-000001"
-    tested = [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()]
-    assert tested == list(range(1, result["cycle"] + 1))

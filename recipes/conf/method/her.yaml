@@ -1,8 +1,2 @@
-# HER: the env's own goals, plain -1/0 reward (docs/design.md, "Methods")
+# HER: the env's own goals, plain -1/0 reward (docs/design.md, "Methods"); the MethodConfig defaults
 name: her
-hgg: false
-distance: euclidean
-graph_grid: 100
-graph_obstacles: reset
-state_extension: false
-eta: -1.0

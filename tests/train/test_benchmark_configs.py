@@ -1,0 +1,71 @@
+"""The named configs: ``benchmark=<Task>`` composes (hydra's compose API, as ``recipes/train.py`` does) and
+parse_config reads the declared values; the YAML groups restate no dataclass default."""
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from bbhgg.train.config import ExperimentConfig, LearnerConfig, MethodConfig, TaskConfig, parse_config, register_configs
+
+CONF = Path(__file__).resolve().parents[2] / "recipes" / "conf"
+
+BBOX = {"method.name": "bbox_hgg", "method.hgg": True, "method.boxes": "encoder", "method.state_extension": True,
+        "method.distance": "graph", "method.graph_obstacles": "regions", "method.eta_warmup_cycles": 30,
+        "method.eta_after_hgg_stop": 0, "method.eta_ramp_cycles": 20, "q_min": -50.0, "threads": 1,
+        "eval_every": 2, "eval_async": True}
+EXPECTED = {
+    "FetchMovingObstacle": {**BBOX, "method.eta": -5.0, "method.eta_final": None, "max_cycles": 152},
+    "FetchMovingCom": {**BBOX, "method.eta": -2.0, "method.eta_final": None, "max_cycles": 150},
+    "FetchDoubleObstacle": {**BBOX, "method.eta": -2.0, "method.eta_final": -5.0, "method.eta_final_after": 45,
+                            "method.max_obstacle_distance": 1.0, "max_cycles": 150},
+    "FetchSlideObstacle": {**BBOX, "method.eta": -2.0, "method.eta_final": None, "max_cycles": 300},
+    "FetchPush": {"method.name": "her", "method.hgg": False, "method.eta": -1.0, "task.epochs": 4, "max_cycles": 80,
+                  "eval_every": 1, "eval_async": False, "cycles": 20, "episodes": 50, "threads": 2, "q_min": None},
+}
+
+
+def _compose(*overrides):
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides))
+
+
+@pytest.mark.parametrize("task", sorted(EXPECTED))
+def test_benchmark_composes_and_parses_to_the_declared_values(task):
+    cfg = parse_config(_compose(f"benchmark={task}", "seed=3"))
+    assert cfg.task.name == task and cfg.seed == 3
+    assert cfg.run_dir == f"runs/benchmark/{task}/seed3"
+    assert cfg.learner == LearnerConfig()                      # ddpg, the paper's, at its defaults
+    for key, value in EXPECTED[task].items():
+        obj = cfg
+        for part in key.split("."):
+            obj = getattr(obj, part)
+        assert obj == value, (task, key, obj, value)
+
+
+def test_the_defaults_are_the_dataclasses():
+    """Without overrides the composed config is the dataclasses' defaults but for the groups' named changes."""
+    cfg = parse_config(_compose())
+    ref = ExperimentConfig(task=TaskConfig(epochs=4), run_dir="runs/FetchPush/her/seed0")
+    assert cfg == ref
+    assert parse_config(_compose("learner=td3")).learner.name == "td3"
+
+
+@pytest.mark.parametrize("path", sorted(p for g in ("method", "task", "learner") for p in (CONF / g).glob("*.yaml")))
+def test_a_group_yaml_restates_no_default(path):
+    defaults = asdict({"method": MethodConfig(), "task": TaskConfig(), "learner": LearnerConfig()}[path.parent.name])
+    values = yaml.safe_load(path.read_text()) or {}
+    same = {k: v for k, v in values.items() if k != "name" and defaults.get(k, object()) == v}
+    assert not same, f"{path.name} restates defaults {same}"
+
+
+def test_train_yaml_restates_no_default():
+    values = yaml.safe_load((CONF / "train.yaml").read_text())
+    defaults = asdict(ExperimentConfig())
+    assert not {k: v for k, v in values.items() if defaults.get(k, object()) == v}
+    assert OmegaConf.is_config(_compose())
