@@ -95,7 +95,7 @@ def test_resumed_run_repeats_an_uninterrupted_one(tmp_path, workers):
 # --- kills at chosen points: the logs of a killed and resumed run equal an uninterrupted run's (issue 50, point 5)
 KILLER = '''
 import os, runpy, signal, sys
-import bbhgg.train, bbhgg.train.update
+import bbhgg.train, bbhgg.train.learner, bbhgg.train.update
 point, at = os.environ["BBHGG_KILL_POINT"], int(os.environ["BBHGG_KILL_AT"])
 save, update, calls = bbhgg.train.save_checkpoint, bbhgg.train.update.ddpg_update, [0]
 def save_checkpoint(run_dir, step, state, *args, **kwargs):
@@ -108,6 +108,7 @@ def ddpg_update(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGKILL)     # in the middle of a cycle's updates
     return update(*args, **kwargs)
 bbhgg.train.save_checkpoint, bbhgg.train.update.ddpg_update = save_checkpoint, ddpg_update
+bbhgg.train.learner.ddpg_update = ddpg_update   # what DDPGLearner.update calls
 sys.argv = sys.argv[1:]
 runpy.run_path(sys.argv[0], run_name="__main__")
 '''
