@@ -15,6 +15,8 @@ with ``eval_async`` the time spent handing the test to its worker or waiting for
 Seconds per cycle = the logged ``time/wall_clock`` at the last cycle less that at the warm-up cycle, over
 ``--cycles``. The run's last cycle also waits for its final test (``AsyncTester.wait_all``), at both revisions
 alike; with few cycles that wait weighs on both figures. Last line: one JSON object with both and ``cycle_time_ratio_vs_ref`` (head / ref, median runs).
+Without ``--ref``, HEAD alone (``ref_seconds_per_cycle`` and the ratio null): ``benchmarks/gpu_check.sh`` times a
+``device=cuda`` cycle so.
 
     MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/cycle_cost.py --ref 2916dcd [--cycles 3] [--repeats 1] \\
         [-- task=FetchMovingObstacle method=bbox_hgg q_min=-50 threads=1 eval_every=2 eval_async=true]
@@ -77,7 +79,8 @@ def run_once(tree: Path, overrides: list[str], cycles: int, tmp: Path, tag: str)
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--ref", required=True, help="git revision to compare HEAD with (e.g. 2916dcd)")
+    p.add_argument("--ref", default=None, help="git revision to compare HEAD with (e.g. 2916dcd); without it HEAD "
+                                               "alone (no ratio; e.g. benchmarks/gpu_check.sh)")
     p.add_argument("--cycles", type=int, default=3, help="timed cycles per run, after one warm-up cycle")
     p.add_argument("--repeats", type=int, default=1, help="ref/head pairs, interleaved")
     p.add_argument("overrides", nargs="*", help=f"train.py overrides (default: {' '.join(DEFAULT)})")
@@ -85,27 +88,32 @@ def main() -> None:
     overrides = args.overrides or DEFAULT
     tmp = Path(tempfile.mkdtemp(prefix="cycle_cost_"))
     ref_tree = tmp / "ref"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(ref_tree), args.ref], check=True,
-                   capture_output=True)
-    runs = {"ref": [], "head": []}
+    if args.ref is not None:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(ref_tree), args.ref], check=True,
+                       capture_output=True)
+    runs = {"ref": [], "head": []} if args.ref is not None else {"head": []}
+    trees = (("ref", ref_tree), ("head", ROOT)) if args.ref is not None else (("head", ROOT),)
     try:
         for _ in range(args.repeats):
-            for tag, tree in (("ref", ref_tree), ("head", ROOT)):
+            for tag, tree in trees:
                 r = run_once(tree, overrides, args.cycles, tmp, tag)
                 runs[tag].append(r)
                 print(f"{tag:4s} {r['seconds_per_cycle']:7.2f} s per cycle | " + " ".join(
                     f"{k} {r['stages'][k]:.2f}" for k in STAGES), flush=True)
     finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(ref_tree)], capture_output=True)
+        if args.ref is not None:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(ref_tree)],
+                           capture_output=True)
         shutil.rmtree(tmp, ignore_errors=True)
     med = {k: statistics.median(r["seconds_per_cycle"] for r in v) for k, v in runs.items()}
     stages = {k: {s: statistics.median(r["stages"][s] for r in v) for s in STAGES} for k, v in runs.items()}
-    print(f"{'stage':12s} {'ref s':>8s} {'head s':>8s}")
+    print(f"{'stage':12s} " + " ".join(f"{k + ' s':>8s}" for k in runs))
     for s in STAGES:
-        print(f"{s:12s} {stages['ref'][s]:8.2f} {stages['head'][s]:8.2f}")
+        print(f"{s:12s} " + " ".join(f"{stages[k][s]:8.2f}" for k in runs))
     emit({"benchmark": "cycle_cost", "ref": args.ref, "overrides": overrides, "cycles": args.cycles,
-          "repeats": args.repeats, "ref_seconds_per_cycle": med["ref"], "head_seconds_per_cycle": med["head"],
-          "stages": stages, "cycle_time_ratio_vs_ref": med["head"] / med["ref"], "machine": machine()})
+          "repeats": args.repeats, "ref_seconds_per_cycle": med.get("ref"), "head_seconds_per_cycle": med["head"],
+          "stages": stages, "cycle_time_ratio_vs_ref": med["head"] / med["ref"] if "ref" in med else None,
+          "machine": machine()})
 
 
 if __name__ == "__main__":

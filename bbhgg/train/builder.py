@@ -134,7 +134,7 @@ def check_perception_digest(saved: dict | None, current: dict | None, where) -> 
                      f"method.index_dir at the files it used, or use another run_dir")
 
 
-def _perception(cfg: ExperimentConfig) -> list:
+def _perception(cfg: ExperimentConfig, device=None) -> list:
     """``pixels -> slot boxes -> object_box / obstacle_boxes / collision`` when the method's boxes come from images
     (``collision`` left as the simulator's with ``method.simulator_collision``; ``object_box`` left as the
     simulator's with ``method.simulator_puck``)."""
@@ -146,7 +146,7 @@ def _perception(cfg: ExperimentConfig) -> list:
     heights = {}
     if cfg.method.box_heights:
         heights = box_heights(cfg.task.name)
-    return [BboxEncoderTransform(encoder),
+    return [BboxEncoderTransform(encoder, device=device),
             SlotsToBoxes.from_index_file(index, hold_unseen=cfg.method.hold_unseen, **heights,
                                          keep_object_box=cfg.method.simulator_puck,
                                          collision_key=None if cfg.method.simulator_collision else "collision")]
@@ -172,16 +172,19 @@ def box_heights(task: str) -> dict:
 
 
 def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=(), first=(),
-                  nthread: int | None = None) -> EnvBase:
+                  nthread: int | None = None, device: torch.device | str | None = None) -> EnvBase:
     """The task env with the method's transforms, ``first`` ones before them and ``extra`` ones after.
 
     In order: ``first`` (e.g. :class:`~bbhgg.transforms.AssignedStartGoal`), the perception (``boxes=encoder``: the BboxEncoder on the env's ``pixels``, then the slots mapped to
     the simulator's box keys, which it overwrites, and ``collision`` from the encoder's boxes, or the simulator's with
     ``method.simulator_collision``), the state
     extension, the collision reward, then ``extra``.
+
+    ``device`` (e.g. ``"cuda"``): where the BboxEncoder runs; the simulation, the renderer and the env's outputs
+    stay on the CPU (None: the encoder on the CPU too).
     """
     base = make_env(cfg.task.name, n_envs, seed=seed, from_pixels=cfg.method.boxes == "encoder", nthread=nthread)
-    transforms = list(first) + _perception(cfg) + _extensions(cfg, base) + list(extra)
+    transforms = list(first) + _perception(cfg, device) + _extensions(cfg, base) + list(extra)
     if not transforms:
         return TransformedEnv(base)
     return TransformedEnv(base, Compose(*transforms))

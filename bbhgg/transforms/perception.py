@@ -75,6 +75,11 @@ class BboxEncoderTransform(Transform):
             overlap by more than this IoU only the most present keeps its presence
             (:func:`~bbhgg.perception.duplicates.suppress_duplicates`). Defaults to ``None`` (off: every slot as
             the encoder gives it).
+        device (torch.device or str, optional): where the encoder runs (e.g. ``"cuda"``): the uint8 pixels are
+            moved there, cast and encoded there, and the boxes and presence come back on the pixels' device, so
+            the env and its outputs stay on the CPU. Moving the transform (``TransformedEnv`` moves its
+            transforms to the env's device) leaves the encoder on this device. Defaults to ``None``: the
+            encoder stays where it is, and moves with the transform.
 
     Raises:
         FileNotFoundError / ValueError: a missing or unreadable checkpoint.
@@ -92,7 +97,8 @@ class BboxEncoderTransform(Transform):
     """
 
     def __init__(self, encoder: BboxEncoder | str | Path, *, in_keys: Sequence[NestedKey] | None = None,
-                 out_keys: Sequence[NestedKey] | None = None, suppress_iou: float | None = None) -> None:
+                 out_keys: Sequence[NestedKey] | None = None, suppress_iou: float | None = None,
+                 device: torch.device | str | None = None) -> None:
         in_keys = ["pixels"] if in_keys is None else list(in_keys)
         out_keys = ["slot_boxes", "slot_presence"] if out_keys is None else list(out_keys)
         if len(in_keys) != 1 or len(out_keys) != 2:
@@ -106,6 +112,16 @@ class BboxEncoderTransform(Transform):
         self.encoder = encoder.eval()
         for p in self.encoder.parameters():
             p.requires_grad_(False)
+        self.encoder_device = None if device is None else torch.device(device)
+        if self.encoder_device is not None:
+            self.encoder.to(self.encoder_device)
+
+    def to(self, *args, **kwargs) -> BboxEncoderTransform:
+        """Moves the transform; an encoder given a ``device`` stays there."""
+        out = super().to(*args, **kwargs)
+        if self.encoder_device is not None:
+            self.encoder.to(self.encoder_device)
+        return out
 
     @property
     def slots(self) -> int:
@@ -115,9 +131,10 @@ class BboxEncoderTransform(Transform):
         """Boxes ``[..., K, 4]`` and presence ``[..., K]`` of uint8 pixels ``[..., H, W, 3]``."""
         self.encoder.eval()
         with torch.no_grad():
-            x = pixels_to_input(pixels, self.encoder.cfg.image_size)
             dev = next(self.encoder.parameters()).device
-            boxes, pres = self.encoder.encode(x.to(dev))
+            # uint8 to the encoder's device (a quarter of float32's bytes), cast there
+            x = pixels_to_input(pixels.to(dev, non_blocking=True), self.encoder.cfg.image_size)
+            boxes, pres = self.encoder.encode(x)
             if self.suppress_iou is not None:
                 pres = suppress_duplicates(boxes, pres, iou_threshold=self.suppress_iou)
         lead = pixels.shape[:-3]
@@ -149,7 +166,8 @@ class BboxEncoderTransform(Transform):
         return observation_spec
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(slots={self.slots}, in_keys={self.in_keys}, out_keys={self.out_keys})"
+        dev = "" if self.encoder_device is None else f", device={self.encoder_device}"
+        return f"{type(self).__name__}(slots={self.slots}, in_keys={self.in_keys}, out_keys={self.out_keys}{dev})"
 
 
 class SlotsToBoxes(Transform):
