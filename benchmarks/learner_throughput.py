@@ -16,10 +16,21 @@ observation 25 + goal 3, action 4.
 * ``torchrl_stock``: TorchRL's own ``DDPGLoss`` forward (parameters swapped in and out per call) on the same
   batch, for reference (the notes measured it at about 0.75 of plain torch).
 
-The variants run round-robin in one process; ``ratio_vs_plain_torch`` = bbhgg / plain updates per second (the
-plain update with torch's default Adam, as a hand-written HER+DDPG has it); ``ratio_vs_plain_torch_fused_adam``
-against the plain update with the same fused Adam; ``ratio_vs_plain_fused`` (the headline, target at least 0.95)
-against the faster of ``plain_fused_adam`` and ``plain_fast``, the fastest plain-torch loop this script has.
+* ``bbhgg_energy``: ``bbhgg`` with the energy-based prioritisation the training recipe uses by default
+  (``energy=True``): more work than the plain loops' uniform draw, so not in the headline;
+* ``bbhgg_update_only`` / ``plain_fast_update_only``: the update alone on one fixed sampled batch (no replay
+  draw), to split the gap between the learner's maths and the replay buffer's draw.
+
+The same work per update in the headline pair: the plain loops draw uniformly over the stored transitions, so
+``bbhgg`` uses the buffer's uniform sampler (``energy=False``); every variant runs on one torch thread
+(``--threads``). The variants run round-robin in one process; ``ratio_vs_plain_torch`` = bbhgg / plain updates
+per second (the plain update with torch's default Adam, as a hand-written HER+DDPG has it);
+``ratio_vs_plain_torch_fused_adam`` against the plain update with the same fused Adam; ``ratio_vs_plain_fused``
+(the headline, target at least 0.95) against the faster of ``plain_fused_adam`` and ``plain_fast``, the fastest
+plain-torch loop this script has; ``ratio_vs_plain_fused_energy`` the same for ``bbhgg_energy``;
+``update_only_ratio`` = ``bbhgg_update_only`` / ``plain_fast_update_only``. Each variant's figure is also given
+in this thread's CPU seconds (``*_cpu_ms``, ``time.thread_time``), which other processes on a loaded host
+disturb less than wall-clock.
 
     python benchmarks/learner_throughput.py [--threads 1] [--updates 200] [--rounds 5]
 """
@@ -27,7 +38,10 @@ from __future__ import annotations
 
 import argparse
 import copy
+import os
+import statistics
 import sys
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -134,8 +148,10 @@ def main() -> None:
     data = episodes(N_EP)
 
     # bbhgg
-    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=N_EP, energy=True, batch_size=B)
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=N_EP, energy=False, batch_size=B)
     rb.extend_episodes(data)
+    rb_energy = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=N_EP, energy=True, batch_size=B)
+    rb_energy.extend_episodes(data)
     norm = InputNormalizer(["observation", "desired_goal"], [OBS, GOAL])
     norm.update(rb.sample())
     policy, actor, critic = make_actor_critic(norm, ACT)
@@ -144,8 +160,16 @@ def main() -> None:
     opt_a, opt_c = make_optimizers(loss)
     state = {"k": 0}
 
-    def bbhgg_update():
-        ddpg_update(loss, rb.sample(), opt_a, opt_c)
+    def bbhgg_update(buffer=rb):
+        ddpg_update(loss, buffer.sample(), opt_a, opt_c)
+        state["k"] += 1
+        if state["k"] % 20 == 0:
+            up.step()
+
+    fixed = rb.sample()
+
+    def bbhgg_update_only():
+        ddpg_update(loss, fixed, opt_a, opt_c)
         state["k"] += 1
         if state["k"] % 20 == 0:
             up.step()
@@ -171,30 +195,50 @@ def main() -> None:
     plain_fast = Plain(data, copy.deepcopy(actor.module), copy.deepcopy(critic.module), copy.deepcopy(norm.norm),
                        fused=True, fast=True)
 
-    def block(fn):
+    plain_fixed = Plain(data, copy.deepcopy(actor.module), copy.deepcopy(critic.module), copy.deepcopy(norm.norm),
+                        fused=True, fast=True)
+    fixed_plain = plain_fixed.sample()
+    plain_fixed.sample = lambda: fixed_plain
+
+    cpu = {}
+
+    def block(name, fn):
         def run():
+            c0 = time.thread_time()
             for _ in range(args.updates):
                 fn()
+            cpu.setdefault(name, []).append((time.thread_time() - c0) / args.updates)
         return run
 
-    for fn in (bbhgg_update, plain.update, plain_fused.update, plain_fast.update, stock_update):  # warm up
+    variants = {"bbhgg": bbhgg_update, "plain": plain.update, "plain_fused_adam": plain_fused.update,
+                "plain_fast": plain_fast.update, "torchrl_stock": stock_update,
+                "bbhgg_energy": lambda: bbhgg_update(rb_energy), "bbhgg_update_only": bbhgg_update_only,
+                "plain_fast_update_only": plain_fixed.update}
+    for fn in variants.values():  # warm up
         for _ in range(10):
             fn()
-    t = interleaved({"bbhgg": block(bbhgg_update), "plain": block(plain.update),
-                     "plain_fused_adam": block(plain_fused.update), "plain_fast": block(plain_fast.update),
-                     "torchrl_stock": block(stock_update)},
-                    repeat=1, rounds=args.rounds)
+    load0 = os.getloadavg()[0]
+    t = interleaved({k: block(k, fn) for k, fn in variants.items()}, repeat=1, rounds=args.rounds)
     ups = {k: args.updates / v for k, v in t.items()}
+    cpu_ms = {k: 1000 * statistics.median(v) for k, v in cpu.items()}
     for k, v in ups.items():
-        print(f"{k:14s} {v:7.1f} updates/s  ({1000 / v:.2f} ms per update)")
+        print(f"{k:22s} {v:7.1f} updates/s  ({1000 / v:.2f} ms per update, {cpu_ms[k]:.2f} ms of CPU)")
+    best_plain = max(ups["plain_fused_adam"], ups["plain_fast"])
+    best_plain_cpu = min(cpu_ms["plain_fused_adam"], cpu_ms["plain_fast"])
     emit({"benchmark": "learner_throughput", "threads": args.threads, "batch": B,
+          "loadavg_1min_at_timing_start": load0,
+          "ratio_vs_plain_fused_energy": ups["bbhgg_energy"] / best_plain,
+          "update_only_ratio": ups["bbhgg_update_only"] / ups["plain_fast_update_only"],
+          "ratio_vs_plain_fused_cpu": best_plain_cpu / cpu_ms["bbhgg"],
+          "update_only_ratio_cpu": cpu_ms["plain_fast_update_only"] / cpu_ms["bbhgg_update_only"],
+          "cpu_ms_per_update": cpu_ms,
           "bbhgg_updates_per_s": ups["bbhgg"], "plain_updates_per_s": ups["plain"],
           "torchrl_stock_updates_per_s": ups["torchrl_stock"],
           "plain_fused_adam_updates_per_s": ups["plain_fused_adam"],
           "ratio_vs_plain_torch": ups["bbhgg"] / ups["plain"],
           "ratio_vs_plain_torch_fused_adam": ups["bbhgg"] / ups["plain_fused_adam"],
           "plain_fast_updates_per_s": ups["plain_fast"],
-          "ratio_vs_plain_fused": ups["bbhgg"] / max(ups["plain_fused_adam"], ups["plain_fast"]),
+          "ratio_vs_plain_fused": ups["bbhgg"] / best_plain,
           "stock_ratio_vs_plain_torch": ups["torchrl_stock"] / ups["plain"], "machine": machine()})
 
 

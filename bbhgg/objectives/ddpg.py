@@ -81,14 +81,22 @@ class HERDDPGLoss(DDPGLoss):
         params["module"].to_module(copy)
         return copy
 
+    def _normalize_both(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x`` and ``x'`` normalised in one call (elementwise: the same numbers as two calls)."""
+        if not tensordict.batch_dims:
+            return self.normalizer.normalize(tensordict), self.normalizer.normalize(tensordict, ("next",))
+        cat = self.normalizer.cat
+        both = self.normalizer.norm(torch.cat([cat(tensordict), cat(tensordict, ("next",))], 0))
+        n = tensordict.batch_size[0]
+        return both[:n], both[n:]
+
     def value(self, x: torch.Tensor) -> torch.Tensor:
         """``clip(Q(x, pi(x)), q_min, q_max)`` of the live networks on normalised inputs (HGG's V)."""
         return self._critic(x, self._actor(x)).clamp(self.q_min, self.q_max)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         keys = self.tensor_keys
-        x = self.normalizer.normalize(tensordict)
-        x_next = self.normalizer.normalize(tensordict, ("next",))
+        x, x_next = self._normalize_both(tensordict)
         action = tensordict["action"]
         reward = tensordict["next", keys.reward]
         not_term = 1.0 - tensordict["next", keys.terminated].to(reward.dtype)

@@ -95,3 +95,43 @@ def test_update_on_cuda_follows_the_cpu():
     for pc, pg in zip(cpu.actor_network_params.values(True, True), gpu.actor_network_params.values(True, True)):
         assert pg.device.type == "cuda"
         torch.testing.assert_close(pg.cpu(), pc, rtol=1e-3, atol=1e-5)
+
+
+class _TwoCallNormalisation(HERDDPGLoss):
+    """The loss as it normalised before one call did both: ``x`` and ``x'`` in two separate calls."""
+
+    def _normalize_both(self, tensordict):
+        return self.normalizer.normalize(tensordict), self.normalizer.normalize(tensordict, ("next",))
+
+
+def test_update_is_bit_identical_to_the_two_call_normalisation():
+    """N updates (with target updates, a changing normaliser and fresh batches) leave every parameter, target and
+    optimiser state equal bit for bit to the loss that normalises ``x`` and ``x'`` in two calls."""
+    from torchrl.objectives import SoftUpdate
+
+    losses = []
+    for cls in (HERDDPGLoss, _TwoCallNormalisation):
+        torch.manual_seed(0)
+        norm = InputNormalizer(["observation", "desired_goal"], [25, 3])
+        _, actor, critic = make_actor_critic(norm, 4, hidden=64)
+        losses.append((cls(actor, critic, norm, q_min=-50.0), norm))
+    runs = [(loss, norm, make_optimizers(loss), SoftUpdate(loss, tau=0.05)) for loss, norm in losses]
+    g = torch.Generator().manual_seed(3)
+    for k in range(30):
+        batch = _batch(128)
+        batch["observation"] = torch.randn(128, 25, generator=g) * 3 + 1
+        batch["next", "reward"] = -(torch.rand(128, 1, generator=g) < 0.7).float()
+        outs = []
+        for loss, norm, opts, up in runs:
+            norm.update(batch)
+            outs.append(ddpg_update(loss, batch, *opts))
+            if k % 5 == 4:
+                up.step()
+        for key in outs[0].keys():
+            assert torch.equal(outs[0][key], outs[1][key]), key
+    (a, _, (oa1, oc1), _), (b, _, (oa2, oc2), _) = runs
+    for (k, x), y in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(x, y), k
+    for o1, o2 in ((oa1, oa2), (oc1, oc2)):
+        for s1, s2 in zip(o1.state_dict()["state"].values(), o2.state_dict()["state"].values()):
+            assert all(torch.equal(s1[n], s2[n]) for n in s1)
