@@ -17,7 +17,8 @@ For each task and n_envs, three variants are timed round-robin in the same run:
   states: the physics the env runs, with only the minimal Python a hand-written loop needs around it.
 
 ``env_vs_batch_step`` (the headline; target at least 0.85 on every task) is the worst task's env/batch_step ratio
-of steps per second at n_envs = 32 without pixels; ``env_vs_raw_mujoco`` is the same against the one-thread
+of steps per second without pixels over n_envs = 32 and the training size 50 (``env_vs_batch_step_per_task``
+gives both sizes; n_envs = 1 and 8 are in ``results``); ``env_vs_raw_mujoco`` is the same against the one-thread
 ``raw`` loop (a weaker baseline, kept for the record).
 ``pixel_ms_per_frame`` is (pixels - env) time per rendered frame.
 
@@ -132,6 +133,7 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true", help="fewer steps and rounds (smoke run)")
     p.add_argument("--tasks", nargs="*", default=task_names())
+    p.add_argument("--sizes", nargs="*", type=int, default=[1, 8, 32, 50], help="n_envs (32 and 50 are the headline)")
     args = p.parse_args()
     torch.set_num_threads(1)
     rounds = 3 if args.quick else 5
@@ -139,7 +141,7 @@ def main() -> None:
     print(f"{'task':22s} {'n':>3s} {'env st/s':>9s} {'pix st/s':>9s} {'raw st/s':>9s} {'batch st/s':>10s} "
           f"{'env/raw':>8s} {'env/batch':>9s} {'env/Batch.step':>14s} {'ms/frame':>8s}")
     for task in args.tasks:
-        for n in (1, 8, 32):
+        for n in args.sizes:
             steps = max(4, (40 if args.quick else 120) // n)
             r = bench(task, n, steps, rounds)
             results[f"{task}/n{n}"] = {k: round(v, 4) for k, v in r.items()}
@@ -149,12 +151,14 @@ def main() -> None:
                   f"{r['pixel_ms_per_frame']:8.3f}", flush=True)
     at32 = {t: results[f"{t}/n32"] for t in args.tasks}
     worst = min(at32, key=lambda t: at32[t]["env_vs_raw"])
-    worst_b = min(at32, key=lambda t: at32[t]["env_vs_batch_step"])
+    head = {(t, n): results[f"{t}/n{n}"]["env_vs_batch_step"] for t in args.tasks for n in (32, 50)
+            if f"{t}/n{n}" in results}
+    worst_b = min(head, key=head.get)
     emit({
         "benchmark": "env_throughput",
-        "env_vs_batch_step": at32[worst_b]["env_vs_batch_step"],
-        "env_vs_batch_step_task": worst_b,
-        "env_vs_batch_step_per_task": {t: at32[t]["env_vs_batch_step"] for t in args.tasks},
+        "env_vs_batch_step": head[worst_b],
+        "env_vs_batch_step_task": f"{worst_b[0]}/n{worst_b[1]}",
+        "env_vs_batch_step_per_task": {f"{t}/n{n}": v for (t, n), v in head.items()},
         "env_vs_raw_mujoco": at32[worst]["env_vs_raw"],
         "env_vs_raw_mujoco_task": worst,
         "pixel_ms_per_frame_max_n32": max(v["pixel_ms_per_frame"] for v in at32.values()),

@@ -35,6 +35,14 @@ ACTION_SCALE = 0.05  # metres of mocap motion per unit action
 _QUAT_DELTA = np.array([1.0, 0.0, 1.0, 0.0])
 
 
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``np.cross(a, b)`` of ``[n, 3]`` arrays, the same products and differences (the same numbers)
+    without ``np.cross``'s per-call axis handling, which costs more than the products at these sizes."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+
 class FetchObstacleEnv(EnvBase):
     """``n_envs`` independent simulations of one Fetch push task, stepped together on a thread pool.
 
@@ -358,7 +366,7 @@ class FetchObstacleEnv(EnvBase):
     def _site_velocity(self, site: int, body: int, root: int) -> np.ndarray:
         cvel = self._cvel[:, body]
         w, v = cvel[:, :3], cvel[:, 3:]
-        return v + np.cross(w, self._site_xpos[:, site] - self._subtree_com[:, root]), w
+        return v + _cross(w, self._site_xpos[:, site] - self._subtree_com[:, root]), w
 
     def _observe(self, reward: bool) -> TensorDictBase:
         ids, dt = self.ids, self.task.control_dt
@@ -403,7 +411,8 @@ class FetchObstacleEnv(EnvBase):
             out["reward"] = f32(success.astype(np.float32) - 1.0).reshape(self.n_envs, 1)
         if self.from_pixels:
             out["pixels"] = torch.from_numpy(self.render_pixels())
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        # every value is a fresh tensor of the batch's shape made just above: no checks needed per step
+        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
 
     # --------------------------------------------------------------------------------------------- rendering
     def render_pixels(self, rows: np.ndarray | None = None) -> np.ndarray:

@@ -400,3 +400,37 @@ def test_collector_yields_whole_episodes():
     for b in batches:
         assert b.shape == (4, 50)
         assert b["next", "truncated"][:, -1].all() and not b["next", "truncated"][:, :-1].any()
+
+
+class _TorchRLTensorDict:
+    """The step output built as before the fast path: ``TensorDict(...)`` with its per-value checks."""
+
+    @staticmethod
+    def _new_unsafe(source, batch_size, device):
+        from tensordict import TensorDict
+
+        return TensorDict(source, batch_size=batch_size, device=device)
+
+
+@pytest.mark.parametrize("task", task_names())
+def test_step_fast_path_gives_the_same_rollout_bit_for_bit(task, monkeypatch):
+    """The step's fast path (row-wise cross product, the output TensorDict built without checks) gives every
+    tensor of a seeded rollout (across an episode end and reset) equal bit for bit to ``np.cross`` and a checked
+    ``TensorDict``."""
+    import bbhgg.envs.fetch as fetch
+
+    def rollout():
+        env = make_env(task, 3, seed=5)
+        torch.manual_seed(0)
+        td = env.rollout(env.horizon + 7, auto_reset=True, break_when_any_done=False)
+        env.close()
+        return td
+
+    fast = rollout()
+    monkeypatch.setattr(fetch, "_cross", lambda a, b: np.cross(a, b))
+    monkeypatch.setattr(fetch, "TensorDict", _TorchRLTensorDict)
+    reference = rollout()
+    assert set(fast.keys(True, True)) == set(reference.keys(True, True))
+    for key in reference.keys(True, True):
+        assert torch.equal(fast[key], reference[key]), key
+        assert fast[key].dtype == reference[key].dtype, key
