@@ -135,14 +135,14 @@ def check_perception_digest(saved: dict | None, current: dict | None, where) -> 
                      f"method.index_dir at the files it used, or use another run_dir")
 
 
-def _perception(cfg: ExperimentConfig) -> list:
+def _perception(cfg: ExperimentConfig, device=None) -> list:
     """``pixels -> slot boxes -> object_box / obstacle_boxes / collision`` when the method's boxes come from images."""
     if cfg.method.boxes != "encoder":
         return []
     from bbhgg.transforms import BboxEncoderTransform, SlotsToBoxes
 
     encoder, index = perception_files(cfg)
-    return [BboxEncoderTransform(encoder), SlotsToBoxes.from_index_file(index)]
+    return [BboxEncoderTransform(encoder, device=device), SlotsToBoxes.from_index_file(index)]
 
 
 def box_heights(task: str) -> dict:
@@ -165,15 +165,18 @@ def box_heights(task: str) -> dict:
 
 
 def make_task_env(cfg: ExperimentConfig, n_envs: int, seed: int, *, extra=(), first=(),
-                  nthread: int | None = None) -> EnvBase:
+                  nthread: int | None = None, device: torch.device | str | None = None) -> EnvBase:
     """The task env with the method's transforms, ``first`` ones before them and ``extra`` ones after.
 
     In order: ``first`` (e.g. :class:`~bbhgg.transforms.AssignedStartGoal`), the perception (``boxes=encoder``: the
     BboxEncoder on the env's ``pixels``, then the slots mapped to the simulator's box keys and ``collision``, which
     it overwrites), the state extension, the collision reward, then ``extra``.
+
+    ``device`` (e.g. ``"cuda"``): where the BboxEncoder runs; the simulation, the renderer and the env's outputs
+    stay on the CPU (None: the encoder on the CPU too).
     """
     base = make_env(cfg.task.name, n_envs, seed=seed, from_pixels=cfg.method.boxes == "encoder", nthread=nthread)
-    transforms = list(first) + _perception(cfg) + _extensions(cfg, base) + list(extra)
+    transforms = list(first) + _perception(cfg, device) + _extensions(cfg, base) + list(extra)
     if not transforms:
         return TransformedEnv(base)
     return TransformedEnv(base, Compose(*transforms))
