@@ -26,7 +26,8 @@ _FLOAT_TAGS = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
 
 
 def encode_tree(obj: Any) -> tuple[Any, dict[str, torch.Tensor]]:
-    """Split a nested state into a JSON-able tree and its tensors (moved to the CPU).
+    """Split a nested state into a JSON-able tree and its tensors (moved to the CPU; a CPU tensor that owns its
+    storage is not copied: encode and save it before changing it).
 
     Dicts (any int / str / float / bool / None / tuple keys, order kept), lists, tuples, ints, floats (``nan`` and
     ``inf`` included), bools, ``None``, strings, tensors of any dtype and numpy arrays and scalars round-trip
@@ -50,6 +51,20 @@ def encode_tree(obj: Any) -> tuple[Any, dict[str, torch.Tensor]]:
         ((0.9, 0.99), tensor([1, 1], dtype=torch.int8))
     """
     tensors: dict[str, torch.Tensor] = {}
+    storages: set[int] = set()              # the CPU storages already referenced by a tensor of ``tensors``
+
+    def own(t: torch.Tensor) -> torch.Tensor:
+        """``t`` on the CPU, contiguous, and alone on its storage: copied only where it is not (a view into a
+        larger tensor, or a storage another saved tensor uses), since safetensors refuses shared storages and
+        a whole state's tensors are copied once more by its encoder anyway."""
+        t = t.detach().to("cpu").contiguous()
+        storage = t.untyped_storage()
+        ptr = storage.data_ptr()
+        if ptr in storages or t.storage_offset() != 0 or storage.nbytes() != t.nbytes or t.numel() == 0:
+            t = t.clone()
+            ptr = t.untyped_storage().data_ptr()
+        storages.add(ptr)
+        return t
 
     def enc(x: Any, where: str) -> Any:
         if x is None or isinstance(x, (bool, str)):
@@ -62,13 +77,13 @@ def encode_tree(obj: Any) -> tuple[Any, dict[str, torch.Tensor]]:
             return {"@": "float", "v": "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")}
         if isinstance(x, torch.Tensor):
             name = f"t{len(tensors)}"
-            tensors[name] = x.detach().to("cpu").contiguous().clone()
+            tensors[name] = own(x)
             return {"@": "tensor", "v": name}
         if isinstance(x, np.ndarray):
             if x.dtype == object:
                 raise TypeError(f"{where}: numpy arrays of objects cannot be saved")
             name = f"t{len(tensors)}"
-            tensors[name] = torch.from_numpy(np.ascontiguousarray(x).copy())
+            tensors[name] = own(torch.from_numpy(np.ascontiguousarray(x)))
             return {"@": "ndarray", "v": name, "dtype": x.dtype.str}
         if isinstance(x, np.generic):
             return {"@": "npscalar", "dtype": x.dtype.str, "v": enc(x.item(), where)}

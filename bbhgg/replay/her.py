@@ -180,14 +180,17 @@ class HindsightReplayBuffer(HERReplayBuffer):
     def _rows(self, start: int, stop: int) -> dict[str, torch.Tensor]:
         """The stored rows of write indices ``start .. stop - 1`` as ``{"a/b": tensor}`` on the CPU."""
         capacity = self._storage.max_size
-        slots = torch.arange(start, stop) % capacity
-        rows = self._storage._storage[slots.to(self._storage._storage.device)]
+        first, last = start % capacity, (stop - 1) % capacity + 1
+        # slices of the storage (views, no gather), two where the rows wrap round its end; safetensors copies them
+        parts = [(first, last)] if first < last else [(first, capacity), (0, last)]
         out = {}
-        for key, value in rows.items(include_nested=True, leaves_only=True):
+        for key, value in self._storage._storage.items(include_nested=True, leaves_only=True):
             key = (key,) if isinstance(key, str) else key
             if any("/" in k for k in key):
                 raise ValueError(f"replay key {key} has a '/': it cannot be saved")
-            out["/".join(key)] = value.detach().to("cpu").contiguous()
+            pieces = [value[a:b] for a, b in parts]
+            rows = pieces[0] if len(pieces) == 1 else torch.cat(pieces)
+            out["/".join(key)] = rows.detach().to("cpu").contiguous()
         return out
 
     def save_to(self, path: str | Path, *, link_from: Iterable[str | Path] = ()) -> dict[str, str]:

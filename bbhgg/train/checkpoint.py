@@ -339,6 +339,9 @@ def load_checkpoint(run_dir: str | Path, tag: str = "latest", *,
             warnings.warn(f"{run_dir}: {why}; trying the other {tag} checkpoints", CheckpointWarning, stacklevel=2)
         else:                               # the pointed one, then older ones (never a newer one of another run)
             candidates = [c for c in candidates if _step(c) < _step(target)] + [target]
+    elif candidates:                        # a kill between a first checkpoint's rename and its pointer, or deleted
+        warnings.warn(f"{run_dir}: the pointer {tag} is missing; trying the {tag} checkpoints from the newest",
+                      CheckpointWarning, stacklevel=2)
     if not candidates:
         raise CheckpointError(f"no {tag!r} checkpoint in {run_dir}" + (f" ({errors[0]})" if errors else ""))
     for i, folder in enumerate(reversed(candidates)):
