@@ -178,8 +178,12 @@ def damage(path: Path, how: str, marker: Path) -> None:
 
 def load_like_train(run: Path):
     """What recipes/train.py does on resume: the checkpoint (fallback included), then its replay folder."""
+    import logging
+
     from bbhgg.replay import HindsightReplayBuffer, goal_reward
     from bbhgg.train import load_checkpoint
+
+    logging.getLogger("torchrl").setLevel(logging.WARNING)      # no "Initialized LazyTensorStorage" per case
 
     state, folder = load_checkpoint(run)
     meta = json.loads((folder / "replay" / "replay.json").read_bytes())
