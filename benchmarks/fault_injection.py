@@ -6,7 +6,8 @@
 - **kills**: ``recipes/train.py`` is killed with SIGKILL, alternately at a random time of the run (uniform over the
   reference run's wall time, seeded by ``--seed``) and during a checkpoint's write (the folder is polled every
   millisecond for a checkpoint's temporary folder ``.tmp-*`` or a pointer being replaced, and the trainer killed as
-  soon as one appears). Each kill is followed by a start of the same command, which may itself be killed; a chain
+  soon as one appears). A random time is drawn uniformly over what the start has left to do (its start-up and
+  the cycles after the last checkpoint, at the reference run's pace). Each kill is followed by a start of the same command, which may itself be killed; a chain
   of kills ends with a start that runs to the end. A kill *survives* when every start after it resumed (or started
   afresh, if no checkpoint had been written) and the chain's completed run logs, in every CSV file, exactly what an
   uninterrupted reference run of the same seed logs (the ``time/*`` files by their steps only: their seconds differ).
@@ -102,22 +103,33 @@ def _in_write(run: Path) -> bool:
         return False
 
 
-def kill_chain(run: Path, seed: int, modes: list[str], rng: random.Random, ref_wall: float, ref_logs: dict) -> dict:
-    """Start, kill (each mode of ``modes`` in turn), start again ...; then run to the end and compare the logs."""
+def checkpointed(run: Path) -> int:
+    try:
+        return int((run / "latest").read_text().strip().rsplit("-", 1)[-1])
+    except (OSError, ValueError):
+        return 0
+
+
+def kill_chain(run: Path, seed: int, modes: list[str], rng: random.Random, timing: dict, ref_logs: dict) -> dict:
+    """Start, kill (each mode of ``modes`` in turn), start again ...; then run to the end and compare the logs.
+
+    A random kill comes at a time drawn uniformly over what this start has left to do: its start-up and the cycles
+    after the last checkpoint, at the reference run's pace (``timing``: ``startup`` and ``per_cycle`` seconds)."""
     tried, notes, lost = [], [], False
     for mode in modes:
         t0 = time.perf_counter()
+        left = timing["cycles"] - checkpointed(run)
         proc = subprocess.Popen(cmd(run, seed), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
         killed_at = None
         if mode == "random":
-            delay = rng.uniform(0.1, 1.0) * ref_wall
+            delay = rng.uniform(0.05, 0.95) * (timing["startup"] + left * timing["per_cycle"])
             try:
                 proc.wait(timeout=delay)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 killed_at = f"t={delay:.1f}s"
         else:                                   # during the n-th checkpoint write this start sees
-            skip, seen, was = rng.randrange(0, 4), 0, False
+            skip, seen, was = rng.randrange(0, max(1, min(4, left))), 0, False
             while proc.poll() is None:
                 now = _in_write(run)
                 if now and not was:
@@ -319,13 +331,24 @@ def main(argv: list[str] | None = None) -> dict:
     ref = root / "reference"
     shutil.rmtree(ref, ignore_errors=True)
     t0 = time.perf_counter()
-    p = subprocess.run(cmd(ref, args.run_seed), capture_output=True, text=True, env=ENV, timeout=900)
+    proc = subprocess.Popen(cmd(ref, args.run_seed), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=ENV)
+    lines = []
+    stamps = []                             # when each cycle's line came
+    for line in proc.stdout:
+        lines.append(line)
+        if "] epoch " in line:
+            stamps.append(time.perf_counter() - t0)
+    proc.wait()
+    err = "".join(lines)
     ref_wall = time.perf_counter() - t0
-    if p.returncode != 0:
-        raise SystemExit(f"the reference run failed: {p.stderr.strip().splitlines()[-1:]}")
+    if proc.returncode != 0 or len(stamps) < 2:
+        raise SystemExit(f"the reference run failed: {err.strip().splitlines()[-1:]}")
+    per_cycle = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
+    timing = {"cycles": len(stamps), "per_cycle": per_cycle, "startup": max(0.0, stamps[0] - per_cycle)}
     ref_logs = logs(ref)
-    print(f"reference run: {ref_wall:.1f} s, {len(ref_logs)} CSV files, latest -> "
-          f"{(ref / 'latest').read_text().strip()}", flush=True)
+    print(f"reference run: {ref_wall:.1f} s ({timing['startup']:.1f} s start-up, {per_cycle:.2f} s per cycle), "
+          f"{len(ref_logs)} CSV files, latest -> {(ref / 'latest').read_text().strip()}", flush=True)
 
     # kills
     modes = ["random" if i % 2 == 0 else "write" for i in range(args.kills)]
@@ -336,7 +359,7 @@ def main(argv: list[str] | None = None) -> dict:
         take = modes[len(modes) - left:][:min(args.kills_per_chain, left)]
         run = root / f"kill-{i:02d}"
         shutil.rmtree(run, ignore_errors=True)
-        c = kill_chain(run, args.run_seed, take, rng, ref_wall, ref_logs)
+        c = kill_chain(run, args.run_seed, take, rng, timing, ref_logs)
         chains.append(c)
         print(f"kill chain {i}: " + ", ".join(f"{k['mode']}@{k['at']}" for k in c["kills"])
               + f" | completed {c['completed']} logs equal {c['logs_equal']}" + (f" | {c['notes']}" if c["notes"] else ""),

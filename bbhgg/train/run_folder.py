@@ -260,15 +260,25 @@ class RunFolder:
         return aside
 
     def write_text(self, name: str, text: str) -> Path:
-        """Write ``<run_dir>/<name>`` atomically (a temporary file, fsynced, renamed over it)."""
+        """Write ``<run_dir>/<name>`` atomically (a temporary file, fsynced, renamed over it).
+
+        Raises:
+            RunFolderError: the write failed (a full disk: one line with the file and the errno); the file is as it
+                was and no temporary file is left.
+        """
         self._require_lock()
         target = self.path / name
         tmp = target.with_name(f".{target.name}.tmp")
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
+        try:
+            with open(tmp, "w") as f:
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, target)
+        except OSError as e:
+            tmp.unlink(missing_ok=True)
+            code = errno.errorcode.get(e.errno, str(e.errno)) if e.errno is not None else "?"
+            raise RunFolderError(f"cannot write {target}: {e.strerror or e} [errno {e.errno} {code}]") from None
         return target
 
     # --- the logs' state ------------------------------------------------------------------------------------

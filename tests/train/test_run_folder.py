@@ -177,6 +177,24 @@ class TestLogs:
             assert folder.restore_logs({}) == [] and folder._log_files() == {}   # a fresh start: no logs
             assert "not rewound" in folder.restore_logs(None)[0]
 
+    def test_a_full_disk_is_one_line_and_leaves_the_file_as_it_was(self, tmp_path, monkeypatch):
+        import errno as _errno
+
+        run = RunFolder(tmp_path / "run").lock()
+        run.write_text("config.json", "old")
+
+        def full(fd):
+            raise OSError(_errno.ENOSPC, "No space left on device")
+
+        monkeypatch.setattr(os, "fsync", full)
+        with pytest.raises(RunFolderError, match=r"^cannot write .*config.json: No space left on device "
+                                                 r"\[errno 28 ENOSPC\]$"):
+            run.write_text("config.json", "new")
+        monkeypatch.undo()
+        assert (run.path / "config.json").read_text() == "old" and sorted(p.name for p in run.path.iterdir()) == \
+            [".lock", "config.json"]
+        run.release()
+
     def test_changing_the_folder_needs_the_lock(self, tmp_path):
         with pytest.raises(RuntimeError, match="lock"):
             RunFolder(tmp_path).restore_logs({})
