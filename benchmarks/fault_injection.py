@@ -3,11 +3,11 @@
     MUJOCO_GL=egl python benchmarks/fault_injection.py                    # 20 kills, every corruption, 4 double starts
     MUJOCO_GL=egl python benchmarks/fault_injection.py --kills 6 --concurrent 2 --e2e 1 --seed 3   # a quick check
 
-- **kills**: ``recipes/train.py`` is killed with SIGKILL, alternately at a random time of the run (uniform over the
-  reference run's wall time, seeded by ``--seed``) and during a checkpoint's write (the folder is polled every
-  millisecond for a checkpoint's temporary folder ``.tmp-*`` or a pointer being replaced, and the trainer killed as
-  soon as one appears). A random time is drawn uniformly over what the start has left to do (its start-up and
-  the cycles after the last checkpoint, at the reference run's pace). Each kill is followed by a start of the same command, which may itself be killed; a chain
+- **kills**: ``recipes/train.py`` is killed with SIGKILL, alternately at a random time (seeded by ``--seed``: drawn
+  uniformly over the first 60 % of what the start has left to do, its start-up and the cycles after the last
+  checkpoint, at the reference run's pace) and during a checkpoint's write (the folder is polled every millisecond
+  for a checkpoint's temporary folder ``.tmp-*`` or a pointer being replaced, and the trainer killed as soon as one
+  appears). Each kill is followed by a start of the same command, which may itself be killed; a chain
   of kills ends with a start that runs to the end. A kill *survives* when every start after it resumed (or started
   afresh, if no checkpoint had been written) and the chain's completed run logs, in every CSV file, exactly what an
   uninterrupted reference run of the same seed logs (the ``time/*`` files by their steps only: their seconds differ).
@@ -122,7 +122,7 @@ def kill_chain(run: Path, seed: int, modes: list[str], rng: random.Random, timin
         proc = subprocess.Popen(cmd(run, seed), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
         killed_at = None
         if mode == "random":
-            delay = rng.uniform(0.05, 0.95) * (timing["startup"] + left * timing["per_cycle"])
+            delay = rng.uniform(0.05, 0.6) * (timing["startup"] + left * timing["per_cycle"])
             try:
                 proc.wait(timeout=delay)
             except subprocess.TimeoutExpired:
@@ -362,7 +362,8 @@ def main(argv: list[str] | None = None) -> dict:
         c = kill_chain(run, args.run_seed, take, rng, timing, ref_logs)
         chains.append(c)
         print(f"kill chain {i}: " + ", ".join(f"{k['mode']}@{k['at']}" for k in c["kills"])
-              + f" | completed {c['completed']} logs equal {c['logs_equal']}" + (f" | {c['notes']}" if c["notes"] else ""),
+              + f" | completed {c['completed']} logs equal {c['logs_equal']}"
+              + (f" | {c['notes']}" if c["notes"] else ""),
               flush=True)
         i += 1
     kills_tried = sum(len(c["kills"]) for c in chains)

@@ -25,7 +25,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
@@ -350,8 +349,8 @@ def test_evaluate_on_damaged_planted_and_missing_checkpoints(runs, tmp_path):
     before = tree_hash(run)
     p = evaluate(run, "tag=best")
     errors = error_lines(p)
-    assert p.returncode != 0 and len(errors) == 1 and errors[0].startswith(f"cannot evaluate {run}: no intact 'best'"), \
-        p.stderr[-3000:]
+    assert p.returncode != 0 and len(errors) == 1, p.stderr[-3000:]
+    assert errors[0].startswith(f"cannot evaluate {run}: no intact 'best'"), errors
     assert f"{bests[-1].name}/state.safetensors" in errors[0] and not marker.exists()
     p = evaluate(run, "tag=latest-000006")                # one folder named: no fallback
     errors = error_lines(p)
