@@ -339,6 +339,7 @@ def main(argv: list[str] | None = None) -> dict:
         lines.append(line)
         if "] epoch " in line:
             stamps.append(time.perf_counter() - t0)
+    proc.stdout.close()
     proc.wait()
     err = "".join(lines)
     ref_wall = time.perf_counter() - t0
