@@ -36,6 +36,7 @@ from torchrl.envs.utils import RandomPolicy  # noqa: E402
 from torchrl.modules import AdditiveGaussianModule, EGreedyModule  # noqa: E402
 
 from bbhgg.graph import UNREACHABLE  # noqa: E402
+from bbhgg.modules import PolicyOnDevice  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import AsyncTester, CheckpointError, evaluate, load_checkpoint, parse_config, save_checkpoint  # noqa: E402
@@ -108,7 +109,8 @@ register_configs()   # the dataclasses: the schema and the defaults of recipes/c
 def main(dcfg: DictConfig) -> float:
     try:                                    # every field by type and range, before anything is written
         cfg = parse_config(dcfg)
-        device = resolve_device(cfg.device)  # the learner's device; the envs and the acting policy stay on the CPU
+        device = resolve_device(cfg.device)  # the learner's, the encoder's and the acting policy's; MuJoCo, the renderer
+                                             # and the env outputs stay on the CPU
     except ValueError as e:                 # one line naming the field, exit status 2, no run folder made
         print(e, file=sys.stderr, flush=True)
         raise SystemExit(2) from None
@@ -130,11 +132,11 @@ def main(dcfg: DictConfig) -> float:
                          c=method.hgg_c, noise=method.hgg_noise, stop_threshold=method.hgg_stop,
                          generator=torch.Generator().manual_seed(cfg.seed))
     hgg_goals = HGGGoalTransform(sampler, enabled=method.hgg)
-    env = make_task_env(cfg, cfg.episodes, cfg.seed, extra=[hgg_goals])
+    env = make_task_env(cfg, cfg.episodes, cfg.seed, extra=[hgg_goals], device=device)
     # the tests: here between cycles, or (eval_async) in a worker process while the next cycle trains; the
     # generator list of the checkpoints keeps the same shape either way
     tester = AsyncTester(cfg, cfg.eval_episodes, cfg.seed + 10_000) if cfg.eval_async else None
-    eval_env = None if tester else make_task_env(cfg, cfg.eval_episodes, cfg.seed + 10_000)
+    eval_env = None if tester else make_task_env(cfg, cfg.eval_episodes, cfg.seed + 10_000, device=device)
     eval_rng = TargetRNG(np.random.default_rng(cfg.seed + 10_000)) if tester else eval_env.base_env
     base_env = env.base_env
     task, horizon = base_env.task, base_env.horizon
@@ -145,7 +147,12 @@ def main(dcfg: DictConfig) -> float:
     agent.loss.to(device)                   # actor, critic, their targets and the normaliser
     loss, normalizer = agent.loss, agent.normalizer
     # the policy that acts in the envs: the learner's own on the CPU, else a CPU copy synced after every cycle
-    policy = agent.policy if device.type == "cpu" else copy.deepcopy(agent.policy).to("cpu")
+    if device.type == "cpu":
+        policy = agent.policy
+    elif cfg.collector_workers > 1:          # workers act with a CPU copy, synced after every cycle
+        policy = copy.deepcopy(agent.policy).to("cpu")
+    else:                                    # the learner's own modules on the GPU, actions back on the CPU
+        policy = PolicyOnDevice(agent.policy, device)
     learner = LEARNERS[cfg.learner.name](loss, cfg.learner)   # its optimisers and soft target update (ddpg | td3)
     act_spec = env.action_spec_unbatched    # per env, so the same modules act in envs of any batch size
     explore = TensorDictSequential(
@@ -204,7 +211,7 @@ def main(dcfg: DictConfig) -> float:
         except ValueError as e:
             raise SystemExit(str(e)) from None
         learner.load_state_dict(state)      # the loss, both optimisers and the learner's counters
-        if policy is not agent.policy:
+        if policy is not agent.policy and not isinstance(policy, PolicyOnDevice):
             sync_module(agent.policy, policy)
         sampler.load_state_dict(state["sampler"])
         sampler.value_weight = state["value_weight"]
@@ -239,13 +246,16 @@ def main(dcfg: DictConfig) -> float:
                                        init_random_frames=max(0, cfg.warmup_steps - counters["env_steps"]))
         batches = iter(collector)
 
-    run_folder.write_text("config.json", json.dumps(cfg.to_dict(), indent=2))
-    record_start(run_dir, start="resumed" if resuming else "forked" if cfg.fork_from else "new",   # machine, versions,
-                 cycle=counters["cycle"])                                                         # commit: starts.jsonl
-    # the logs as at the checkpoint (a fresh start: none): rows of the cycles redone after a kill are logged once
-    for warning in run_folder.restore_logs(state.get("logs") if resuming else {}):
-        print(f"warning: {warning}", flush=True)
-    logger = make_logger(cfg.logger, run_dir, exp_name="log")   # CSV, teed to TensorBoard / W&B / MLflow
+    try:                                    # a full disk or another I/O error: one line, the checkpoints untouched
+        run_folder.write_text("config.json", json.dumps(cfg.to_dict(), indent=2))
+        record_start(run_dir, start="resumed" if resuming else "forked" if cfg.fork_from else "new",  # machine,
+                     cycle=counters["cycle"])                                       # versions, commit: starts.jsonl
+        # the logs as at the checkpoint (a fresh start: none): rows of the cycles redone after a kill are logged once
+        for warning in run_folder.restore_logs(state.get("logs") if resuming else {}):
+            print(f"warning: {warning}", flush=True)
+        logger = make_logger(cfg.logger, run_dir, exp_name="log")   # CSV, teed to TensorBoard / W&B / MLflow
+    except (RunFolderError, OSError) as e:
+        raise SystemExit(f"cannot write to {run_dir}: {e}") from None
 
     # --- training ------------------------------------------------------------------------------------------
     total_cycles = epochs * cfg.cycles if cfg.max_cycles is None else min(epochs * cfg.cycles, cfg.max_cycles)
@@ -302,7 +312,7 @@ def main(dcfg: DictConfig) -> float:
                     counters["updates"] += 1
                 stats.append(out)
                 learner.target_update()
-        if policy is not agent.policy:
+        if policy is not agent.policy and not isinstance(policy, PolicyOnDevice):
             sync_module(agent.policy, policy)
         if workers > 1:
             collector.update_policy_weights_()                                 # the workers act with the new policy
@@ -405,7 +415,10 @@ def main(dcfg: DictConfig) -> float:
     if tester is not None:
         tester.close()
     result = {"task": cfg.task.name, "method": method.name, "seed": cfg.seed, **counters}
-    run_folder.write_text("result.json", json.dumps(result, indent=2))
+    try:
+        run_folder.write_text("result.json", json.dumps(result, indent=2))
+    except RunFolderError as e:
+        raise SystemExit(str(e)) from None
     run_folder.release()
     print(json.dumps(result), flush=True)
     return counters["best_success"]
