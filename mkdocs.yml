@@ -12,6 +12,8 @@ nav:
   - Design: design.md
   - Tasks: tasks.md
   - Perception: perception.md
+  - Transforms: transforms.md
+  - Cluster: cluster.md
   - Results: results.md
   - Benchmarks: benchmarks.md
   - API:
@@ -21,6 +23,7 @@ nav:
       - bbhgg.hgg: api/hgg.md
       - bbhgg.graph: api/graph.md
       - bbhgg.perception: api/perception.md
+      - bbhgg.pipeline: api/pipeline.md
       - bbhgg.modules: api/modules.md
       - bbhgg.objectives: api/objectives.md
       - bbhgg.train: api/train.md
