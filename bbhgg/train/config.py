@@ -199,6 +199,8 @@ def upgrade_saved(saved: dict) -> dict:
         >>> upgrade_saved({"seed": 1, "lr_actor": 1e-4, "stop_at_reach": False})
         {'seed': 1, 'learner': {'lr_actor': 0.0001}}
     """
+    if not isinstance(saved, dict):
+        raise ConfigError(f"a config is a mapping, got {type(saved).__name__}")
     d = dict(saved)
     for k, inert in _REMOVED.items():
         if k in d and d.pop(k) != inert:
