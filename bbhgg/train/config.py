@@ -139,7 +139,7 @@ EXECUTION = ("run_dir", "logger", "resume", "overwrite", "threads", "device", "c
 
 
 def register_configs() -> None:
-    """Register the dataclasses with hydra's ConfigStore as the schema of ``recipes/conf/train.yaml``
+    """Register the dataclasses' defaults with hydra's ConfigStore as the base of ``recipes/conf/train.yaml``
     (``train_schema``), so the dataclasses are the one source of defaults and every YAML group (task, method,
     learner, experiment, benchmark) holds only what it changes.
 
@@ -150,8 +150,11 @@ def register_configs() -> None:
         True
     """
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
 
-    ConfigStore.instance().store(name="train_schema", node=ExperimentConfig)
+    # the dataclasses' values, untyped: hydra still refuses unknown keys (struct mode), and a value of the wrong
+    # type reaches parse_config, which answers it in one line (a typed node would fail inside hydra's merge)
+    ConfigStore.instance().store(name="train_schema", node=OmegaConf.create(asdict(ExperimentConfig())))
 
 
 def resolve_device(device: str):
