@@ -344,7 +344,6 @@ def main(dcfg: DictConfig) -> float:
                                          if hgg_goals.last_goals is not None else 0.0),
             "time/eval": t_eval, "time/wall_clock": counters["wall_clock"],
             "time/cpu": counters["cpu_time"], "train/eta": eta,
-            "train/energy_uniform": rb.sampler.uniform if cfg.energy else 0.0,   # 0: the share is gone
             "train/energy_newest_ratio": newest_ratio,
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
         }
