@@ -10,7 +10,31 @@ from torchrl.objectives import DDPGLoss, ValueEstimators
 
 from bbhgg.modules.normalizer import InputNormalizer
 
-__all__ = ["HERDDPGLoss"]
+__all__ = ["HERDDPGLoss", "set_her_terms"]
+
+
+def set_her_terms(loss: torch.nn.Module, normalizer: InputNormalizer, *, gamma: float, action_l2: float,
+                  q_min: float | None, q_max: float) -> None:
+    """Give a loss HER's terms: the shared normaliser, ``gamma``, the action L2 weight and the target-Q clip
+    ``[q_min, q_max]`` (``q_min`` None: ``-1 / (1 - gamma)``), shared by :class:`HERDDPGLoss` and
+    :class:`~bbhgg.objectives.HERTD3Loss`.
+
+    Raises:
+        ValueError: ``q_min >= q_max``.
+
+    Examples:
+        >>> m = torch.nn.Module()
+        >>> set_her_terms(m, None, gamma=0.98, action_l2=1.0, q_min=None, q_max=0.0)
+        >>> round(m.q_min, 6), m.q_max
+        (-50.0, 0.0)
+    """
+    loss.normalizer = normalizer
+    loss.gamma = float(gamma)
+    loss.action_l2 = float(action_l2)
+    loss.q_min = -1.0 / (1.0 - gamma) if q_min is None else float(q_min)
+    loss.q_max = float(q_max)
+    if loss.q_min >= loss.q_max:
+        raise ValueError(f"q_min ({loss.q_min}) must be below q_max ({loss.q_max})")
 
 
 class HERDDPGLoss(DDPGLoss):
@@ -60,13 +84,7 @@ class HERDDPGLoss(DDPGLoss):
                  gamma: float = 0.98, action_l2: float = 1.0, q_min: float | None = None, q_max: float = 0.0) -> None:
         super().__init__(actor, critic, delay_actor=True, delay_value=True)
         self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
-        self.normalizer = normalizer
-        self.gamma = float(gamma)
-        self.action_l2 = float(action_l2)
-        self.q_min = -1.0 / (1.0 - gamma) if q_min is None else float(q_min)
-        self.q_max = float(q_max)
-        if self.q_min >= self.q_max:
-            raise ValueError(f"q_min ({self.q_min}) must be below q_max ({self.q_max})")
+        set_her_terms(self, normalizer, gamma=gamma, action_l2=action_l2, q_min=q_min, q_max=q_max)
         # plain modules: the live ones share their Parameter objects with actor/value_network_params
         self.__dict__["_actor"] = actor.module
         self.__dict__["_critic"] = critic.module

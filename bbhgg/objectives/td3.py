@@ -12,6 +12,7 @@ from torchrl.objectives import TD3Loss, ValueEstimators
 
 from bbhgg.modules.networks import GoalCritic
 from bbhgg.modules.normalizer import InputNormalizer
+from bbhgg.objectives.ddpg import set_her_terms
 
 __all__ = ["HERTD3Loss", "independent_critics"]
 
@@ -140,13 +141,7 @@ class HERTD3Loss(TD3Loss):
         self.register_buffer("policy_noise", float(policy_noise) * half)
         self.register_buffer("noise_clip", float(noise_clip) * half)
         self.relative_policy_noise, self.relative_noise_clip = float(policy_noise), float(noise_clip)
-        self.normalizer = normalizer
-        self.gamma = float(gamma)
-        self.action_l2 = float(action_l2)
-        self.q_min = -1.0 / (1.0 - gamma) if q_min is None else float(q_min)
-        self.q_max = float(q_max)
-        if self.q_min >= self.q_max:
-            raise ValueError(f"q_min ({self.q_min}) must be below q_max ({self.q_max})")
+        set_her_terms(self, normalizer, gamma=gamma, action_l2=action_l2, q_min=q_min, q_max=q_max)
         # plain modules: the live actor shares its Parameters with actor_network_params; the target actor is a
         # copy bound to the target parameters (kept in sync by SoftUpdate's in-place ops)
         self.__dict__["_actor"] = actor.module
