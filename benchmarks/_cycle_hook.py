@@ -62,6 +62,13 @@ def main() -> None:
     wrap(train_pkg, "ddpg_update", "updates")
     wrap(sampler.HGGSampler, "match", "hgg")
     wrap(train_pkg, "save_checkpoint", "checkpoint")
+    import importlib
+    for module, name, stage in (("bbhgg.train.learner", "ddpg_update", "updates"),        # where each revision
+                                ("bbhgg.train.checkpoint", "save_checkpoint", "checkpoint")):  # calls them from
+        try:
+            wrap(importlib.import_module(module), name, stage)
+        except ImportError:
+            pass
     log_scalar = CSVLogger.log_scalar
 
     def snapshot(self, name, value, step=None, *a, **k):

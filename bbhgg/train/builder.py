@@ -21,7 +21,8 @@ from bbhgg.train.config import ExperimentConfig, parse_config, upgrade_saved
 from bbhgg.train.learner import LEARNERS
 
 __all__ = ["Agent", "policy_keys", "make_task_env", "make_agent", "make_distance", "reward_fn", "perception_files",
-           "perception_digest", "check_perception_digest", "WorkerEnvFactory", "RestoredRun", "restore_run"]
+           "perception_digest", "check_perception_digest", "WorkerEnvFactory", "RestoredRun", "restore_run",
+           "make_acting_policy", "make_exploration", "penalty_holders", "replay_keys"]
 
 
 @dataclass
@@ -227,6 +228,64 @@ def make_agent(cfg: ExperimentConfig, env: EnvBase) -> Agent:
     loss = LEARNERS[cfg.learner.name].make_loss(cfg.learner, actor, critic, normalizer, gamma=cfg.gamma,
                                                 action_l2=cfg.action_l2, q_min=q_min, q_max=0.0, bounds=bounds)
     return Agent(normalizer, policy, actor, critic, loss)
+
+
+def make_acting_policy(policy: torch.nn.Module, device: torch.device, workers: int = 1):
+    """The policy that acts in the envs, and how it follows the learner: ``(acting, sync)``.
+
+    On the CPU the learner's own ``policy`` acts (``sync`` does nothing). With the learner elsewhere (``device``
+    a GPU) it is a :class:`~bbhgg.modules.PolicyOnDevice` over the learner's modules (actions back on the CPU),
+    or, for collector workers (``workers > 1``), a CPU copy that ``sync()`` refreshes after every cycle.
+
+    Examples:
+        >>> import torch
+        >>> from bbhgg.modules import InputNormalizer, make_actor_critic
+        >>> policy, _, _ = make_actor_critic(InputNormalizer(["observation"], [4]), 2)
+        >>> acting, sync = make_acting_policy(policy, torch.device("cpu"))
+        >>> acting is policy
+        True
+    """
+    from bbhgg.modules import PolicyOnDevice
+    from bbhgg.train.update import sync_module
+
+    if device.type == "cpu":
+        return policy, lambda: None
+    if workers > 1:
+        import copy
+
+        acting = copy.deepcopy(policy).to("cpu")
+        return acting, lambda: sync_module(policy, acting)
+    return PolicyOnDevice(policy, device), lambda: None
+
+
+def make_exploration(policy: torch.nn.Module, action_spec, sigma: float, eps: float):
+    """HER's exploration (paper Sec. V-A): ``policy``'s action plus Gaussian noise of std ``sigma``, replaced by a
+    uniform random action with probability ``eps`` (TorchRL's ``AdditiveGaussianModule`` and ``EGreedyModule``).
+    ``action_spec``: per env (unbatched), so the same modules act in envs of any batch size."""
+    from tensordict.nn import TensorDictSequential
+    from torchrl.modules import AdditiveGaussianModule, EGreedyModule
+
+    return TensorDictSequential(policy, AdditiveGaussianModule(action_spec, sigma_init=sigma, sigma_end=sigma),
+                                EGreedyModule(action_spec, eps_init=eps, eps_end=eps))
+
+
+def penalty_holders(env: EnvBase, her_reward) -> list:
+    """What holds the collision penalty eta in a run: the env's
+    :class:`~bbhgg.transforms.CollisionPenaltyReward` transforms and HER's reward (:func:`reward_fn`) when it is
+    one's ``reward_fn``; a :class:`~bbhgg.train.schedules.PenaltyHolders` sets them per cycle."""
+    from bbhgg.transforms import CollisionPenaltyReward
+
+    holders = [t for t in env.transform.modules() if isinstance(t, CollisionPenaltyReward)]
+    her = getattr(her_reward, "__self__", None)
+    return holders + ([her] if isinstance(her, CollisionPenaltyReward) else [])
+
+
+def replay_keys(cfg: ExperimentConfig) -> list:
+    """The keys of a collected batch the replay buffer stores: the policy's inputs, ``achieved_goal``, ``action``,
+    ``collision``, their ``next`` values and the ``next`` reward and done flags (never pixels)."""
+    stored = sorted(set(policy_keys(cfg)) | {"achieved_goal", "action", "collision"})
+    return [*stored, ("next", "reward"), ("next", "done"), ("next", "terminated"),
+            *[("next", k) for k in stored if k != "action"]]
 
 
 def make_distance(cfg: ExperimentConfig, env: EnvBase, *, seed: int = 0):

@@ -152,6 +152,15 @@ def _step(folder: Path) -> int:
     return int(_FOLDER.match(folder.name).group(2))
 
 
+def replay_dirs(buffer, run_dir: str | Path, tag: str = "latest") -> dict[str, Callable[[Path], Any]]:
+    """``extra_dirs`` for :func:`save_checkpoint` that store ``buffer`` (a
+    :class:`~bbhgg.replay.HindsightReplayBuffer`) in the checkpoint's ``replay/`` folder: its new rows only, the
+    older chunks hard-linked from the ``tag`` checkpoints of ``run_dir`` still there."""
+    import functools
+
+    return {"replay": functools.partial(buffer.save_to, link_from=[c / "replay" for c in list_checkpoints(run_dir, tag)])}
+
+
 def list_checkpoints(run_dir: str | Path, tag: str = "latest") -> list[Path]:
     """Checkpoint folders ``<tag>-<step>`` of ``run_dir`` (plain folders, no links), oldest (lowest step) first.
 

@@ -121,6 +121,12 @@ class ExperimentConfig:
     fork_from: Optional[str] = None   # start a new run_dir from another run's checkpoint (a run folder: its latest,
                                       # or one checkpoint folder), with this config; ignored once run_dir has its own
 
+    @property
+    def total_cycles(self) -> int:
+        """The run's budget in cycles: ``task.epochs x cycles``, or ``max_cycles`` where that is fewer."""
+        full = self.task.epochs * self.cycles
+        return full if self.max_cycles is None else min(full, self.max_cycles)
+
     def to_dict(self) -> dict:
         return asdict(self)
 

@@ -161,6 +161,21 @@ class Learner:
         """One soft update of every target network towards its live network (``tau``)."""
         self.target_updater.step()
 
+    def train_cycle(self, sample, groups: int, per_group: int) -> TensorDictBase | None:
+        """A cycle's learning (paper Sec. V-A): ``groups`` groups of ``per_group`` :meth:`update` steps, each on a
+        fresh ``sample()`` batch, with one :meth:`target_update` after each group.
+
+        Returns:
+            the mean over the groups of each group's last update's statistics (None for no update).
+        """
+        stats = []
+        for _ in range(groups if per_group > 0 else 0):
+            for _ in range(per_group):
+                out = self.update(sample())
+            stats.append(out)
+            self.target_update()
+        return torch.stack(stats).mean() if stats else None
+
     def value(self, x: torch.Tensor) -> torch.Tensor:
         """The clipped value of normalised inputs under the live networks (HGG's V): ``loss.value``."""
         return self.loss.value(x)
@@ -323,3 +338,36 @@ def make_learner(config: LearnerConfig, actor: TensorDictModule, critic: TensorD
     loss = cls.make_loss(config, actor, critic, normalizer, gamma=gamma, action_l2=action_l2, q_min=q_min,
                          q_max=q_max, bounds=bounds)
     return cls(loss, config, fused=fused)
+
+
+class CriticValue:
+    """HGG's value function ``V(s_0, g)`` from a critic loss: ``loss.value(normalizer.normalize(td))`` (paper
+    Sec. III-C, the value term of the matching cost), computed on ``device`` and handed back on the CPU.
+
+    A small callable object for :class:`~bbhgg.hgg.HGGSampler`'s ``value_fn``, built from the learner's loss once
+    the learner exists (no closure over a name bound later).
+
+    Args:
+        loss: a loss with a ``value`` module (:class:`~bbhgg.objectives.DDPGLoss`'s ``value``: the critic at the
+            actor's action), ``TensorDict [B] -> [B, 1]``.
+        normalizer: the input normaliser (``normalize(td) -> td``).
+        device: where ``loss`` lives. Defaults to the CPU.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> class Loss:
+        ...     def value(self, td):
+        ...         return td["x"].sum(-1, keepdim=True)
+        >>> class Identity:
+        ...     def normalize(self, td):
+        ...         return td
+        >>> CriticValue(Loss(), Identity())(TensorDict({"x": torch.ones(3, 2)}, [3]))
+        tensor([2., 2., 2.])
+    """
+
+    def __init__(self, loss, normalizer, device: torch.device | str = "cpu") -> None:
+        self.loss, self.normalizer, self.device = loss, normalizer, torch.device(device)
+
+    def __call__(self, td):
+        return self.loss.value(self.normalizer.normalize(td.to(self.device))).squeeze(-1).cpu()

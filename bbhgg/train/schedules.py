@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["PenaltySchedule"]
+__all__ = ["PenaltySchedule", "PenaltyHolders"]
 
 
 @dataclass
@@ -136,3 +136,34 @@ class PenaltySchedule:
     def load_state_dict(self, state: dict) -> None:
         v = state["hgg_stopped_at"]
         self.hgg_stopped_at = None if v is None else int(v)
+
+
+class PenaltyHolders:
+    """The objects that hold the collision penalty of a run (anything with an ``eta`` attribute: the training
+    env's :class:`~bbhgg.transforms.CollisionPenaltyReward`, HER's reward callable), handed over once, and the
+    :class:`PenaltySchedule` that sets them: :meth:`apply` puts the eta of a cycle in force in all of them.
+
+    Collector workers keep their own reward transforms at ``method.eta``; with a warm-up HER recomputes every
+    sampled reward here (``recompute="all"``), so what the workers stored is never learned from.
+
+    Args:
+        schedule (PenaltySchedule): eta per cycle.
+        holders: the penalty's holders.
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> env_reward, her_reward = SimpleNamespace(eta=-5.0), SimpleNamespace(eta=-5.0)
+        >>> p = PenaltyHolders(PenaltySchedule(eta=-5.0, warmup_cycles=1), [env_reward, her_reward])
+        >>> p.apply(0), env_reward.eta, her_reward.eta, p.apply(1), her_reward.eta
+        (-1.0, -1.0, -1.0, -5.0, -5.0)
+    """
+
+    def __init__(self, schedule: PenaltySchedule, holders) -> None:
+        self.schedule, self.holders = schedule, list(holders)
+
+    def apply(self, cycle: int) -> float:
+        """Set the eta in force during ``cycle`` in every holder; returns it."""
+        eta = self.schedule.eta_at(cycle)
+        for h in self.holders:
+            h.eta = eta
+        return eta

@@ -6,7 +6,7 @@ from tensordict import TensorDictBase
 
 from bbhgg.objectives import HERDDPGLoss
 
-__all__ = ["ddpg_update", "make_optimizers", "sync_module"]
+__all__ = ["ddpg_update", "make_optimizers", "sync_module", "update_normalizer"]
 
 
 def sync_module(src: torch.nn.Module, dst: torch.nn.Module) -> torch.nn.Module:
@@ -24,6 +24,25 @@ def sync_module(src: torch.nn.Module, dst: torch.nn.Module) -> torch.nn.Module:
                 raise ValueError(f"{name}: {tuple(s.shape)} vs {tuple(d.shape)}")
             d.copy_(s)
     return dst
+
+
+def update_normalizer(normalizer, sample, n: int) -> None:
+    """The authors' normaliser update after storing a cycle: ``n`` HER batches (``sample()``; one per stored
+    episode), each seen with its inputs and its ``"next"`` inputs.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from bbhgg.modules import InputNormalizer
+        >>> norm = InputNormalizer(["observation"], [2])
+        >>> batch = TensorDict({"observation": torch.ones(4, 2), ("next", "observation"): torch.ones(4, 2)}, [4])
+        >>> update_normalizer(norm, lambda: batch, 3)
+        >>> int(norm.norm.count)
+        24
+    """
+    for _ in range(n):
+        batch = sample()
+        normalizer.update(batch)
+        normalizer.update(batch, ("next",))
 
 
 def make_optimizers(loss: HERDDPGLoss, lr_actor: float = 1e-3, lr_critic: float = 1e-3, fused: bool = True):

@@ -226,3 +226,24 @@ def test_learns_a_one_step_continuous_bandit(name):
             learner.target_update()
     after = error()
     assert before > 0.2 and after < 0.1, (before, after)
+
+
+def test_train_cycle_is_groups_of_updates_with_a_target_update_after_each():
+    """train_cycle(sample, groups, per_group) == the recipe's loop: per_group updates, then a soft target update."""
+    def make():
+        norm, actor, critic = nets()
+        return make_learner(LearnerConfig(name="ddpg", lr_actor=1e-3, lr_critic=1e-3, tau=0.05), actor, critic, norm,
+                            gamma=0.98, action_l2=1.0, q_min=-150.0)
+    a, b = make(), make()
+    batches = iter([batch(seed=s) for s in range(6)])
+    stats = a.train_cycle(lambda: next(batches).clone(), 2, 3)
+    outs = []
+    for group in range(2):
+        for k in range(3):
+            out = b.update(batch(seed=3 * group + k))
+        outs.append(out)
+        b.target_update()
+    assert_identical(a.loss.state_dict(), b.loss.state_dict())
+    expected = torch.stack(outs).mean()
+    assert all(torch.equal(stats[k], expected[k]) for k in ("loss_actor", "loss_value", "q_pi", "target_value"))
+    assert a.train_cycle(lambda: pytest.fail("no sample"), 0, 3) is None
