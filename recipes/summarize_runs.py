@@ -1,4 +1,4 @@
-"""The results tables' figures, read from run folders (live ``runs/`` or the committed ``results/runs/``).
+"""The results tables' figures, read from run folders (live ``runs/`` or the committed ``results/``).
 
 For every run folder below the given paths (``config.json`` + ``log/scalars/``), from its TorchRL CSV logs and
 ``eval-<tag>.json``: cycles run, episodes, the cycle HGG's stop rule fired (``train/hgg_active`` drops to 0), the
@@ -19,10 +19,10 @@ failures, their median final distance); with ``--contacts``, where the touched s
 (``contacts`` of ``recipes/evaluate.py``: ``bbhgg.train.contacts.contact_geometry``). Prints a markdown table, then
 one JSON line with the same figures::
 
-    python recipes/summarize_runs.py results/runs/FetchMovingCom runs/FetchSlideObstacle [--tag best] [--cycles 50 90]
+    python recipes/summarize_runs.py results/benchmark/FetchMovingCom runs/benchmark/FetchSlideObstacle [--tag best] [--cycles 50 90]
     python recipes/summarize_runs.py <run folders> --tag latest-000128 best --mean   # + the seeds' mean (std)
-    python recipes/summarize_runs.py results/runs/FetchSlideObstacle --outcomes      # + how the episodes end
-    python recipes/summarize_runs.py results/runs/FetchMovingObstacle --contacts     # + where the touches happen
+    python recipes/summarize_runs.py results/explorations/FetchSlideObstacle --outcomes      # + how the episodes end
+    python recipes/summarize_runs.py results/explorations/FetchMovingObstacle --contacts     # + where the touches happen
 """
 from __future__ import annotations
 

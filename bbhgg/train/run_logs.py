@@ -1,7 +1,7 @@
 """Reading run folders back: which folders are runs, and a logged scalar as ``{cycle: value}``.
 
 A run folder is what ``recipes/train.py`` writes (``config.json`` and TorchRL's CSV logs under ``log/scalars/``),
-live under ``runs/`` or archived under ``results/runs/``. The plot, archive and summary recipes read through here.
+live under ``runs/`` or archived under ``results/`` (``recipes/archive_runs.py``). The plot, archive and summary recipes read through here.
 
 Examples:
     >>> import tempfile, pathlib

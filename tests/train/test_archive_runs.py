@@ -8,9 +8,10 @@ import pytest
 
 @pytest.fixture
 def runs(tmp_path):
-    run = tmp_path / "runs" / "FetchMovingObstacle" / "bbox_hgg" / "seed0"
+    run = tmp_path / "runs" / "benchmark" / "FetchMovingObstacle" / "bbox_hgg" / "seed0"
     (run / "log" / "scalars" / "test").mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"}}))
+    (run / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"}, "method": {"name": "bbox_hgg"},
+                                                 "seed": 0, "run_dir": "runs/benchmark/FetchMovingObstacle/bbox_hgg/seed0"}))
     (run / "log" / "scalars" / "test" / "success.csv").write_text("1,0.0\n2,0.5\n")
     (run / "eval-best.json").write_text(json.dumps({"success_N0": 0.5}))
     (run / "starts.jsonl").write_text(json.dumps({"start": "new", "cycle": 0, "cpu": "x"}) + "\n")
@@ -22,9 +23,9 @@ def runs(tmp_path):
 
 def test_copies_logs_configs_and_evals_not_checkpoints(runs, recipe):
     archive = recipe("archive_runs")
-    copied = archive.archive(runs / "runs" / "FetchMovingObstacle", runs / "results", runs / "runs")
+    copied = archive.archive(runs / "runs" / "benchmark", runs / "results", runs / "runs")
     got = {p.relative_to(runs / "results").as_posix() for p in copied}
-    base = "FetchMovingObstacle/bbox_hgg/seed0"
+    base = "benchmark/FetchMovingObstacle/bbox_hgg/seed0"
     assert got == {f"{base}/config.json", f"{base}/starts.jsonl", f"{base}/eval-best.json",
                    f"{base}/log/scalars/test/success.csv"}
     assert not (runs / "results" / base / "checkpoint.pt").exists()
@@ -35,7 +36,7 @@ def test_archived_runs_are_found_by_the_plot_recipe(runs, recipe):
     archive, plot = recipe("archive_runs"), recipe("plot")
     archive.archive(runs / "runs", runs / "results", runs / "runs")
     found = plot.find_runs([runs / "results"])
-    assert [p.relative_to(runs / "results").as_posix() for p in found] == ["FetchMovingObstacle/bbox_hgg/seed0"]
+    assert [p.relative_to(runs / "results").as_posix() for p in found] == ["benchmark/FetchMovingObstacle/bbox_hgg/seed0"]
     steps, values = plot.read_metric(found[0], "test/success")
     assert steps.tolist() == [1, 2] and values.tolist() == [0.0, 0.5]
 
@@ -44,9 +45,9 @@ def test_rerun_overwrites_a_grown_log(runs, recipe):
     archive = recipe("archive_runs")
     src = runs / "runs"
     archive.archive(src, runs / "results", src)
-    (src / "FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").write_text("1,0.0\n2,0.5\n3,0.9\n")
+    (src / "benchmark/FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").write_text("1,0.0\n2,0.5\n3,0.9\n")
     archive.archive(src, runs / "results", src)
-    assert (runs / "results/FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").read_text().endswith("3,0.9\n")
+    assert (runs / "results/benchmark/FetchMovingObstacle/bbox_hgg/seed0/log/scalars/test/success.csv").read_text().endswith("3,0.9\n")
 
 
 def test_a_source_outside_the_root_is_refused(runs, recipe):
@@ -62,3 +63,37 @@ def test_plot_colours_stay_distinct_past_the_default_cycle(recipe):
     colour = plot.colours(reversed(labels))
     assert set(colour) == set(labels) and len(set(colour.values())) == 12
     assert plot.colours(labels[:3]) == plot.colours(labels[2::-1])   # by name, not by the order given
+
+
+def _exploration(root, folder, seed, **method):
+    run = root / "runs" / "FetchSlideObstacle" / folder / f"seed{seed}"
+    (run / "log" / "scalars" / "train").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"task": {"name": "FetchSlideObstacle"}, "seed": seed,
+                                                 "method": {"name": "bbox_hgg", **method},
+                                                 "run_dir": f"runs/FetchSlideObstacle/{folder}/seed{seed}"}))
+    (run / "log" / "scalars" / "train" / "success.csv").write_text("1,0.0\n2,0.1\n")
+    return run
+
+
+def test_explorations_are_named_by_method_and_config_digest_with_an_index(tmp_path, recipe):
+    """No free-form folder names: an exploration goes to <task>/<method>-<digest>/seed<k>; runs of one config
+    share the folder; a folder of the same config and seeds run with other code gets ".2"; INDEX.md says what
+    each config changes."""
+    archive = recipe("archive_runs")
+    for seed in (0, 1):
+        _exploration(tmp_path, "bbox_hgg_eta-2_whatever", seed, eta=-2.0)
+    _exploration(tmp_path, "bbox_hgg_eta-2_previous_encoder", 0, eta=-2.0)
+    _exploration(tmp_path, "bbox_hgg_eta-3", 0, eta=-3.0)
+    out = tmp_path / "results"
+    archive.archive(tmp_path / "runs", out, tmp_path / "runs")
+    groups = sorted(p.relative_to(out / "explorations").as_posix() for p in (out / "explorations").glob("*/*"))
+    assert len(groups) == 3 and all(g.startswith("FetchSlideObstacle/bbox_hgg-") for g in groups)
+    eta2 = [g for g in groups if sorted(x.name for x in (out / "explorations" / g).iterdir()) == ["seed0", "seed1"]]
+    assert len(eta2) == 1
+    twins = [g for g in groups if g.split(".")[0] == eta2[0].split(".")[0]]     # the same digest, ".2" on one
+    assert len(twins) == 2 and sum(g.endswith(".2") for g in twins) == 1
+    archive.archive(tmp_path / "runs", out, tmp_path / "runs")             # again: the same folders
+    assert sorted(p.relative_to(out / "explorations").as_posix() for p in (out / "explorations").glob("*/*")) == groups
+    index = archive.index(out / "explorations")
+    assert "`method.eta=-3.0`" in index and index.count("`method.eta=-2.0`") == 2
+    assert "`runs/FetchSlideObstacle/bbox_hgg_eta-3`" in index

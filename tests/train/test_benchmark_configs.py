@@ -39,7 +39,7 @@ def _compose(*overrides):
 def test_benchmark_composes_and_parses_to_the_declared_values(task):
     cfg = parse_config(_compose(f"benchmark={task}", "seed=3"))
     assert cfg.task.name == task and cfg.seed == 3
-    assert cfg.run_dir == f"runs/benchmark/{task}/seed3"
+    assert cfg.run_dir == f"runs/benchmark/{task}/{cfg.method.name}/seed3"
     assert cfg.learner == LearnerConfig()                      # ddpg, the paper's, at its defaults
     for key, value in EXPECTED[task].items():
         obj = cfg
@@ -69,3 +69,10 @@ def test_train_yaml_restates_no_default():
     defaults = asdict(ExperimentConfig())
     assert not {k: v for k, v in values.items() if defaults.get(k, object()) == v}
     assert OmegaConf.is_config(_compose())
+
+
+def test_a_baseline_at_the_benchmark_budget_gets_its_own_run_dir():
+    cfg = parse_config(_compose("benchmark=FetchMovingObstacle", "method=hgg", "seed=1"))
+    main = parse_config(_compose("benchmark=FetchMovingObstacle", "seed=1"))
+    assert cfg.method.name == "hgg" and cfg.max_cycles == main.max_cycles
+    assert cfg.run_dir == "runs/benchmark/FetchMovingObstacle/hgg/seed1" != main.run_dir

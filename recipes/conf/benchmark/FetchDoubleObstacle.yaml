@@ -17,4 +17,4 @@ threads: 1
 eval_every: 2
 eval_async: true   # the tests in a worker process while training goes on
 max_cycles: 150    # the archived runs' budget
-run_dir: runs/benchmark/FetchDoubleObstacle/seed${seed}
+run_dir: runs/benchmark/FetchDoubleObstacle/${method.name}/seed${seed}

@@ -12,4 +12,4 @@ threads: 1
 eval_every: 2
 eval_async: true   # the tests in a worker process while training goes on
 max_cycles: 152    # paper Table II: 30 epochs x 20 cycles; these 152 cycles are the archived runs' budget
-run_dir: runs/benchmark/FetchMovingObstacle/seed${seed}
+run_dir: runs/benchmark/FetchMovingObstacle/${method.name}/seed${seed}

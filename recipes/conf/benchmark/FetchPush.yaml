@@ -8,4 +8,4 @@ defaults:
   - override /method: her
 
 max_cycles: 80     # task epochs 4 x 20 cycles
-run_dir: runs/benchmark/FetchPush/seed${seed}
+run_dir: runs/benchmark/FetchPush/${method.name}/seed${seed}

@@ -14,4 +14,4 @@ threads: 1
 eval_every: 2
 eval_async: true   # the tests in a worker process while training goes on
 max_cycles: 300    # half the paper's 600 (30 epochs x 20 cycles)
-run_dir: runs/benchmark/FetchSlideObstacle/seed${seed}
+run_dir: runs/benchmark/FetchSlideObstacle/${method.name}/seed${seed}
