@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 from safetensors.torch import load as _st_load
 from safetensors.torch import save as _st_save
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import HERReplayBuffer, LazyTensorStorage
 from torchrl.data.replay_buffers.samplers import RandomSampler
 
@@ -117,6 +117,9 @@ class HindsightReplayBuffer(HERReplayBuffer):
         self.capacity_episodes = int(capacity_episodes)
         self.energy = bool(energy)
         self.energy_delta_t = float(energy_delta_t)
+        self._whole_episodes = True         # every row written by extend_episodes: aligned episodes (fast sample)
+        self._in_extend_episodes = False
+        self._leaf_cache = None
         self._chunks: list[dict] = []       # the chunk files of the stored rows (save_to / load_from)
         self._saved_until = 0               # write index up to which rows are in chunk files
 
@@ -124,9 +127,64 @@ class HindsightReplayBuffer(HERReplayBuffer):
     def _storage_cache_key(self, storage) -> tuple:
         return (len(storage), int(self.write_count))
 
+    def extend(self, data, *args, **kwargs):
+        """TorchRL's ``extend``. Rows written here directly (not as whole episodes through :meth:`extend_episodes`)
+        switch :meth:`sample` to the parent's episode search from the done flags for the buffer's lifetime."""
+        if not self._in_extend_episodes:
+            self._whole_episodes = False
+        return super().extend(data, *args, **kwargs)
+
     def _sample(self, batch_size: int):
-        """The parent's relabelling, reading only the goal column for the goal rows (the parent fetches whole
-        transitions for them)."""
+        """HER "future" relabelling of a sampled batch (see the class docstring).
+
+        While every row came in through :meth:`extend_episodes`, episodes of ``horizon`` rows lie aligned in the
+        storage, so a row's episode is ``idx // horizon`` and the batch is gathered leaf by leaf: the same
+        indices, random draws and values as the parent's path (:meth:`_sample_generic`), at a fraction of its
+        cost (that path searches the episode ends and gathers through the generic TensorDict indexing)."""
+        aligned = self._whole_episodes and self._storage.ndim == 1 and len(self._storage) > 0
+        leaves = self._leaves if aligned else None
+        if leaves is None or (self._transform is not None and len(self._transform)):
+            return self._sample_generic(batch_size)
+        with self._replay_lock, self._write_lock:
+            index, info = self._sampler.sample(self._storage, batch_size)
+            info["index"] = index
+            rows = {key: leaf.index_select(0, index) for key, leaf in leaves}   # this batch's own copies
+            n_her = int(index.shape[0] * self.her_ratio)
+            if n_her:
+                her_idx = index[:n_her]
+                span = (self.horizon - 1 - her_idx % self.horizon).float()       # rows left in the episode
+                offsets = (torch.rand(n_her, device=her_idx.device) * (span + 1)).long().clamp(max=span.long())
+                goals = self._storage._storage.get(self.achieved_goal_key)[her_idx + offsets]
+                for key in (self.goal_key, self._next_key(self.goal_key)):
+                    if _key(key) in rows:
+                        rows[_key(key)][:n_her] = goals
+        td = _nested(rows, index.shape, self._storage._storage.device)
+        if n_her or self.recompute == "all":
+            reward = self.reward_fn(td)           # row by row: the relabelled rows' own, or every row's
+            if self.recompute == "all":
+                rows[_key(self.reward_key)].copy_(reward)
+            else:
+                rows[_key(self.reward_key)][:n_her] = reward[:n_her]
+        return self._collate_fn(td), info
+
+    @property
+    def _leaves(self):
+        """The storage's leaves ``[(key tuple, tensor)]``, cached while the storage keeps its tensors."""
+        store = self._storage._storage
+        if not is_tensor_collection(store):
+            return None
+        ident = id(store)
+        if self._leaf_cache is None or self._leaf_cache[0] != ident:
+            leaves = [((k,) if isinstance(k, str) else tuple(k), v)
+                      for k, v in store.items(include_nested=True, leaves_only=True)]
+            if not all(isinstance(v, torch.Tensor) for _, v in leaves):
+                return None
+            self._leaf_cache = (ident, leaves)
+        return self._leaf_cache[1]
+
+    def _sample_generic(self, batch_size: int):
+        """The parent's relabelling (episodes found from the done flags), reading only the goal column for the
+        goal rows (the parent fetches whole transitions for them)."""
         self._validate_storage_keys()
         data, info = super(HERReplayBuffer, self)._sample(batch_size)
         idx = info["index"]
@@ -169,7 +227,11 @@ class HindsightReplayBuffer(HERReplayBuffer):
         done = episodes["next", "done"].reshape(episodes.shape)
         if not bool(done[:, -1].all()) or bool(done[:, :-1].any()):
             raise ValueError("each row must be one whole episode: done at its last step and only there")
-        index = self.extend(episodes.reshape(-1))
+        self._in_extend_episodes = True
+        try:
+            index = self.extend(episodes.reshape(-1))
+        finally:
+            self._in_extend_episodes = False
         if self.energy:
             ag = torch.cat([episodes["achieved_goal"][:, :1], episodes["next", "achieved_goal"]], dim=1)
             e = trajectory_energy(ag.double(), delta_t=self.energy_delta_t).to(torch.float32)
@@ -272,6 +334,7 @@ class HindsightReplayBuffer(HERReplayBuffer):
                              "shape": list(value.shape[1:])})
         meta = {"format": _REPLAY_FORMAT, "horizon": self.horizon, "capacity_rows": int(self._storage.max_size),
                 "capacity_episodes": self.capacity_episodes, "write_count": written, "len": n,
+                "whole_episodes": self._whole_episodes,
                 "cursor": int(self._writer._cursor), "keys": keys, "chunks": chunks,
                 "sampler": "energy" if isinstance(self._sampler, EnergySampler) else "random"}
         if isinstance(self._sampler, EnergySampler):
@@ -376,8 +439,30 @@ class HindsightReplayBuffer(HERReplayBuffer):
             self._sampler.load_state_dict({"episode_energy": energy})
         self._episode_ends_cache = None
         self._last_cache_key = (-1, None, False)
+        self._whole_episodes = meta.get("whole_episodes") is True   # older saves: the generic episode search
+        self._leaf_cache = None
         self._chunks = [{k: c[k] for k in ("file", "start", "rows", "sha256", "size")} for c in chunks]
         self._saved_until = written
+
+
+def _key(key) -> tuple:
+    return (key,) if isinstance(key, str) else tuple(key)
+
+
+def _nested(rows: dict[tuple, torch.Tensor], batch_size, device) -> TensorDict:
+    """A TensorDict over ``{key tuple: tensor}`` without copies or checks (the storage's own layout)."""
+    tree: dict = {}
+    for key, value in rows.items():
+        node = tree
+        for k in key[:-1]:
+            node = node.setdefault(k, {})
+        node[key[-1]] = value
+
+    def build(node):
+        return TensorDict._new_unsafe({k: build(v) if isinstance(v, dict) else v for k, v in node.items()},
+                                      batch_size=batch_size, device=device)
+
+    return build(tree)
 
 
 def _sha(data: bytes) -> str:

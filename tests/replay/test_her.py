@@ -231,3 +231,56 @@ def test_replay_energy_recipe_reads_the_newest_episodes_share(tmp_path, recipe):
     assert out["newest"]["sampling_share"] < 1e-4                          # eps only
     mixed = recipe("replay_energy").energy_shares(ckpt, newest=2, uniform=0.2)
     assert mixed["newest"]["sampling_share"] == pytest.approx(0.1, abs=1e-3)   # 0.2 * 2 / 4
+
+
+@pytest.mark.parametrize("energy", [False, True])
+@pytest.mark.parametrize("recompute", ["relabelled", "all"])
+@pytest.mark.parametrize("written", [3, 11])   # 11 episodes into 5 slots: the storage has wrapped
+def test_aligned_sample_equals_the_generic_episode_search(energy, recompute, written):
+    """The fast path (episodes aligned in the storage) draws the same random numbers and returns the same
+    batch, bit for bit, as the parent's episode search from the done flags."""
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=5, energy=energy, batch_size=64,
+                               recompute=recompute)
+    for first in range(0, written, 3):
+        rb.extend_episodes(episodes(min(3, written - first), first_id=first,
+                                    moving=torch.arange(min(3, written - first)) != 1))
+    for seed in range(3):
+        torch.manual_seed(seed)
+        fast, info_fast = rb._sample(64)
+        after_fast = torch.rand(1)
+        torch.manual_seed(seed)
+        slow, info_slow = rb._sample_generic(64)
+        assert torch.equal(torch.rand(1), after_fast)               # the same number of draws
+        assert torch.equal(info_fast["index"], info_slow["index"])
+        assert set(fast.keys(True, True)) == set(slow.keys(True, True))
+        for key in fast.keys(True, True):
+            assert torch.equal(fast[key], slow[key]), key
+    full = rb.sample()
+    assert full["index"].shape == (64,) and full.batch_size == (64,)
+
+
+def test_rows_written_outside_extend_episodes_use_the_generic_search():
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=False, batch_size=16)
+    rb.extend_episodes(episodes(2))
+    assert rb._whole_episodes
+    rb.extend(episodes(1, first_id=2).reshape(-1))
+    assert not rb._whole_episodes
+    calls = []
+    generic = rb._sample_generic
+    rb._sample_generic = lambda n: calls.append(n) or generic(n)
+    batch = rb.sample()
+    assert calls == [16] and batch.batch_size == (16,)
+
+
+def test_a_saved_buffer_keeps_its_sample_path(tmp_path):
+    rb = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=False)
+    rb.extend_episodes(episodes(2))
+    rb.save_to(tmp_path / "a")
+    rb2 = HindsightReplayBuffer(goal_reward(), horizon=T, capacity_episodes=4, energy=False)
+    rb2.load_from(tmp_path / "a")
+    assert rb2._whole_episodes
+    torch.manual_seed(0)
+    a = rb.sample(32)
+    torch.manual_seed(0)
+    b = rb2.sample(32)
+    assert all(torch.equal(a[k], b[k]) for k in a.keys(True, True))
