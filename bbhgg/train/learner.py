@@ -319,7 +319,9 @@ def make_learner(config: LearnerConfig, actor: TensorDictModule, critic: TensorD
 
     Args:
         config: the learner's config.
-        actor, critic, normalizer: the networks and their shared input normaliser.
+        actor: the actor network.
+        critic: the critic network.
+        normalizer: the input normaliser both share.
 
     Keyword Args:
         gamma (float): discount. Defaults to 0.98.
