@@ -43,8 +43,11 @@ groups the agent sees.
     MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/perception_quality.py [--quick]
     ... perception_quality.py --bbox .cache/perception/bbox_edge [--dataset .cache/datasets/objects64_edge]
 
-``--bbox`` (default ``<cache>/bbox``) and ``--monet`` (default ``<cache>/monet``) are the training folders whose
-``bbox_encoder.pt`` / ``monet.pt`` are scored and whose ``summary.json`` gives the training wall-clock.
+``--bbox`` (default ``<cache>/bbox``, else the shipped encoder ``bbhgg/perception/assets/bbox_encoder.pt``) and
+``--monet`` (default ``<cache>/monet``) are the training folders whose ``bbox_encoder.pt`` / ``monet.pt`` are scored
+and whose ``summary.json`` gives the training wall-clock. On a fresh clone (no MONet checkpoint, no dataset: both
+come from the perception recipes, docs/perception.md) it scores the shipped encoder on the task images, index
+inference and the encoder's cost, and leaves the dataset and MONet figures out (null in the JSON).
 """
 from __future__ import annotations
 
@@ -283,14 +286,21 @@ def main() -> None:
         args.dataset_images, args.episodes, args.steps, args.seeds, args.gen_images = 128, 2, 10, 1, 64
     torch.set_num_threads(args.threads)
     cache = Path(args.cache)
+    from bbhgg.perception.shipped import SHIPPED_ENCODER
+
     bbox_dir = Path(args.bbox) if args.bbox else cache / "bbox"
+    encoder_file = bbox_dir / "bbox_encoder.pt"
+    if not args.bbox and not encoder_file.exists():
+        encoder_file = SHIPPED_ENCODER
     monet_dir = Path(args.monet) if args.monet else cache / "monet"
-    encoder = load_bbox_encoder(bbox_dir / "bbox_encoder.pt")
-    monet = load_monet(monet_dir / "monet.pt")
-    ds = ObjectDataset(args.dataset)
+    encoder = load_bbox_encoder(encoder_file)
+    monet = load_monet(monet_dir / "monet.pt") if (monet_dir / "monet.pt").exists() or args.monet else None
+    ds = ObjectDataset(args.dataset) if Path(args.dataset).exists() else None
+    print(f"encoder {encoder_file}; MONet {monet_dir / 'monet.pt' if monet is not None else '- (not found)'}; "
+          f"dataset {args.dataset if ds is not None else '- (not found)'}", flush=True)
 
     t0 = time.perf_counter()
-    dq = dataset_quality(monet, encoder, ds, args.holdout, args.dataset_images)
+    dq = dataset_quality(monet, encoder, ds, args.holdout, args.dataset_images) if ds is not None else None
     tq = {task: task_quality(task, encoder, args.episodes, args.steps, seed=2000 + i) for i, task in enumerate(TASKS)}
     idx = [index_check(task, encoder, seed=100 + s, steps=args.steps) for task in TASKS for s in range(args.seeds)]
     first = {r["task"]: r for r in reversed(idx)}
@@ -300,7 +310,7 @@ def main() -> None:
     gen_s = generation_seconds(args.gen_images)
     monet_s = read_summary(monet_dir / "summary.json").get("wall_clock_s", float("nan"))
     bbox_sum = read_summary(bbox_dir / "summary.json")
-    mask_s = mask_pass_seconds(monet, ds, args.gen_images)
+    mask_s = mask_pass_seconds(monet, ds, args.gen_images) if monet is not None and ds is not None else float("nan")
     # a fine-tuned encoder (train_bbox_encoder.py init=...) counts the training of its start as well
     bbox_s = bbox_sum.get("wall_clock_s_total", bbox_sum.get("wall_clock_s", float("nan"))) + mask_s
 
@@ -314,8 +324,9 @@ def main() -> None:
               f"{mm('half_size_error_m')[1:]} {q['iou']:6.3f} {q['precision']:6.3f} {q['recall']:6.3f} "
               f"{q['presence_f1']:6.3f} {q['tp'] + q['fn']:6d}")
 
-    row("dataset (held out)", dq)
-    row("dataset, dup. suppressed", dq["suppressed"])
+    if dq is not None:
+        row("dataset (held out)", dq)
+        row("dataset, dup. suppressed", dq["suppressed"])
     for task, q in tq.items():
         row(f"{task[5:]} visible, dup. suppr.", q["suppressed"])
     for which in ("visible", "footprint"):
@@ -331,7 +342,8 @@ def main() -> None:
             print(f"  {task[5:]:16s} {name:7s} tp {o['tp']:4d}/{o['n']:4d} centre {o['center_error_px']:5.2f} "
                   f"IoU {o['iou']:.3f} (footprint {f['iou']:.3f})  dx {o['dx_px']:+5.2f} dy {o['dy_px']:+5.2f} "
                   f"dhx {o['dhx_px']:+6.2f} dhy {o['dhy_px']:+5.2f}")
-    print(f"MONet foreground ARI (dataset, held out, {dq['images']} images): {dq['ari']:.3f}")
+    if dq is not None and monet is not None:
+        print(f"MONet foreground ARI (dataset, held out, {dq['images']} images): {dq['ari']:.3f}")
     for r in idx:
         print(f"index inference {r['task']:20s} seed {r['seed']}: object {r['object_slots']} obstacles "
               f"{r['obstacle_groups']} (truth {r['true_object_slot']} {r['true_obstacle_slots']}) "
@@ -360,13 +372,15 @@ def main() -> None:
         "footprint_center_error_px": max(q["center_error_px"] for q in foot),   # the same against the footprints
         "footprint_half_size_error_px": max(q["half_size_error_px"] for q in foot),
         "footprint_iou": min(q["iou"] for q in foot),
-        "dataset_center_error_px": dq["center_error_px"], "dataset_iou": dq["iou"],
-        "dataset_presence_f1": dq["presence_f1"], "ari": dq["ari"],
+        "dataset_center_error_px": dq["center_error_px"] if dq else None, "dataset_iou": dq["iou"] if dq else None,
+        "dataset_presence_f1": dq["presence_f1"] if dq else None,
+        "ari": dq["ari"] if dq and monet is not None else None,
         # duplicate slots suppressed (BboxEncoderTransform(suppress_iou=0.5)), visible boxes, worst task
         "suppressed_presence_f1": min(tq[t]["suppressed"]["presence_f1"] for t in TASKS),
         "suppressed_center_error_px": max(tq[t]["suppressed"]["center_error_px"] for t in TASKS),
         "suppressed_iou": min(tq[t]["suppressed"]["iou"] for t in TASKS),
-        "dataset_suppressed_presence_f1": dq["suppressed"]["presence_f1"],
+        "dataset_suppressed_presence_f1": dq["suppressed"]["presence_f1"] if dq else None,
+        "encoder": encoder_file.name if encoder_file != SHIPPED_ENCODER else "shipped",
         "suppression_iou": SUPPRESS_IOU,
         "tasks_suppressed": {t: rounded(tq[t]["suppressed"]) for t in TASKS},
         "tasks": {t: rounded(q["visible"]) for t, q in tq.items()},

@@ -6,9 +6,9 @@
 Per cycle: reset the envs (HGG matches one exploration goal per env), roll out one episode in each with
 exploration, store the episodes, update the normaliser and the trajectory pool, then ``updates_per_episode``
 updates per episode with a soft target update after each group, then test ``eval_episodes`` deterministic
-episodes (every ``eval_every`` cycles; in a worker with ``eval_async``). Logs go through TorchRL's loggers to
-``<run_dir>/log``; ``<run_dir>/latest``, ``best`` (the best test of the run) and ``reached`` (the first test at the
-paper's line) are checkpoints; rerunning the same command resumes after a kill.
+episodes (every ``eval_every`` cycles; with ``eval_async`` in a worker, whose idle core the learner then takes).
+Logs: ``<run_dir>/log``; checkpoints ``latest``, ``best`` (the run's best test), ``reached`` (the first at the
+paper's line); rerunning the same command resumes after a kill.
 """
 from __future__ import annotations
 
@@ -42,6 +42,7 @@ from bbhgg.train.run_folder import RunFolder, RunFolderError  # noqa: E402
 from bbhgg.train.schedules import PenaltyHolders, PenaltySchedule  # noqa: E402
 from bbhgg.train.update import update_normalizer  # noqa: E402
 from bbhgg.train.testing import RankedTests, make_tester, result_metrics, result_summary, tested_payload  # noqa: E402
+from bbhgg.train.threads import IdleCoreThreads  # noqa: E402
 from bbhgg.transforms import HGGGoalTransform  # noqa: E402
 
 register_configs()   # the dataclasses: the schema and the defaults of recipes/conf/train.yaml
@@ -73,6 +74,7 @@ def main(dcfg: DictConfig) -> float:
     hgg_goals = HGGGoalTransform(sampler, enabled=method.hgg)
     env = make_task_env(cfg, cfg.episodes, cfg.seed, extra=[hgg_goals], device=device)
     tester = make_tester(cfg, device)        # between cycles, or (eval_async) in a worker while the next cycle trains
+    threads = IdleCoreThreads(cfg.threads, tester)   # cfg.threads beside a running test, every core else
     task, horizon = env.base_env.task, env.base_env.horizon
     sampler.distance_threshold = task.distance_threshold
 
@@ -117,14 +119,12 @@ def main(dcfg: DictConfig) -> float:
         raise SystemExit(f"cannot write to {run_folder.path}: {e}") from None
 
     # --- training ---------------------------------------------------------------------------------------------
-    total = cfg.total_cycles
     ranked = RankedTests(run_folder.path, reach_line(cfg.task.name), cfg.keep_best)   # best and reached
-    t_start = time.perf_counter() - counters["wall_clock"]
-    cpu_start = time.process_time() - counters["cpu_time"]
-    while counters["cycle"] < total:
-        t0 = time.perf_counter()
-        cycle = counters["cycle"]
+    t_start, cpu_start = time.perf_counter() - counters["wall_clock"], time.process_time() - counters["cpu_time"]
+    while counters["cycle"] < cfg.total_cycles:
+        t0, cycle = time.perf_counter(), counters["cycle"]
         eta = penalty.apply(cycle)
+        threads.apply()
         batch = collector.collect(warm=counters["env_steps"] < cfg.warmup_steps)     # [episodes, T]
         t_collect = time.perf_counter() - t0
         new_rows = rb.extend_episodes(batch.select(*replay_keys(cfg), strict=False))
@@ -137,7 +137,7 @@ def main(dcfg: DictConfig) -> float:
                 counters["hgg_stopped_at"] = cycle
                 schedule.observe(cycle, hgg_active=False)
 
-        t1 = time.perf_counter()
+        t1, update_threads = time.perf_counter(), threads.apply()   # timing-dependent: logged under time/
         groups = cfg.episodes if counters["env_steps"] >= cfg.warmup_steps else 0
         stats = learner.train_cycle(rb.sample, groups, cfg.updates_per_episode)
         counters["updates"] += groups * cfg.updates_per_episode
@@ -147,7 +147,7 @@ def main(dcfg: DictConfig) -> float:
 
         t2 = time.perf_counter()
         counters["cycle"] += 1
-        test, arrived = tester.run(counters["cycle"], total, policy, payload=lambda: tested_payload(
+        test, arrived = tester.run(counters["cycle"], cfg.total_cycles, policy, payload=lambda: tested_payload(
             cfg, digest, loss, counters, t_start, cpu_start))   # what a "best" checkpoint of a worker's test holds
         t_eval = time.perf_counter() - t2
         counters["wall_clock"] = time.perf_counter() - t_start              # after the last cycle's test
@@ -158,7 +158,7 @@ def main(dcfg: DictConfig) -> float:
             "train/pool": float(len(pool)), "train/eta": eta, **hgg_goal_metrics(hgg_goals),
             # how often this cycle's episodes are drawn against their buffer share (near 0: starved)
             "train/energy_newest_ratio": rb.sampler.sampling_ratio(new_rows // horizon, rb.n_episodes) if cfg.energy else 1.0,
-            "time/collect": t_collect, "time/update": t_update, "time/eval": t_eval,
+            "time/collect": t_collect, "time/update": t_update, "time/eval": t_eval, "time/update_threads": update_threads,
             "time/wall_clock": counters["wall_clock"], "time/cpu": counters["cpu_time"],
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
             **(result_metrics(test) if test is not None else {}),

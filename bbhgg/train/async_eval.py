@@ -129,6 +129,11 @@ class AsyncTester:
     def __len__(self) -> int:
         return len(self._queue)
 
+    @property
+    def busy(self) -> bool:
+        """Is a queued test still running (or waiting) in the worker? False once every queued test has finished."""
+        return any(not fut.done() for *_, fut in self._queue)
+
     def state_dict(self) -> dict:
         """The tests not yet handed back (queued, running or finished), to queue again after a resume."""
         return {"seed": self.seed, "pending": [(step, w, payload) for step, w, payload, _ in self._queue]}

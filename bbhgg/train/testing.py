@@ -95,6 +95,8 @@ class InProcessTester(_Schedule):
         test = evaluate(self.env, policy, goal_centres=self.goal_centres)
         return test, [(step, test, None)]
 
+    busy = False      # the tests run between cycles: nothing of theirs runs beside the learner
+
     def rng_state(self) -> dict:
         return self.env.base_env.rng_state()
 
@@ -131,6 +133,11 @@ class WorkerTester(_Schedule):
         if self.due(step, total):
             self.tester.submit(step, policy, payload=payload())
         return None, self.tester.wait_all() if step == total else self.tester.ready()
+
+    @property
+    def busy(self) -> bool:
+        """Is a test running in the worker (its core taken)?"""
+        return self.tester.busy
 
     def rng_state(self) -> dict:
         return self.generator.rng_state()

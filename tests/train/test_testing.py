@@ -125,3 +125,12 @@ def test_make_tester_builds_no_test_env_for_worker_tests(monkeypatch):
     monkeypatch.undo()
     t = testing.make_tester(cfg)
     assert isinstance(t, InProcessTester) and t.env.batch_size == (2,) and t.env.base_env.task.name == "FetchPush"
+
+
+def test_busy_flags():
+    assert InProcessTester(None, None, every=1).busy is False
+
+    class Running(FakeAsync):
+        busy = True
+
+    assert WorkerTester(Running(), every=2, seed=0).busy is True
