@@ -85,7 +85,7 @@ def main(dcfg: DictConfig) -> float:
     policy, sync_policy = make_acting_policy(agent.policy, device, cfg.collector_workers)
     learner = LEARNERS[cfg.learner.name](loss, cfg.learner)
     explore = make_exploration(policy, env.action_spec_unbatched, cfg.explore_sigma, cfg.explore_eps)
-    collector = make_collector(cfg, env, explore, RandomPolicy(env.action_spec), hgg_goals)
+    collector = make_collector(cfg, env, explore, RandomPolicy(env.action_spec), hgg_goals, on_step=threads.apply)
 
     # --- HGG: the distance (Euclidean, or a graph round the method's obstacles), V from the critic, its scale --
     sampler.distance = make_distance(cfg, env, seed=cfg.seed)
@@ -139,7 +139,7 @@ def main(dcfg: DictConfig) -> float:
 
         t1, update_threads = time.perf_counter(), threads.apply()   # timing-dependent: logged under time/
         groups = cfg.episodes if counters["env_steps"] >= cfg.warmup_steps else 0
-        stats = learner.train_cycle(rb.sample, groups, cfg.updates_per_episode)
+        stats = learner.train_cycle(rb.sample, groups, cfg.updates_per_episode, before_group=threads.apply)
         counters["updates"] += groups * cfg.updates_per_episode
         sync_policy()                        # a CPU copy acting for workers follows the learner
         collector.update_policy_weights()

@@ -60,6 +60,8 @@ class LocalCollector:
         explore: the exploring policy.
         random_policy: the warm-up policy.
         horizon (int): steps per episode.
+        on_step (callable, optional): called with no argument after every step (e.g.
+            :meth:`~bbhgg.train.threads.IdleCoreThreads.apply`).
 
     Examples:
         >>> from bbhgg.train.config import parse_config
@@ -72,13 +74,14 @@ class LocalCollector:
         True
     """
 
-    def __init__(self, env, explore, random_policy, horizon: int) -> None:
+    def __init__(self, env, explore, random_policy, horizon: int, on_step=None) -> None:
         self.env, self.explore, self.random_policy, self.horizon = env, explore, random_policy, int(horizon)
+        self._callback = None if on_step is None else (lambda env, td: on_step())
 
     def collect(self, warm: bool):
         with torch.no_grad():
-            return self.env.rollout(self.horizon, self.random_policy if warm else self.explore, auto_reset=True,
-                                    break_when_any_done=False)   # [episodes, T]
+            return self.env.rollout(self.horizon, self.random_policy if warm else self.explore, self._callback,
+                                    auto_reset=True, break_when_any_done=False)   # [episodes, T]
 
     def update_policy_weights(self) -> None:
         """Nothing to do: the envs act with the policy object itself."""
@@ -170,13 +173,14 @@ class WorkerCollector:
         self.frames = int(state.get("frames", self.frames))
 
 
-def make_collector(cfg, env, explore, random_policy, hgg_goals):
-    """The run's collector: :class:`LocalCollector` for ``cfg.collector_workers == 1``, else
-    :class:`WorkerCollector`. ``env`` is the training env (a ``TransformedEnv`` over the batched base env)."""
+def make_collector(cfg, env, explore, random_policy, hgg_goals, on_step=None):
+    """The run's collector: :class:`LocalCollector` for ``cfg.collector_workers == 1`` (``on_step`` after every
+    step), else :class:`WorkerCollector`. ``env`` is the training env (a ``TransformedEnv`` over the batched base
+    env)."""
     horizon = env.base_env.horizon
     if cfg.collector_workers > 1:
         return WorkerCollector(cfg, env.base_env, explore, hgg_goals, horizon)
-    return LocalCollector(env, explore, random_policy, horizon)
+    return LocalCollector(env, explore, random_policy, horizon, on_step=on_step)
 
 
 def hgg_value_weight(sampler: HGGSampler, base_env, episodes: int, *, gamma: float, lipschitz: float) -> float:

@@ -161,15 +161,18 @@ class Learner:
         """One soft update of every target network towards its live network (``tau``)."""
         self.target_updater.step()
 
-    def train_cycle(self, sample, groups: int, per_group: int) -> TensorDictBase | None:
+    def train_cycle(self, sample, groups: int, per_group: int, before_group=None) -> TensorDictBase | None:
         """A cycle's learning (paper Sec. V-A): ``groups`` groups of ``per_group`` :meth:`update` steps, each on a
-        fresh ``sample()`` batch, with one :meth:`target_update` after each group.
+        fresh ``sample()`` batch, with one :meth:`target_update` after each group (``before_group()``, if given,
+        before each group: e.g. :meth:`~bbhgg.train.threads.IdleCoreThreads.apply`).
 
         Returns:
             the mean over the groups of each group's last update's statistics (None for no update).
         """
         stats = []
         for _ in range(groups if per_group > 0 else 0):
+            if before_group is not None:
+                before_group()
             for _ in range(per_group):
                 out = self.update(sample())
             stats.append(out)
