@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import sys
@@ -349,9 +350,13 @@ def main() -> None:
               f"{r['obstacle_groups']} (truth {r['true_object_slot']} {r['true_obstacle_slots']}) "
               f"{'ok' if r['correct'] else 'WRONG'}")
     print(f"encoder cost: {cost:.3f} ms per frame at n_envs = 32 (one thread)")
-    print(f"wall-clock: generation {gen_s:.0f} s (from {args.gen_images} images), MONet {monet_s:.0f} s, "
-          f"BboxEncoder {bbox_s:.0f} s (incl. the MONet mask pass, {mask_s:.0f} s from {args.gen_images} images); "
-          f"total {(gen_s + monet_s + bbox_s) / 60:.1f} min")
+    if math.isnan(monet_s + bbox_s):
+        print(f"wall-clock: generation {gen_s:.0f} s (from {args.gen_images} images); MONet and BboxEncoder "
+              f"training: no summary.json (the shipped encoder, or no training folder)")
+    else:
+        print(f"wall-clock: generation {gen_s:.0f} s (from {args.gen_images} images), MONet {monet_s:.0f} s, "
+              f"BboxEncoder {bbox_s:.0f} s (incl. the MONet mask pass, {mask_s:.0f} s from {args.gen_images} "
+              f"images); total {(gen_s + monet_s + bbox_s) / 60:.1f} min")
     print(f"(benchmark itself: {time.perf_counter() - t0:.0f} s)")
 
     def rounded(q):
@@ -397,7 +402,7 @@ def main() -> None:
         "mask_pass_s": mask_s,
         "total_train_min": (gen_s + monet_s + bbox_s) / 60, "quick": args.quick,
     }
-    emit(figures)
+    emit({k: None if isinstance(v, float) and math.isnan(v) else v for k, v in figures.items()})   # JSON: null
 
 
 if __name__ == "__main__":
