@@ -2,6 +2,9 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("LP_NUM_THREADS", "0")
+# one torch thread per test process: with -n 2 the workers, and the trainers their tests start, each keep one core
+# (a trainer's IdleCoreThreads reads this budget) instead of oversubscribing the machine
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import importlib.util  # noqa: E402
 from pathlib import Path  # noqa: E402

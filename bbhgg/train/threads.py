@@ -19,11 +19,15 @@ __all__ = ["IdleCoreThreads", "thread_count_invariant", "available_cores"]
 
 
 def available_cores() -> int:
-    """The cores this process may run on (its CPU affinity)."""
+    """The cores this process may run on: its CPU affinity, capped by ``OMP_NUM_THREADS`` where that is set (how
+    Ray, SLURM and other schedulers give a job its thread budget; a test suite running several trainers at once
+    sets it to keep them from oversubscribing the machine)."""
     try:
-        return len(os.sched_getaffinity(0))
+        cores = len(os.sched_getaffinity(0))
     except AttributeError:            # not on Linux
-        return os.cpu_count() or 1
+        cores = os.cpu_count() or 1
+    budget = os.environ.get("OMP_NUM_THREADS", "")
+    return max(1, min(cores, int(budget))) if budget.strip().isdigit() else cores
 
 
 @functools.lru_cache(maxsize=None)

@@ -45,3 +45,12 @@ def test_the_invariance_check_restores_the_thread_count():
     thread_count_invariant.cache_clear()
     assert isinstance(thread_count_invariant(max(2, available_cores())), bool)
     assert torch.get_num_threads() == before and thread_count_invariant(1)
+
+
+def test_the_thread_budget_of_a_scheduler_caps_the_cores(monkeypatch):
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert available_cores() == 1
+    monkeypatch.setenv("OMP_NUM_THREADS", "64")
+    assert 1 <= available_cores() <= 64
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    assert available_cores() >= 1
