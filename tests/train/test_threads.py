@@ -1,4 +1,5 @@
 """bbhgg.train.threads: the learner takes the cores an idle test worker leaves, only where results do not change."""
+import pytest
 import torch
 
 from bbhgg.train import threads as threads_mod
@@ -9,35 +10,30 @@ class Tester:
     busy = False
 
 
+@pytest.fixture(autouse=True)
+def keep_threads():
+    before = torch.get_num_threads()
+    yield
+    torch.set_num_threads(before)
+
+
 def test_threads_follow_the_test_worker(monkeypatch):
     monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: True)
-    before = torch.get_num_threads()
     tester = Tester()
     plan = IdleCoreThreads(1, tester, cores=2)
-    try:
-        assert plan.apply() == 2 and torch.get_num_threads() == 2
-        tester.busy = True
-        assert plan.apply() == 1 and torch.get_num_threads() == 1
-    finally:
-        torch.set_num_threads(before)
+    assert plan.apply() == 2 and torch.get_num_threads() == 2
+    tester.busy = True
+    assert plan.apply() == 1 and torch.get_num_threads() == 1
 
 
 def test_threads_stay_fixed_where_the_kernels_depend_on_the_thread_count(monkeypatch):
     monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: False)
-    before = torch.get_num_threads()
-    try:
-        assert IdleCoreThreads(1, Tester(), cores=2).apply() == 1
-    finally:
-        torch.set_num_threads(before)
+    assert IdleCoreThreads(1, Tester(), cores=2).apply() == 1
 
 
 def test_never_fewer_than_the_configured_threads(monkeypatch):
     monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: True)
-    before = torch.get_num_threads()
-    try:
-        assert IdleCoreThreads(3, Tester(), cores=2).apply() == 3
-    finally:
-        torch.set_num_threads(before)
+    assert IdleCoreThreads(3, Tester(), cores=2).apply() == 3
 
 
 def test_the_invariance_check_restores_the_thread_count():
