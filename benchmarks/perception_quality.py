@@ -401,6 +401,7 @@ def main() -> None:
         "encoder_ms_per_frame": cost, "generation_s": gen_s, "monet_train_s": monet_s, "bbox_train_s": bbox_s,
         "mask_pass_s": mask_s,
         "total_train_min": (gen_s + monet_s + bbox_s) / 60, "quick": args.quick,
+        "machine": machine(),   # the CPU, its capability and the host's load over the run
     }
     emit({k: None if isinstance(v, float) and math.isnan(v) else v for k, v in figures.items()})   # JSON: null
 

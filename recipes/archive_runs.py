@@ -13,7 +13,8 @@ The folder names say what ran, never a free-form label:
   ``results/benchmark/<Task>/<method>/seed<k>``;
 * any other run is an exploration: ``results/explorations/<Task>/<method>-<digest>/seed<k>``, the digest being
   the first 6 hex digits of the SHA-256 of its config without the seed, the budget and the execution settings
-  (runs that differ only in those share a folder). ``results/explorations/INDEX.md`` lists every such folder with
+  (runs that differ only in those share a folder). Runs archived from one source folder stay together, under
+  the digest of its first run (e.g. forks whose ``fork_from`` names each seed's own source run). ``results/explorations/INDEX.md`` lists every such folder with
   the values its config changes against the defaults of its task and method.
 
 Files already in ``dst`` are overwritten (a resumed run's log grows); nothing in ``src`` is changed.
@@ -27,13 +28,13 @@ import json
 import shutil
 from pathlib import Path
 
+from bbhgg.train.config import EXECUTION, upgrade_saved
 from bbhgg.train.run_logs import run_folders
 
 CONF = Path(__file__).resolve().parent / "conf"
-#: not part of what a run learns: left out of the digest (the budget included; ``fork_from`` stays in: a fork
-#: starts from another run's weights)
-_NOT_DIGESTED = ("seed", "max_cycles", "run_dir", "logger", "resume", "overwrite", "threads", "device",
-                 "collector_workers", "eval_episodes", "eval_every", "eval_async", "save_replay", "keep_best")
+#: not part of what a run learns: left out of the digest (the seed and the execution settings, the budget included;
+#: ``fork_from`` stays in: a fork starts from another run's weights)
+_NOT_DIGESTED = ("seed", *(k for k in EXECUTION if k != "fork_from"))
 
 
 def config_digest(config: dict) -> str:
@@ -57,17 +58,7 @@ def effective(config: dict) -> dict:
     """A run's ``config.json`` in today's fields: the defaults of its task and method, overridden by what it holds
     (a field added since takes its default; a knob removed since is dropped where it held its inert value and
     kept where it did not; the learner's rates, once top-level, go into ``learner``)."""
-    from bbhgg.train.config import _REMOVED, _REMOVED_METHOD
-
-    d = json.loads(json.dumps(config))
-    for k, inert in _REMOVED.items():
-        if k in d and d[k] == inert:
-            del d[k]
-    for k, inert in _REMOVED_METHOD.items():
-        if k in d.get("method", {}) and d["method"][k] == inert:
-            del d["method"][k]
-    if any(k in d for k in ("lr_actor", "lr_critic", "tau")):
-        d.setdefault("learner", {}).update({k: d.pop(k) for k in ("lr_actor", "lr_critic", "tau") if k in d})
+    d = upgrade_saved(json.loads(json.dumps(config)), strict=False)
     return _merge(_defaults(d["task"]["name"], d["method"]["name"]), d)
 
 

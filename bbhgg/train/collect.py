@@ -102,8 +102,8 @@ class WorkerCollector:
     writes to a shared :class:`~bbhgg.transforms.AssignmentTable`.
 
     Before each batch: ``episodes`` start/target pairs from ``base_env.sample_start_goal`` on this collector's own
-    generator, HGG's goals for them (``hgg_goals.sampler`` while it is active; the targets else, kept in
-    ``hgg_goals.last_targets`` / ``last_goals`` as the env transform does), and a batch seed the workers reseed
+    generator, HGG's goals for them (:meth:`~bbhgg.transforms.HGGGoalTransform.match` of the training env's goal
+    transform, as its reset would), and a batch seed the workers reseed
     their envs and noise from. The ``MultiSyncCollector`` starts at the first :meth:`collect`, with
     ``init_random_frames`` the warm-up steps left (``warmup_steps`` less the frames of :meth:`load_state_dict`):
     ``warm`` is the workers' business.
@@ -131,7 +131,7 @@ class WorkerCollector:
         self._collector = self._batches = None
 
     def collect(self, warm: bool):
-        cfg, sampler, hgg_goals = self.cfg, self.hgg_goals.sampler, self.hgg_goals
+        cfg = self.cfg
         if self._collector is None:
             self._collector = MultiSyncCollector(
                 self.factories, self.explore, frames_per_batch=cfg.episodes * self.horizon, total_frames=-1,
@@ -140,13 +140,7 @@ class WorkerCollector:
             self._batches = iter(self._collector)
         xy, targets = self.base_env.sample_start_goal(cfg.episodes, self.targets.rng)
         ag0 = torch.as_tensor(np.c_[xy, np.full(len(xy), self.base_env.task.puck_z)], dtype=torch.float32)
-        targets = torch.as_tensor(targets, dtype=torch.float32)
-        if cfg.method.hgg and sampler.active:
-            goals = sampler.sample(ag0, targets).to(torch.float32)
-            hgg_goals.last_targets, hgg_goals.last_goals = targets, goals
-        else:
-            goals = targets
-            hgg_goals.last_targets = hgg_goals.last_goals = None
+        goals = self.hgg_goals.match(ag0, torch.as_tensor(targets, dtype=torch.float32))   # as a reset would
         # the batch seed: the workers reseed their envs and noise from it, so a resumed run repeats this one
         self.table.write(xy, goals, seed=int(self.targets.rng.integers(2 ** 31)))
         batch = next(self._batches).reshape(cfg.episodes, self.horizon)   # [workers, n_local, T] -> [episodes, T]

@@ -196,13 +196,18 @@ _REMOVED_METHOD = {"hgg_value_weight": None, "hold_unseen": False, "box_heights"
                    "simulator_collision": False, "simulator_puck": False}
 
 
-def upgrade_saved(saved: dict) -> dict:
+def upgrade_saved(saved: dict, *, strict: bool = True) -> dict:
     """A config or fingerprint saved by an older version (a run folder's ``config.json``, a checkpoint's
     ``config``) in today's fields: the learner's rates moved into ``learner``, the removed knobs dropped where they
     held their inert value.
 
+    Args:
+        saved: the saved config.
+        strict (bool): refuse a removed knob that was set (the default: to resume or rebuild a run); False keeps
+            it, for describing what an archived run did (``recipes/archive_runs.py``).
+
     Raises:
-        ConfigError: it set a removed knob (that run trained something today's configs cannot say).
+        ConfigError: ``strict`` and it set a removed knob (that run trained something today's configs cannot say).
 
     Examples:
         >>> upgrade_saved({"seed": 1, "lr_actor": 1e-4, "stop_at_reach": False})
@@ -212,13 +217,17 @@ def upgrade_saved(saved: dict) -> dict:
         raise ConfigError(f"a config is a mapping, got {type(saved).__name__}")
     d = dict(saved)
     for k, inert in _REMOVED.items():
-        if k in d and d.pop(k) != inert:
+        if k in d and d[k] != inert and strict:
             raise ConfigError(f"{k} was removed from the configs (git history keeps it); this run set it")
+        if k in d and d[k] == inert:
+            del d[k]
     if isinstance(d.get("method"), dict):
         d["method"] = dict(d["method"])
         for k, inert in _REMOVED_METHOD.items():
-            if k in d["method"] and d["method"].pop(k) != inert:
+            if k in d["method"] and d["method"][k] != inert and strict:
                 raise ConfigError(f"method.{k} was removed from the configs (git history keeps it); this run set it")
+            if k in d["method"] and d["method"][k] == inert:
+                del d["method"][k]
     if "learner" not in d and any(k in d for k in ("lr_actor", "lr_critic", "tau")):
         d["learner"] = {k: d.pop(k) for k in ("lr_actor", "lr_critic", "tau") if k in d}
     return d

@@ -125,8 +125,24 @@ class HGGGoalTransform(Transform):
         self._env_checked = False
         super().set_container(container)
 
+    @property
+    def matching(self) -> bool:
+        """Does a reset match goals now (``enabled`` and the sampler not stopped)?"""
+        return self.enabled and self.sampler.active
+
+    def match(self, init: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """HGG's exploration goals ``[K, 3]`` for the target pairs ``(init, targets)`` ``[K, 3]``, kept in
+        ``last_targets`` / ``last_goals``; the targets themselves while not :attr:`matching` (``last_*`` None).
+        What a reset does here; a process handing goals to collector workers calls it directly."""
+        if not self.matching:
+            self.last_targets = self.last_goals = None  # nothing matched at this reset
+            return targets
+        goals = self.sampler.sample(init, targets).to(targets.dtype)
+        self.last_targets, self.last_goals = targets, goals
+        return goals
+
     def _replace(self, td: TensorDictBase, mask: torch.Tensor | None) -> TensorDictBase:
-        if not (self.enabled and self.sampler.active):
+        if not self.matching:
             self.last_targets = self.last_goals = None  # nothing matched at this reset
             return td
         ag_key, dg_key = self.in_keys
@@ -141,14 +157,13 @@ class HGGGoalTransform(Transform):
                 return td
         targets = flat_dg if rows is None else flat_dg[rows]
         init = flat_ag if rows is None else flat_ag[rows]
-        goals = self.sampler.sample(init, targets).to(targets.dtype)
+        goals = self.match(init, targets)
         if rows is None:
             goal = goals.clone()
         else:
             goal = flat_dg.clone()
             goal[rows] = goals
         td.set(self.out_keys[0], goal.reshape(*batch, goal.shape[-1]))
-        self.last_targets, self.last_goals = targets, goals
         return td
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
