@@ -97,3 +97,20 @@ def test_explorations_are_named_by_method_and_config_digest_with_an_index(tmp_pa
     index = archive.index(out / "explorations")
     assert "`method.eta=-3.0`" in index and index.count("`method.eta=-2.0`") == 2
     assert "`runs/FetchSlideObstacle/bbox_hgg_eta-3`" in index
+
+
+def test_an_ab_run_keeps_its_arm_path_and_benchmark_ab_reads_the_copy(tmp_path, recipe):
+    archive, bench = recipe("archive_runs"), recipe("benchmark")
+    for arm in ("ddpg", "td3"):
+        run = tmp_path / "runs" / "ab" / "FetchMovingObstacle" / arm / "seed101"
+        (run / "log" / "scalars" / "test").mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"},
+                                                     "method": {"name": "bbox_hgg"}, "seed": 101,
+                                                     "run_dir": f"runs/ab/FetchMovingObstacle/{arm}/seed101"}))
+        (run / "log" / "scalars" / "test" / "success.csv").write_text("2,0.5\n4,0.9\n")
+    archive.archive(tmp_path / "runs" / "ab", tmp_path / "results", tmp_path / "runs")
+    folder = tmp_path / "results" / "ab" / "FetchMovingObstacle"
+    assert sorted(p.name for p in folder.iterdir()) == ["ddpg", "td3"]
+    assert not (tmp_path / "results" / "explorations").exists()
+    out = bench.ab(folder)
+    assert {arm: s["seeds"] for arm, s in out["arms"].items()} == {"ddpg": 1, "td3": 1}

@@ -72,12 +72,13 @@ def test_same_seed_same_first_epoch_metrics(tmp_path):
     assert runs["a"]["loss/loss_value"] != runs["c"]["loss/loss_value"]
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_resumed_run_repeats_an_uninterrupted_one(tmp_path, workers):
+@pytest.mark.parametrize("workers,learner", [(1, "ddpg"), (2, "ddpg"), (1, "td3")])
+def test_resumed_run_repeats_an_uninterrupted_one(tmp_path, workers, learner):
     """2 cycles, a stop, a resume to 4 cycles log exactly what 4 cycles in one go log (every generator is in the
-    checkpoint; with collector_workers=2 the workers reseed from the learner's checkpointed batch seeds)."""
-    keys = ("loss/loss_value", "train/success", "train/pool", "test/final_distance")
-    two = [f"collector_workers={workers}", "cycles=2"]
+    checkpoint; with collector_workers=2 the workers reseed from the learner's checkpointed batch seeds; TD3's
+    delayed-actor step count and its smoothing noise's generator too)."""
+    keys = ("loss/loss_value", "loss/loss_actor", "train/success", "train/pool", "test/final_distance")
+    two = [f"collector_workers={workers}", f"learner={learner}", "cycles=2"]
     p = subprocess.run(_cmd(tmp_path / "whole", *two, "task.epochs=2"), capture_output=True, text=True, env=ENV,
                        timeout=600)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
