@@ -1,8 +1,9 @@
 """Benchmark tables of finished runs, read from their folders (TorchRL CSV logs, ``config.json``, ``eval-*.json``).
 
-Subcommands (each prints a markdown table, then one JSON line last)::
+Subcommands (each prints markdown tables, then one JSON line last)::
 
     python recipes/benchmark.py ab <results folder>     # an A/B of learner configs: <folder>/<arm>/seed<k>/
+    python recipes/benchmark.py summary [results/benchmark] [--eval-seed 20261224] [--episodes 300]
 
 ``ab``: for every arm (a sub-folder) and seed (its ``seed<k>`` run folders), per seed:
 
@@ -24,6 +25,19 @@ Per arm: ``seeds``, ``reached`` (seeds with a reached cycle), ``final_N0_gap`` (
 the line; a tie goes to the smaller ``final_N0_gap`` (an arm without one loses the tie), then to the arm name. The
 JSON line: ``{"<arm>": {"chosen": bool, "task": ..., "seeds": n, "reached": k, "final_N0_gap": x,
 "longest_parked_cycles": c}, ...}``.
+
+``summary``: the protocol's tables (docs/results.md, "Protocol"), from ``<folder>/<task>/<method>/seed<k>/`` run
+folders (``results/benchmark`` by default: ``recipes/archive_runs.py`` copies the benchmark configs' runs there;
+a folder ``<method>`` may be an ablation's, e.g. ``bbox_hgg_no_state``). Per seed: the budget (the config's
+``max_cycles``, or ``task.epochs x cycles``), the last cycle logged, and the held-out evaluations of the best and
+the final checkpoint (``eval-best.json``, ``eval-latest.json``: ``recipes/evaluate.py tag=best|latest``). A seed
+counts when it ran its whole budget and both evaluations are on ``--episodes`` episodes (at least) of
+``--eval-seed``; the others are listed as not counted, with the reason. Per task and method over the counted
+seeds: best and final success at N = 0, 2, 4 (mean, sample std, 95 % t-interval), beside the paper's Bbox-HGG
+line. The JSON line: ``{"<task>": {"<method>": {"seeds": [...], "budget_cycles": n, "eval_seed": s,
+"eval_episodes": k, "best": {"N0": x, "N2": x, "N4": x}, "final": {...}, "ci95_N0": [lo, hi], "sd": {...},
+"not_counted": {seed: reason}}}}`` (``"meets_paper"`` too where the paper has a line for the task:
+the best-checkpoint means at or above it at every N).
 """
 from __future__ import annotations
 
@@ -33,7 +47,7 @@ import math
 import sys
 from pathlib import Path
 
-from bbhgg.train.paper import meets_line, reach_line
+from bbhgg.train.paper import PAPER_BBOX_HGG, meets_line, reach_line
 from bbhgg.train.run_logs import read_scalar
 
 TOLERANCES = (0, 2, 4)
@@ -164,6 +178,156 @@ def print_ab(out: dict) -> None:
               f"{_cell(a['longest_parked_cycles'])} | {'yes' if a['chosen'] else ''} |")
 
 
+# --- summary: the protocol's tables --------------------------------------------------------------------------
+PROTOCOL_EVAL_SEED = 20261224
+PROTOCOL_EPISODES = 300
+
+
+def t_interval(values: list[float], level: float = 0.95) -> tuple[float | None, float | None, list | None]:
+    """Mean, sample std and the two-sided ``level`` t-interval of the mean (None where undefined).
+
+    Examples:
+        >>> m, sd, ci = t_interval([0.8, 0.9, 1.0])
+        >>> round(m, 2), round(sd, 2), [round(x, 3) for x in ci]
+        (0.9, 0.1, [0.652, 1.148])
+        >>> t_interval([0.5])
+        (0.5, None, None)
+        >>> t_interval([])
+        (None, None, None)
+    """
+    from scipy.stats import t as student_t
+
+    n = len(values)
+    if n == 0:
+        return None, None, None
+    mean = sum(values) / n
+    if n == 1:
+        return mean, None, None
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+    half = float(student_t.ppf(0.5 + level / 2, n - 1)) * sd / math.sqrt(n)
+    return mean, sd, [mean - half, mean + half]
+
+
+def _budget(cfg: dict) -> int | None:
+    task = cfg.get("task", {})
+    full = task.get("epochs", 0) * cfg.get("cycles", 20) if isinstance(task.get("epochs"), int) else None
+    mx = cfg.get("max_cycles")
+    if mx is None:
+        return full
+    return mx if full is None else min(full, mx)
+
+
+def summary_seed(run: Path, eval_seed: int, episodes: int) -> dict:
+    """One run folder's protocol figures: budget, last cycle, the held-out best and final evaluations, and
+    ``counted`` / ``reason`` (a seed counts when it ran its whole budget and both evaluations are on at least
+    ``episodes`` episodes of ``eval_seed``)."""
+    cfg = json.loads((run / "config.json").read_text())
+    test = read_scalar(run, "test/success")
+    out = {"seed": cfg.get("seed"), "task": cfg["task"]["name"], "budget_cycles": _budget(cfg),
+           "last_cycle": max(test) if test else None, "learner": cfg.get("learner", {}).get("name", "ddpg")}
+    reasons = []
+    if out["budget_cycles"] is None or out["last_cycle"] is None or out["last_cycle"] < out["budget_cycles"]:
+        reasons.append(f"ran {out['last_cycle'] or 0} of {out['budget_cycles']} cycles")
+    for tag in ("best", "latest"):
+        key = "final" if tag == "latest" else tag
+        f = run / f"eval-{tag}.json"
+        if not f.is_file():
+            out[key] = None
+            reasons.append(f"no eval-{tag}.json")
+            continue
+        e = json.loads(f.read_text())
+        out[key] = {f"N{n}": e.get(f"success_N{n}") for n in TOLERANCES}
+        out[f"{key}_checkpoint"] = e.get("checkpoint")
+        if e.get("eval_seed") != eval_seed or (e.get("episodes") or 0) < episodes:
+            reasons.append(f"eval-{tag}.json on {e.get('episodes')} episodes of seed {e.get('eval_seed')}")
+        if any(v is None for v in out[key].values()):
+            reasons.append(f"eval-{tag}.json lacks N = {list(TOLERANCES)}")
+    out["counted"], out["reason"] = not reasons, "; ".join(reasons)
+    return out
+
+
+def summary(folder: Path, eval_seed: int = PROTOCOL_EVAL_SEED, episodes: int = PROTOCOL_EPISODES) -> dict:
+    """The protocol's figures of ``folder`` (``<task>/<method>/seed<k>/``): ``{"tasks": {task: {method: figures}},
+    "seeds": {task: {method: [seed rows]}}}`` (see the module docstring).
+
+    Raises:
+        ValueError: no ``<task>/<method>/seed<k>/`` run folders, or a task folder holding another task's runs.
+    """
+    folder = Path(folder)
+    tasks: dict = {}
+    rows_of: dict = {}
+    for task_dir in sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []:
+        for method_dir in sorted(p for p in task_dir.iterdir() if p.is_dir()):
+            runs = sorted((r for r in method_dir.iterdir() if r.name.startswith("seed")
+                           and (r / "config.json").is_file() and (r / "log" / "scalars").is_dir()), key=_seed_key)
+            if not runs:
+                continue
+            rows = [summary_seed(r, eval_seed, episodes) for r in runs]
+            if {r["task"] for r in rows} != {task_dir.name}:
+                raise ValueError(f"{method_dir} holds runs of {sorted({r['task'] for r in rows})}, "
+                                 f"not {task_dir.name}")
+            counted = [r for r in rows if r["counted"]]
+            fig: dict = {"seeds": [r["seed"] for r in counted],
+                         "budget_cycles": sorted({r["budget_cycles"] for r in rows}) if len(
+                             {r["budget_cycles"] for r in rows}) > 1 else rows[0]["budget_cycles"],
+                         "eval_seed": eval_seed, "eval_episodes": episodes,
+                         "learner": sorted({r["learner"] for r in rows})[0] if len({r["learner"] for r in rows}) == 1
+                         else sorted({r["learner"] for r in rows})}
+            for key in ("best", "final"):
+                fig[key], fig.setdefault("sd", {})[key] = {}, {}
+                for n in TOLERANCES:
+                    m, sd, ci = t_interval([r[key][f"N{n}"] for r in counted])
+                    fig[key][f"N{n}"] = None if m is None else round(m, 4)
+                    fig["sd"][key][f"N{n}"] = None if sd is None else round(sd, 4)
+                    if n == 0:
+                        fig[f"ci95_N0{'' if key == 'best' else '_final'}"] = (
+                            None if ci is None else [round(x, 4) for x in ci])
+            line = PAPER_BBOX_HGG.get(task_dir.name)
+            if line is not None and counted:
+                fig["meets_paper"] = meets_line({f"success_N{n}": fig["best"][f"N{n}"] for n in line}, line)
+            fig["not_counted"] = {str(r["seed"]): r["reason"] for r in rows if not r["counted"]}
+            tasks.setdefault(task_dir.name, {})[method_dir.name] = fig
+            rows_of.setdefault(task_dir.name, {})[method_dir.name] = rows
+    if not tasks:
+        raise ValueError(f"no <task>/<method>/seed<k>/ run folders (config.json + log/scalars/) in {folder}")
+    return {"tasks": tasks, "seeds": rows_of}
+
+
+def _paper_cell(task: str) -> str:
+    line = PAPER_BBOX_HGG.get(task)
+    if line is None:
+        return "-"
+    sym = {">=": ">= ", ">": "> ", "~": "~"}
+    return " / ".join(f"{sym[r]}{v:.2f}" for v, r in (line[n] for n in TOLERANCES))
+
+
+def print_summary(out: dict) -> None:
+    for task, methods in out["tasks"].items():
+        print(f"### {task}  (paper, Bbox-HGG N = 0 / 2 / 4: {_paper_cell(task)})\n")
+        print("| method | seeds | budget | best N0 / N2 / N4, mean (sd) | 95 % CI N0 | "
+              "final N0 / N2 / N4, mean (sd) | 95 % CI N0 (final) | not counted |")
+        print("|---|---|---|---|---|---|---|---|")
+        for method, f in methods.items():
+            cells = []
+            for key in ("best", "final"):
+                cells.append(" / ".join(f"{_cell(f[key][f'N{n}'])} ({_cell(f['sd'][key][f'N{n}'])})"
+                                        for n in TOLERANCES))
+            ci = lambda c: "-" if c is None else f"[{c[0]:.2f}, {c[1]:.2f}]"  # noqa: E731
+            nc = ", ".join(f"{s}: {r}" for s, r in f["not_counted"].items()) or "-"
+            print(f"| {method} | {len(f['seeds'])} | {f['budget_cycles']} | {cells[0]} | {ci(f['ci95_N0'])} | "
+                  f"{cells[1]} | {ci(f['ci95_N0_final'])} | {nc} |")
+        print()
+        print("| method | seed | cycles | best N0 / N2 / N4 | best checkpoint | final N0 / N2 / N4 | counted |")
+        print("|---|---|---|---|---|---|---|")
+        for method, rows in out["seeds"][task].items():
+            for r in rows:
+                b = " / ".join(_cell(r["best"][f"N{n}"]) for n in TOLERANCES) if r["best"] else "-"
+                fi = " / ".join(_cell(r["final"][f"N{n}"]) for n in TOLERANCES) if r["final"] else "-"
+                print(f"| {method} | {r['seed']} | {r['last_cycle']} / {r['budget_cycles']} | {b} | "
+                      f"{r.get('best_checkpoint') or '-'} | {fi} | {'yes' if r['counted'] else r['reason']} |")
+        print()
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                  epilog="python recipes/benchmark.py <subcommand> -h: its arguments")
@@ -171,7 +335,22 @@ def main(argv: list[str] | None = None) -> dict:
     p_ab = sub.add_parser("ab", help="an A/B of configs: <folder>/<arm>/seed<k>/ run folders",
                           description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p_ab.add_argument("folder", type=Path, help="the A/B's results folder")
+    p_sum = sub.add_parser("summary", help="the protocol's tables: <folder>/<task>/<method>/seed<k>/ run folders",
+                           description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p_sum.add_argument("folder", type=Path, nargs="?", default=Path("results/benchmark"))
+    p_sum.add_argument("--eval-seed", type=int, default=PROTOCOL_EVAL_SEED,
+                       help="the held-out evaluation's seed (default: the protocol's)")
+    p_sum.add_argument("--episodes", type=int, default=PROTOCOL_EPISODES,
+                       help="the fewest held-out episodes an evaluation counts with")
     args = ap.parse_args(argv)
+    if args.command == "summary":
+        try:
+            out = summary(args.folder, args.eval_seed, args.episodes)
+        except (ValueError, FileNotFoundError) as e:
+            raise SystemExit(str(e)) from None
+        print_summary(out)
+        print(json.dumps(out["tasks"]))
+        return out
     if args.command == "ab":
         try:
             out = ab(args.folder)

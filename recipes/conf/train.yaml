@@ -8,7 +8,8 @@ defaults:
   - learner: ddpg
   - _self_
   - experiment: paper   # an experiment preset overrides the values above
-  - benchmark: null     # last: one named config per result (benchmark/<Task>.yaml) overrides everything above
+  - benchmark: null     # one named config per result (benchmark/<Task>.yaml) overrides everything above
+  - optional method_task: ${method}_${task}   # last: a method's values on one task (method_task/<method>_<Task>.yaml)
   - override hydra/job_logging: stdout   # no <run_dir>/.hydra/train.log: the run folder is written only under its lock
 
 run_dir: runs/${task.name}/${method.name}/seed${seed}

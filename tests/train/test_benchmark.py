@@ -103,3 +103,63 @@ def test_ab_own_reach_line_and_slide(recipe, tmp_path):
     out = bench.ab(tmp_path / "y")
     assert out["seeds"]["arm"][0]["reached"] == 4
     assert out["seeds"]["other"][0]["reached"] is None and not out["seeds"]["other"][0]["line_logged"]
+
+
+# --- summary: the protocol's tables ---------------------------------------------------------------------------
+def write_protocol_run(run, task, best, final, last=150, budget=150, eval_seed=20261224, episodes=300,
+                       learner="ddpg"):
+    (run / "log" / "scalars" / "test").mkdir(parents=True)
+    cfg = {"task": {"name": task, "epochs": 30}, "cycles": 20, "max_cycles": budget,
+           "seed": int(run.name.removeprefix("seed")), "learner": {"name": learner}}
+    (run / "config.json").write_text(json.dumps(cfg))
+    (run / "log" / "scalars" / "test" / "success.csv").write_text(f"2,0.1\n{last},0.5\n")
+    for tag, fig in (("best", best), ("latest", final)):
+        if fig is not None:
+            (run / f"eval-{tag}.json").write_text(json.dumps({
+                "checkpoint": f"{tag}-000100", "episodes": episodes, "eval_seed": eval_seed,
+                **{f"success_N{n}": v for n, v in zip((0, 2, 4), fig)}}))
+
+
+def test_summary_counts_whole_evaluated_runs_and_gives_t_intervals(recipe, tmp_path, capsys):
+    bench = recipe("benchmark")
+    root = tmp_path / "benchmark"
+    b = root / "FetchMovingObstacle" / "bbox_hgg"
+    write_protocol_run(b / "seed201", "FetchMovingObstacle", (0.8, 0.95, 0.96), (0.7, 0.9, 0.9), last=152, budget=152)
+    write_protocol_run(b / "seed202", "FetchMovingObstacle", (0.9, 0.97, 0.98), (0.9, 0.95, 0.95), last=152, budget=152)
+    write_protocol_run(b / "seed203", "FetchMovingObstacle", (1.0, 0.99, 1.0), (0.5, 0.6, 0.6), last=152, budget=152)
+    write_protocol_run(b / "seed204", "FetchMovingObstacle", (0.2, 0.2, 0.2), None, last=80, budget=152)   # unfinished
+    write_protocol_run(b / "seed205", "FetchMovingObstacle", (0.9, 0.9, 0.9), (0.9, 0.9, 0.9), last=152, budget=152,
+                       eval_seed=20261213, episodes=100)                          # the old development set
+    h = root / "FetchMovingObstacle" / "hgg"
+    write_protocol_run(h / "seed201", "FetchMovingObstacle", (0.1, 0.2, 0.3), (0.0, 0.1, 0.1), last=152, budget=152)
+    out = bench.summary(root)
+    f = out["tasks"]["FetchMovingObstacle"]["bbox_hgg"]
+    assert f["seeds"] == [201, 202, 203] and f["budget_cycles"] == 152
+    assert f["eval_seed"] == 20261224 and f["eval_episodes"] == 300
+    assert f["best"]["N0"] == pytest.approx(0.9) and f["final"]["N2"] == pytest.approx((0.9 + 0.95 + 0.6) / 3, abs=1e-4)
+    assert f["sd"]["best"]["N0"] == pytest.approx(0.1)
+    lo, hi = f["ci95_N0"]
+    assert lo == pytest.approx(0.9 - 4.3027 * 0.1 / 3 ** 0.5, abs=1e-3) and hi == pytest.approx(1.8 - lo, abs=1e-4)
+    assert f["meets_paper"] is True                      # 0.90 >= 0.80, 0.97 > 0.90, 0.98 > 0.90
+    assert set(f["not_counted"]) == {"204", "205"}
+    assert "ran 80 of 152 cycles" in f["not_counted"]["204"] and "no eval-latest.json" in f["not_counted"]["204"]
+    assert "100 episodes of seed 20261213" in f["not_counted"]["205"]
+    g = out["tasks"]["FetchMovingObstacle"]["hgg"]
+    assert g["seeds"] == [201] and g["ci95_N0"] is None and g["sd"]["best"]["N0"] is None
+    assert g["meets_paper"] is False
+    out = bench.main(["summary", str(root)])
+    printed = capsys.readouterr().out
+    last = json.loads(printed.strip().splitlines()[-1])
+    assert set(last) == {"FetchMovingObstacle"} and set(last["FetchMovingObstacle"]) == {"bbox_hgg", "hgg"}
+    assert {"seeds", "budget_cycles", "eval_seed", "eval_episodes", "best", "final", "ci95_N0"} <= set(
+        last["FetchMovingObstacle"]["bbox_hgg"])
+    assert "### FetchMovingObstacle" in printed and "| bbox_hgg | 3 | 152 |" in printed
+
+
+def test_summary_refuses_an_empty_or_mixed_folder(recipe, tmp_path):
+    bench = recipe("benchmark")
+    with pytest.raises(SystemExit, match="no <task>/<method>/seed<k>/"):
+        bench.main(["summary", str(tmp_path)])
+    write_protocol_run(tmp_path / "FetchMovingCom" / "bbox_hgg" / "seed201", "FetchSlideObstacle", (0, 0, 0), (0, 0, 0))
+    with pytest.raises(SystemExit, match="holds runs of"):
+        bench.main(["summary", str(tmp_path)])

@@ -76,3 +76,33 @@ def test_a_baseline_at_the_benchmark_budget_gets_its_own_run_dir():
     main = parse_config(_compose("benchmark=FetchMovingObstacle", "seed=1"))
     assert cfg.method.name == "hgg" and cfg.max_cycles == main.max_cycles
     assert cfg.run_dir == "runs/benchmark/FetchMovingObstacle/hgg/seed1" != main.run_dir
+
+
+@pytest.mark.parametrize("task", ["FetchMovingCom", "FetchDoubleObstacle", "FetchSlideObstacle"])
+@pytest.mark.parametrize("method", ["hgg", "ghgg", "her"])
+def test_a_baseline_on_a_benchmark_keeps_its_own_penalty(task, method):
+    """Bbox-HGG's per-task penalty (method_task/bbox_hgg_<Task>.yaml) does not leak into a baseline at the
+    benchmark's budget; the benchmark's execution and budget values still apply."""
+    cfg = parse_config(_compose(f"benchmark={task}", f"method={method}"))
+    assert cfg.method.name == method and cfg.method.eta == MethodConfig().eta == -1.0
+    assert cfg.method.eta_final is None and cfg.method.max_obstacle_distance == MethodConfig().max_obstacle_distance
+    assert cfg.max_cycles == EXPECTED[task]["max_cycles"] and cfg.q_min == -50.0
+
+
+def test_the_per_task_values_follow_the_method_not_the_benchmark():
+    """task=<Task> method=bbox_hgg gets the same per-task values as benchmark=<Task>; a command-line value wins."""
+    cfg = parse_config(_compose("task=FetchDoubleObstacle", "method=bbox_hgg"))
+    assert (cfg.method.eta, cfg.method.eta_final, cfg.method.eta_final_after) == (-2.0, -5.0, 45)
+    cfg = parse_config(_compose("benchmark=FetchDoubleObstacle", "method.eta=-1", "method.eta_final=null"))
+    assert (cfg.method.eta, cfg.method.eta_final) == (-1.0, None)
+    assert parse_config(_compose("task=FetchDoubleObstacle", "method=real")).method.eta == -5.0   # real: its own
+
+
+@pytest.mark.parametrize("path", sorted((CONF / "method_task").glob("*.yaml")))
+def test_a_method_task_file_names_a_method_and_a_task_and_restates_no_default(path):
+    method, task = path.stem.split("_Fetch")
+    assert (CONF / "method" / f"{method}.yaml").is_file() and (CONF / "task" / f"Fetch{task}.yaml").is_file()
+    values = yaml.safe_load(path.read_text()) or {}
+    method_yaml = yaml.safe_load((CONF / "method" / f"{method}.yaml").read_text())
+    defaults = {**asdict(MethodConfig()), **method_yaml}
+    assert values and not {k: v for k, v in values.items() if defaults.get(k, object()) == v}

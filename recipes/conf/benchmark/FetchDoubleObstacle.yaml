@@ -5,13 +5,8 @@
 # of the task (bbhgg.train.paper); latest = every cycle.
 defaults:
   - override /task: FetchDoubleObstacle
-  - override /method: bbox_hgg
+  - override /method: bbox_hgg   # its values on this task: method_task/bbox_hgg_FetchDoubleObstacle.yaml
 
-method:
-  eta: -2.0
-  eta_final: -5.0          # a harsher penalty once eta -2 has held 45 cycles (not in the paper)
-  eta_final_after: 45
-  max_obstacle_distance: 1.0   # metres: caps an unseen puck's sentinel distance (not in the paper)
 q_min: -50.0       # the authors' clip, -1 / (1 - gamma), whatever eta
 threads: 1
 eval_every: 2

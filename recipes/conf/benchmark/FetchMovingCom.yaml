@@ -5,10 +5,8 @@
 # of the task (bbhgg.train.paper); latest = every cycle.
 defaults:
   - override /task: FetchMovingCom
-  - override /method: bbox_hgg
+  - override /method: bbox_hgg   # its values on this task: method_task/bbox_hgg_FetchMovingCom.yaml
 
-method:
-  eta: -2.0
 q_min: -50.0       # the authors' clip, -1 / (1 - gamma), whatever eta
 threads: 1
 eval_every: 2

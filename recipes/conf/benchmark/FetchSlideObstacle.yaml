@@ -5,10 +5,8 @@
 # of the task (bbhgg.train.paper); latest = every cycle.
 defaults:
   - override /task: FetchSlideObstacle
-  - override /method: bbox_hgg
+  - override /method: bbox_hgg   # its values on this task: method_task/bbox_hgg_FetchSlideObstacle.yaml
 
-method:
-  eta: -2.0
 q_min: -50.0       # the authors' clip, -1 / (1 - gamma), whatever eta
 threads: 1
 eval_every: 2

@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# The runs of the protocol declared in docs/results.md ("Protocol"): the four tasks' benchmark configs with
+# bbox_hgg, the baselines hgg, ghgg and her at the same budgets, and FetchDoubleObstacle's two ablations, on the
+# protocol's fresh seeds; every finished run's best and final checkpoints evaluated on 300 held-out episodes of
+# eval seed 20261224.
+#
+#   bash recipes/sweeps/protocol.sh            # starts, or resumes, every run; safe to re-run
+#   python recipes/benchmark.py summary        # the tables, from results/benchmark/
+#
+# The learner is the one the A/B chose (docs/results.md, "A/B"): read from `recipes/benchmark.py ab
+# results/ab/FetchMovingObstacle`, and the sweep refuses to start before all 12 A/B runs are finished and evaluated.
+# LANES runs go side by side (default 2); each lane takes the next run of the queue that no lane holds. A run
+# that stops is resumed from its latest checkpoint by the next call (resume=true), never dropped; a finished run
+# and an existing evaluation are skipped. Every 30 minutes, and after each run, the logs and evaluations are
+# copied to results/benchmark/ (recipes/archive_runs.py). Lane output: runs/benchmark/lane<k>.log.
+set -uo pipefail
+cd "$(dirname "$0")/../.."
+export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1
+LANES=${LANES:-2}
+EVAL_SEED=20261224
+EVAL_EPISODES=300
+
+ab=$(python recipes/benchmark.py ab results/ab/FetchMovingObstacle | tail -1) || exit 1
+LEARNER=$(python - "$ab" <<'PY'
+import json, sys
+arms = json.loads(sys.argv[1])
+done = {a: s for a, s in arms.items() if s["seeds"] == 6 and s["final_N0_gap"] is not None}
+if sorted(done) != ["ddpg", "td3"]:
+    sys.exit(f"the A/B is not finished: {arms}")
+print(next(a for a, s in arms.items() if s["chosen"]))
+PY
+) || exit 1
+echo "learner (the A/B's choice): $LEARNER"
+
+# the queue: <run folder below runs/benchmark> <overrides...>; the headline first, then baselines and ablations
+QUEUE=()
+add() { QUEUE+=("$*"); }
+for s in 201 202 203 204 205; do add FetchMovingObstacle/bbox_hgg/seed$s benchmark=FetchMovingObstacle seed=$s; done
+for t in FetchMovingCom FetchDoubleObstacle FetchSlideObstacle; do
+  for s in 201 202 203; do add $t/bbox_hgg/seed$s benchmark=$t seed=$s; done
+done
+for t in FetchMovingObstacle FetchMovingCom FetchDoubleObstacle FetchSlideObstacle; do
+  for m in hgg ghgg; do for s in 201 202 203; do add $t/$m/seed$s benchmark=$t method=$m seed=$s; done; done
+  for s in 201 202; do add $t/her/seed$s benchmark=$t method=her seed=$s; done
+done
+for s in 201 202; do
+  add FetchDoubleObstacle/bbox_hgg_no_state/seed$s benchmark=FetchDoubleObstacle method.state_extension=false seed=$s
+  add FetchDoubleObstacle/bbox_hgg_eta-1/seed$s benchmark=FetchDoubleObstacle method.eta=-1 method.eta_final=null seed=$s
+done
+
+mkdir -p runs/benchmark
+CLAIMS=$(mktemp -d)
+trap 'rm -rf "$CLAIMS"' EXIT
+archive() { python recipes/archive_runs.py runs/benchmark --dst results > /dev/null; }
+
+lane() {
+  local i item dir
+  for i in "${!QUEUE[@]}"; do
+    mkdir "$CLAIMS/$i" 2>/dev/null || continue          # another lane holds it
+    set -- ${QUEUE[$i]}
+    item=$1; shift
+    dir=runs/benchmark/$item
+    if [ ! -f "$dir/result.json" ]; then
+      for attempt in 1 2 3; do
+        python recipes/train.py "$@" learner=$LEARNER run_dir=$dir && break
+        echo "$(date -u +%FT%TZ) $item: train.py exited $?, resuming (attempt $attempt)"
+        sleep 30
+      done
+    fi
+    [ -f "$dir/result.json" ] || { echo "$item did not finish; next call resumes it"; continue; }
+    for tag in best latest; do
+      [ -f "$dir/eval-$tag.json" ] || python recipes/evaluate.py run_dir=$dir tag=$tag episodes=$EVAL_EPISODES seed=$EVAL_SEED
+    done
+    archive
+  done
+}
+
+( while sleep 1800; do archive; done ) &
+ARCHIVER=$!
+trap 'kill $ARCHIVER 2>/dev/null; rm -rf "$CLAIMS"' EXIT
+PIDS=()
+for k in $(seq 1 "$LANES"); do lane >> runs/benchmark/lane$k.log 2>&1 & PIDS+=($!); done
+rc=0
+for p in "${PIDS[@]}"; do wait "$p" || rc=1; done
+archive
+exit $rc
