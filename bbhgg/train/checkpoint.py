@@ -30,7 +30,7 @@ import torch
 from bbhgg.serialization import fsync_dir, read_state, sha256_of, write_bytes_synced, write_state
 
 __all__ = ["save_checkpoint", "load_checkpoint", "CheckpointError", "CheckpointWarning", "list_checkpoints",
-           "verify_checkpoint", "MANIFEST"]
+           "verify_checkpoint", "write_manifest", "MANIFEST"]
 
 #: The manifest's file name in a checkpoint folder.
 MANIFEST = "manifest.json"
@@ -117,16 +117,7 @@ def save_checkpoint(run_dir: str | Path, step: int, state: dict[str, Any], *,
             digests = writer(tmp / name)
             for rel, sha in (digests.items() if isinstance(digests, dict) else ()):
                 known[f"{name}/{rel}"] = sha
-        files = {}
-        for path in sorted(p for p in tmp.rglob("*") if not p.is_dir()):
-            rel = path.relative_to(tmp).as_posix()
-            if path.is_symlink():
-                raise CheckpointError(f"a writer left a symbolic link {path} in the checkpoint")
-            files[rel] = {"sha256": known.get(rel) or sha256_of(path), "size": path.stat().st_size}
-        _fsync_tree(tmp)
-        manifest = {"format": _FORMAT, "tag": tag, "step": int(step), "files": files}
-        write_bytes_synced(tmp / MANIFEST, json.dumps(manifest, indent=1).encode())
-        fsync_dir(tmp)
+        write_manifest(tmp, {"format": _FORMAT, "tag": tag, "step": int(step)}, known)
         if final.exists():                      # a step redone after a kill between rename and pointer
             shutil.rmtree(final)
         os.replace(tmp, final)
@@ -146,6 +137,49 @@ def save_checkpoint(run_dir: str | Path, step: int, state: dict[str, Any], *,
     for old in older[:max(0, len(older) - (keep - 1))]:
         shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+def write_manifest(folder: str | Path, header: dict[str, Any], known: dict[str, str] | None = None) -> dict:
+    """Hash every file under ``folder`` and write ``manifest.json`` last: ``{**header, "files": {path: {"sha256",
+    "size"}}}``; every file and folder is fsynced first, the manifest and the folder after.
+
+    What :func:`save_checkpoint` writes into a checkpoint, and what a policy export (:mod:`bbhgg.train.shipped`)
+    writes into its folder; :func:`verify_checkpoint` checks it.
+
+    Args:
+        folder: the folder, complete but for its manifest.
+        header: the manifest's other fields, ``"format"`` among them.
+        known: ``{relative path: SHA-256}`` of files whose digest is already known (not read again).
+
+    Returns:
+        The manifest.
+
+    Raises:
+        CheckpointError: a symbolic link in ``folder``.
+        OSError: a file cannot be read, or the manifest cannot be written.
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> _ = (d / "a.json").write_text("{}")
+        >>> write_manifest(d, {"format": "demo-1"})["files"]["a.json"]["size"]
+        2
+        >>> verify_checkpoint(d, fmt="demo-1")["format"]
+        'demo-1'
+    """
+    folder = Path(folder)
+    known = known or {}
+    files = {}
+    for path in sorted(p for p in folder.rglob("*") if not p.is_dir() or p.is_symlink()):
+        rel = path.relative_to(folder).as_posix()
+        if path.is_symlink():
+            raise CheckpointError(f"a symbolic link {path} in {folder}, refused")
+        files[rel] = {"sha256": known.get(rel) or sha256_of(path), "size": path.stat().st_size}
+    _fsync_tree(folder)
+    manifest = {**header, "files": files}
+    write_bytes_synced(folder / MANIFEST, json.dumps(manifest, indent=1).encode())
+    fsync_dir(folder)
+    return manifest
 
 
 def _step(folder: Path) -> int:
@@ -183,8 +217,9 @@ def list_checkpoints(run_dir: str | Path, tag: str = "latest") -> list[Path]:
     return sorted(out, key=_step)
 
 
-def verify_checkpoint(folder: str | Path) -> dict:
-    """Check every file of a checkpoint folder against its manifest.
+def verify_checkpoint(folder: str | Path, *, fmt: str = _FORMAT) -> dict:
+    """Check every file of a checkpoint folder (or of another folder with a :func:`write_manifest` manifest of
+    format ``fmt``) against its manifest.
 
     Returns:
         The manifest.
@@ -205,8 +240,8 @@ def verify_checkpoint(folder: str | Path) -> dict:
     try:
         manifest = json.loads(mpath.read_bytes())
         files = manifest["files"]
-        if manifest.get("format") != _FORMAT or not isinstance(files, dict):
-            raise ValueError(f"not a {_FORMAT} manifest")
+        if manifest.get("format") != fmt or not isinstance(files, dict):
+            raise ValueError(f"not a {fmt} manifest")
         for rel, entry in files.items():
             if (not isinstance(rel, str) or rel.startswith("/") or ".." in rel.split("/") or rel == MANIFEST
                     or not isinstance(entry.get("sha256"), str) or not isinstance(entry.get("size"), int)):
