@@ -6,7 +6,7 @@ import numpy as np
 
 from bbhgg.envs.scene import CAMERA_NAME, FULL_GROUPS, PIXEL_GROUPS
 
-__all__ = ["TopViewRenderer"]
+__all__ = ["TopViewRenderer", "side_camera"]
 
 
 class TopViewRenderer:
@@ -22,6 +22,8 @@ class TopViewRenderer:
         height: image height, pixels.
         width: image width, pixels.
         full: draw what a person would see (arm, table, goal site) instead of the agent's view.
+        camera: another view than the top camera: a ``mujoco.MjvCamera`` (e.g. a free camera beside the table,
+            :func:`side_camera`). Defaults to the top camera.
 
     Examples:
         >>> from bbhgg.envs.scene import build_model  # doctest: +SKIP
@@ -33,7 +35,8 @@ class TopViewRenderer:
         (1, 64, 64, 3)
     """
 
-    def __init__(self, model: mujoco.MjModel, height: int, width: int, *, full: bool = False) -> None:
+    def __init__(self, model: mujoco.MjModel, height: int, width: int, *, full: bool = False,
+                 camera: mujoco.MjvCamera | None = None) -> None:
         self.model = model
         self.height, self.width = int(height), int(width)
         self._renderer = mujoco.Renderer(model, self.height, self.width)
@@ -46,7 +49,7 @@ class TopViewRenderer:
         self._option.sitegroup[:] = 0
         if full:
             self._option.sitegroup[4] = 1
-        self._camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
+        self._camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME) if camera is None else camera
 
     def render(self, qpos: np.ndarray, mocap_pos: np.ndarray, out: np.ndarray | None = None,
                site_pos: dict[int, np.ndarray] | None = None) -> np.ndarray:
@@ -81,3 +84,21 @@ class TopViewRenderer:
 
     def close(self) -> None:
         self._renderer.close()
+
+
+def side_camera(lookat, *, distance: float = 1.8, azimuth: float = 140.0, elevation: float = -30.0) -> mujoco.MjvCamera:
+    """A free camera aimed at ``lookat`` (x, y, z), ``distance`` metres away, ``azimuth`` degrees about the
+    vertical and ``elevation`` degrees down: by default from the table's far corner back at the robot, so the arm,
+    the puck and the obstacles are all in view with ``lookat`` between the robot and the table centre (for
+    :class:`TopViewRenderer`'s ``camera``).
+
+    Examples:
+        >>> cam = side_camera((1.05, 0.75, 0.5))
+        >>> cam.type == mujoco.mjtCamera.mjCAMERA_FREE, float(cam.distance)
+        (True, 1.8)
+    """
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = lookat
+    cam.distance, cam.azimuth, cam.elevation = float(distance), float(azimuth), float(elevation)
+    return cam
