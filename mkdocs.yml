@@ -15,6 +15,7 @@ nav:
   - Transforms: transforms.md
   - Cluster: cluster.md
   - Results: results.md
+  - Trained agents: agents.md
   - Benchmarks: benchmarks.md
   - API:
       - bbhgg.envs: api/envs.md
