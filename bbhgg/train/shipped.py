@@ -172,8 +172,12 @@ def export_policy(run_dir: str | Path, tag: str, out_dir: str | Path, *, command
         >>> out = export_policy(run, "best", run / "export")
         >>> sorted(p.name for p in out.iterdir())
         ['PROVENANCE.md', 'manifest.json', 'policy.json', 'weights.json', 'weights.safetensors']
-        >>> load_policy(out).info["source"]["checkpoint"]
-        'best-000003'
+        >>> shipped = load_policy(out)
+        >>> shipped.info["source"]["checkpoint"], shipped.info["policy_keys"]
+        ('best-000003', ['observation', 'desired_goal'])
+        >>> env = shipped.make_env(2, seed=1)
+        >>> shipped.make_policy(env)(env.reset())["action"].shape
+        torch.Size([2, 4])
     """
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     if out_dir.exists() or out_dir.is_symlink():
