@@ -43,7 +43,8 @@ DEFAULT_SEED = 20261213      # the test episodes differ from the training and th
 def _int(ecfg: DictConfig, name: str, low: int):
     value = ecfg.get(name)
     if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise SystemExit(f"{name} must be {'a positive' if low else 'a non-negative'} int, got {value!r}")
+        what = {0: "a non-negative int", 1: "a positive int"}.get(low, f"an int >= {low}")
+        raise SystemExit(f"{name} must be {what}, got {value!r}")
     return value
 
 
@@ -115,7 +116,8 @@ def main(ecfg: DictConfig) -> dict:
     video = ecfg.get("video")
     if video is not None:
         _int(ecfg, "video_episodes", 1)
-        _int(ecfg, "video_size", 16)
+        if _int(ecfg, "video_size", 16) > 1024:           # the scene's offscreen buffer (bbhgg/envs/scene.py)
+            raise SystemExit(f"video_size must be at most 1024, got {ecfg.video_size}")
         if Path(str(video)).suffix.lower() not in (".gif", ".mp4"):
             raise SystemExit(f"video must name a .gif or an .mp4 file, got {video!r}")
         if Path(str(video)).suffix.lower() == ".mp4":
@@ -171,8 +173,8 @@ def main(ecfg: DictConfig) -> dict:
         tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
         tmp.write_text(json.dumps(out, indent=2))
         os.replace(tmp, target)
-    print(f"{cfg.task.name} {cfg.method.name} seed {cfg.seed} ({got['source']}), {episodes} episodes, "
-          f"eval_seed {seed}")
+    print(f"{cfg.task.name} {cfg.method.name} seed {cfg.seed} ({got['checkpoint']}, cycle {got['cycle']}), "
+          f"{episodes} episodes" + ("" if run_dir is not None else f", eval_seed {seed}, policy {got['source']}"))
     print("| N | success |\n|---|---|")
     for n in ecfg.tolerances:
         print(f"| {n} | {result[f'success_N{n}']:.2f} |")

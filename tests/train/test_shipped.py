@@ -240,6 +240,8 @@ def test_export_refusals(exported, tmp_path):
     ({"policy": "EXPORT", "eval_seed": -1}, "eval_seed must be a non-negative int"),
     ({"policy": "EXPORT", "video": "x.avi"}, "video must name a .gif or an .mp4"),
     ({"policy": "EXPORT", "video": "x.gif", "video_episodes": 0}, "video_episodes must be a positive int"),
+    ({"policy": "EXPORT", "video": "x.gif", "video_size": 8}, "video_size must be an int >= 16, got 8"),
+    ({"policy": "EXPORT", "video": "x.gif", "video_size": 2048}, "video_size must be at most 1024"),
 ])
 def test_evaluate_shipped_mode_answers_bad_input_with_one_line(exported, recipe, overrides, message):
     run, out = exported
