@@ -81,8 +81,8 @@ def test_explorations_are_named_by_method_and_config_digest_with_an_index(tmp_pa
     each config changes."""
     archive = recipe("archive_runs")
     for seed in (0, 1):
-        _exploration(tmp_path, "bbox_hgg_eta-2_whatever", seed, eta=-2.0)
-    _exploration(tmp_path, "bbox_hgg_eta-2_previous_encoder", 0, eta=-2.0)
+        _exploration(tmp_path, "bbox_hgg_eta-4_whatever", seed, eta=-4.0)
+    _exploration(tmp_path, "bbox_hgg_eta-4_previous_encoder", 0, eta=-4.0)
     _exploration(tmp_path, "bbox_hgg_eta-3", 0, eta=-3.0)
     out = tmp_path / "results"
     archive.archive(tmp_path / "runs", out, tmp_path / "runs")
@@ -95,7 +95,7 @@ def test_explorations_are_named_by_method_and_config_digest_with_an_index(tmp_pa
     archive.archive(tmp_path / "runs", out, tmp_path / "runs")             # again: the same folders
     assert sorted(p.relative_to(out / "explorations").as_posix() for p in (out / "explorations").glob("*/*")) == groups
     index = archive.index(out / "explorations")
-    assert "`method.eta=-3.0`" in index and index.count("`method.eta=-2.0`") == 2
+    assert "`method.eta=-3.0`" in index and index.count("`method.eta=-4.0`") == 2
     assert "`runs/FetchSlideObstacle/bbox_hgg_eta-3`" in index
 
 
