@@ -1,4 +1,7 @@
 # Why a run parks or collapses:  python recipes/diagnose.py run_dir=runs/FetchMovingObstacle/bbox_hgg/seed0
+defaults:
+  - _self_
+  - override hydra/job_logging: stdout   # nothing of hydra's in the run folder (it may be training)
 run_dir: ???
 tags: null           # checkpoint tags or folders (latest, best, best-000092, ...); null: every kept checkpoint folder
 episodes: 100        # deterministic test episodes per checkpoint (the same ones for every checkpoint)
@@ -11,5 +14,5 @@ still_m: 0.01        # metres: a puck that moved less is untouched, a goal this 
 threads: 1
 hydra:
   run:
-    dir: ${run_dir}/.hydra
+    dir: .
   output_subdir: null

@@ -106,3 +106,12 @@ def test_a_method_task_file_names_a_method_and_a_task_and_restates_no_default(pa
     method_yaml = yaml.safe_load((CONF / "method" / f"{method}.yaml").read_text())
     defaults = {**asdict(MethodConfig()), **method_yaml}
     assert values and not {k: v for k, v in values.items() if defaults.get(k, object()) == v}
+
+
+@pytest.mark.parametrize("path", sorted(p for p in CONF.glob("*.yaml") if "run_dir" in (yaml.safe_load(p.read_text()) or {})))
+def test_a_recipe_that_reads_a_run_folder_writes_nothing_of_hydras_into_it(path):
+    """Run folders are written only under their lock (bbhgg.train.run_folder): hydra's run dir is never inside one,
+    and its job log goes to stdout."""
+    values = yaml.safe_load(path.read_text())
+    assert "${run_dir}" not in str(values.get("hydra", {}).get("run", {}).get("dir", ""))
+    assert {"override hydra/job_logging": "stdout"} in values.get("defaults", []), path.name
