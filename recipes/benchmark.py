@@ -19,7 +19,8 @@ Subcommands (each prints markdown tables, then one JSON line last)::
   alone in most episodes), in cycles: ``last - first + eval_every`` (each test stands for its ``eval_every``
   cycles), 0 if none; None where the run did not log the outcome.
 
-Per arm: ``seeds``, ``reached`` (seeds with a reached cycle), ``final_N0_gap`` (the seeds' mean of
+Per arm: ``seeds``, ``complete_seeds`` (seeds whose last test is at their budget and that have
+``eval-best.json``; ``--complete N`` exits 1 unless every arm has N), ``reached`` (seeds with a reached cycle), ``final_N0_gap`` (the seeds' mean of
 ``best_N0 - final_N0``: how much of the best checkpoint's N = 0 success the final policy lost) and
 ``longest_parked_cycles`` (the longest over its seeds). **The chosen arm** is the one with the most seeds reaching
 the line; a tie goes to the smaller ``final_N0_gap`` (an arm without one loses the tie), then to the arm name. The
@@ -95,7 +96,9 @@ def seed_figures(run: Path) -> dict:
     per_n = {n: read_scalar(run, f"test/success_N{n}") for n in TOLERANCES}
     test = read_scalar(run, "test/success")
     out: dict = {"run": str(run), "task": task, "seed": cfg.get("seed"), "tests": len(test),
-                 "last_cycle": max(test) if test else None}
+                 "last_cycle": max(test) if test else None, "budget_cycles": _budget(cfg)}
+    out["complete"] = (out["last_cycle"] is not None and out["budget_cycles"] is not None
+                       and out["last_cycle"] >= out["budget_cycles"] and (run / "eval-best.json").is_file())
     need = list(line) if line is not None else []
     logged = sorted(set.intersection(*(set(per_n[n]) for n in need))) if need else []
     out["line_logged"] = bool(logged)
@@ -144,6 +147,7 @@ def ab(folder: Path) -> dict:
         gaps = [r["gap_N0"] for r in rows if r["gap_N0"] is not None]
         parked = [r["longest_parked"] for r in rows if r["longest_parked"] is not None]
         arms[arm] = {"chosen": False, "task": tasks[0], "seeds": len(rows),
+                     "complete_seeds": sum(r["complete"] for r in rows),
                      "reached": sum(r["reached"] is not None for r in rows),
                      "final_N0_gap": None if not gaps else round(_mean(gaps), 4),
                      "longest_parked_cycles": max(parked) if parked else None}
@@ -335,6 +339,9 @@ def main(argv: list[str] | None = None) -> dict:
     p_ab = sub.add_parser("ab", help="an A/B of configs: <folder>/<arm>/seed<k>/ run folders",
                           description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p_ab.add_argument("folder", type=Path, help="the A/B's results folder")
+    p_ab.add_argument("--complete", type=int, default=None, metavar="N",
+                      help="exit 1 unless every arm has N seeds that ran their whole budget and have eval-best.json "
+                           "(before a sweep that uses the A/B's choice)")
     p_sum = sub.add_parser("summary", help="the protocol's tables: <folder>/<task>/<method>/seed<k>/ run folders",
                            description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p_sum.add_argument("folder", type=Path, nargs="?", default=Path("results/benchmark"))
@@ -358,6 +365,11 @@ def main(argv: list[str] | None = None) -> dict:
             raise SystemExit(str(e)) from None
         print_ab(out)
         print(json.dumps(out["arms"]))
+        short = {a: s["complete_seeds"] for a, s in out["arms"].items() if s["complete_seeds"] < (args.complete or 0)}
+        if short:
+            print(f"the A/B is not complete: seeds finished and evaluated per arm {short}, {args.complete} needed",
+                  file=sys.stderr)
+            raise SystemExit(1)
         return out
     raise SystemExit(f"unknown subcommand {args.command}")   # pragma: no cover - argparse refuses it first
 

@@ -20,16 +20,8 @@ LANES=${LANES:-2}
 EVAL_SEED=20261224
 EVAL_EPISODES=300
 
-ab=$(python recipes/benchmark.py ab results/ab/FetchMovingObstacle | tail -1) || exit 1
-LEARNER=$(python - "$ab" <<'PY'
-import json, sys
-arms = json.loads(sys.argv[1])
-done = {a: s for a, s in arms.items() if s["seeds"] == 6 and s["final_N0_gap"] is not None}
-if sorted(done) != ["ddpg", "td3"]:
-    sys.exit(f"the A/B is not finished: {arms}")
-print(next(a for a, s in arms.items() if s["chosen"]))
-PY
-) || exit 1
+ab=$(python recipes/benchmark.py ab results/ab/FetchMovingObstacle --complete 6 | tail -1) || exit 1
+LEARNER=$(python -c 'import json, sys; print(next(a for a, s in json.loads(sys.argv[1]).items() if s["chosen"]))' "$ab")
 echo "learner (the A/B's choice): $LEARNER"
 
 # the queue: <run folder below runs/benchmark> <overrides...>; the headline first, then baselines and ablations

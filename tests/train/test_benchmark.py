@@ -72,12 +72,31 @@ def test_ab_arm_summary_and_choice(recipe, folder, capsys):
     out = bench.main(["ab", str(folder)])
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last == out["arms"]
-    assert last["td3"] == {"chosen": True, "task": "FetchMovingObstacle", "seeds": 3, "reached": 2,
+    assert last["td3"] == {"chosen": True, "task": "FetchMovingObstacle", "seeds": 3, "complete_seeds": 0, "reached": 2,
                            "final_N0_gap": pytest.approx(round(((0.9 - 0.9) + (0.82 - 0.82) + 0.0) / 3, 4)),
                            "longest_parked_cycles": 2}
     assert last["ddpg"]["chosen"] is False and last["ddpg"]["reached"] == 1
     assert last["ddpg"]["final_N0_gap"] == pytest.approx(round(((0.9 - 0.31) + (0.8 - 0.7)) / 2, 4))
     assert last["ddpg"]["longest_parked_cycles"] == 6
+    with pytest.raises(SystemExit) as e:                     # no budget in these configs: no seed is complete
+        bench.main(["ab", str(folder), "--complete", "1"])
+    assert e.value.code == 1 and "the A/B is not complete" in capsys.readouterr().err
+
+
+def test_ab_complete_seeds_ran_their_budget_and_were_evaluated(recipe, tmp_path, capsys):
+    bench = recipe("benchmark")
+    for arm, seed, last, ev in (("ddpg", 0, 10, True), ("ddpg", 1, 10, False), ("td3", 0, 8, True),
+                                ("td3", 1, 10, True)):
+        run = tmp_path / arm / f"seed{seed}"
+        write_run(run, tests={c: t(0.5, 0.6, 0.7, 0.0) for c in range(2, last + 1, 2)},
+                  eval_best={"success_N0": 0.5, "success_N2": 0.6, "success_N4": 0.7} if ev else None)
+        cfg = json.loads((run / "config.json").read_text())
+        (run / "config.json").write_text(json.dumps({**cfg, "max_cycles": 10, "cycles": 20,
+                                                     "task": {**cfg["task"], "epochs": 30}}))
+    out = bench.main(["ab", str(tmp_path), "--complete", "1"])          # one complete seed per arm: passes
+    assert {a: s["complete_seeds"] for a, s in out["arms"].items()} == {"ddpg": 1, "td3": 1}
+    with pytest.raises(SystemExit):
+        bench.main(["ab", str(tmp_path), "--complete", "2"])
 
 
 def test_ab_ties_go_to_the_smaller_final_gap_and_errors(recipe, tmp_path):
