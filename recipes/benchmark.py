@@ -4,6 +4,7 @@ Subcommands (each prints markdown tables, then one JSON line last)::
 
     python recipes/benchmark.py ab <results folder>     # an A/B of learner configs: <folder>/<arm>/seed<k>/
     python recipes/benchmark.py summary [results/benchmark] [--eval-seed 20261224] [--episodes 300]
+    python recipes/benchmark.py diagnosis <results folder of an A/B>   # the live diagnosis series of its runs
 
 ``ab``: for every arm (a sub-folder) and seed (its ``seed<k>`` run folders), per seed:
 
@@ -39,6 +40,14 @@ line. The JSON line: ``{"<task>": {"<method>": {"seeds": [...], "budget_cycles":
 "eval_episodes": k, "best": {"N0": x, "N2": x, "N4": x}, "final": {...}, "ci95_N0": [lo, hi], "sd": {...},
 "not_counted": {seed: reason}}}}`` (``"meets_paper"`` too where the paper has a line for the task:
 the best-checkpoint means at or above it at every N).
+
+``diagnosis``: the series ``recipes/sweeps/diagnose_live.sh`` keeps (``<arm>/seed<k>/diagnosis/cycle<n>.json``,
+one ``recipes/diagnose.py`` JSON line per sample), one row per sample beside the per-cycle test nearest before it:
+the test's success and untouched share; the critic on the sample's episodes (``Q(pi) - Q(still)``, the share of
+steps where holding still is valued above the policy's action, on all episodes and on the parked ones); what the
+updates are fed (relabelled goals equal to the start, rows from untouched episodes and from the newest cycle,
+each against its share of the buffer); and how far the actor and the critic moved since the sample's previous
+checkpoint. The JSON line: ``{"<arm>": {"<seed>": [row, ...]}}``.
 """
 from __future__ import annotations
 
@@ -332,6 +341,70 @@ def print_summary(out: dict) -> None:
         print()
 
 
+# --- diagnosis: the live diagnosis series of an A/B's runs ------------------------------------------------------
+def _nearest_before(series: dict[int, float], cycle: int):
+    keys = [c for c in series if c <= cycle]
+    return series[max(keys)] if keys else None
+
+
+def diagnosis_rows(run: Path) -> list[dict]:
+    """One row per ``diagnosis/cycle<n>.json`` of a run folder (see the module docstring)."""
+    test, untouched = read_scalar(run, "test/success"), read_scalar(run, "test/outcome_untouched")
+    rows = []
+    for f in sorted((run / "diagnosis").glob("cycle*.json")):
+        d = json.loads(f.read_text())
+        checkpoints = d.get("checkpoints", {})
+        if not checkpoints:
+            continue
+        last = checkpoints[max(checkpoints, key=lambda k: checkpoints[k].get("cycle", -1))]
+        critic, replay, moved = last.get("critic", {}), last.get("replay", {}), last.get("moved_since", {})
+        allg, parked = critic.get("all", {}), critic.get("parked", {})
+        cycle = int(last.get("cycle", -1))
+        rows.append({
+            "cycle": cycle, "test": _nearest_before(test, cycle), "test_untouched": _nearest_before(untouched, cycle),
+            "episodes": allg.get("episodes"), "parked_episodes": parked.get("episodes"),
+            "q_pi_minus_still": allg.get("q_pi_minus_still"), "still_preferred": allg.get("still_preferred"),
+            "still_preferred_parked": parked.get("still_preferred"),
+            "her_goal_is_start": replay.get("her_goal_is_start"),
+            "untouched_rows": replay.get("untouched_rows"), "untouched_buffer": replay.get("untouched_buffer"),
+            "newest_rows": replay.get("newest_rows"), "newest_buffer": replay.get("newest_buffer"),
+            "actor_moved": moved.get("actor"), "critic_moved": moved.get("critic"),
+        })
+    return rows
+
+
+def diagnosis(folder: Path) -> dict:
+    """``{arm: {seed: rows}}`` of an A/B folder's diagnosis series.
+
+    Raises:
+        ValueError: no run folder with a ``diagnosis/`` series.
+    """
+    out: dict = {}
+    for arm in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
+        for run in sorted((r for r in arm.iterdir() if r.name.startswith("seed")), key=_seed_key):
+            rows = diagnosis_rows(run) if (run / "diagnosis").is_dir() else []
+            if rows:
+                out.setdefault(arm.name, {})[run.name.removeprefix("seed")] = rows
+    if not out:
+        raise ValueError(f"no <arm>/seed<k>/diagnosis/cycle<n>.json in {folder} (recipes/sweeps/diagnose_live.sh)")
+    return out
+
+
+def print_diagnosis(out: dict) -> None:
+    print("| arm | seed | cycle | test | test untouched | Q(pi) - Q(still) | still preferred (all / parked) | "
+          "HER goal = start | untouched rows (buffer) | newest rows (buffer) | actor / critic moved |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for arm, seeds in out.items():
+        for seed, rows in seeds.items():
+            for r in rows:
+                print(f"| {arm} | {seed} | {r['cycle']} | {_cell(r['test'])} | {_cell(r['test_untouched'])} | "
+                      f"{_cell(r['q_pi_minus_still'], 3)} | {_cell(r['still_preferred'])} / "
+                      f"{_cell(r['still_preferred_parked'])} | {_cell(r['her_goal_is_start'], 3)} | "
+                      f"{_cell(r['untouched_rows'], 3)} ({_cell(r['untouched_buffer'])}) | "
+                      f"{_cell(r['newest_rows'], 3)} ({_cell(r['newest_buffer'], 3)}) | "
+                      f"{_cell(r['actor_moved'], 4)} / {_cell(r['critic_moved'], 4)} |")
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                  epilog="python recipes/benchmark.py <subcommand> -h: its arguments")
@@ -349,7 +422,18 @@ def main(argv: list[str] | None = None) -> dict:
                        help="the held-out evaluation's seed (default: the protocol's)")
     p_sum.add_argument("--episodes", type=int, default=PROTOCOL_EPISODES,
                        help="the fewest held-out episodes an evaluation counts with")
+    p_diag = sub.add_parser("diagnosis", help="the live diagnosis series of an A/B: <folder>/<arm>/seed<k>/diagnosis/",
+                            description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p_diag.add_argument("folder", type=Path)
     args = ap.parse_args(argv)
+    if args.command == "diagnosis":
+        try:
+            out = diagnosis(args.folder)
+        except (ValueError, FileNotFoundError) as e:
+            raise SystemExit(str(e)) from None
+        print_diagnosis(out)
+        print(json.dumps(out))
+        return out
     if args.command == "summary":
         try:
             out = summary(args.folder, args.eval_seed, args.episodes)

@@ -182,3 +182,29 @@ def test_summary_refuses_an_empty_or_mixed_folder(recipe, tmp_path):
     write_protocol_run(tmp_path / "FetchMovingCom" / "bbox_hgg" / "seed201", "FetchSlideObstacle", (0, 0, 0), (0, 0, 0))
     with pytest.raises(SystemExit, match="holds runs of"):
         bench.main(["summary", str(tmp_path)])
+
+
+def test_diagnosis_series_rows_beside_the_nearest_test(recipe, tmp_path, capsys):
+    bench = recipe("benchmark")
+    run = tmp_path / "ddpg" / "seed101"
+    write_run(run, tests={2: t(0.1, 0.2, 0.3, 0.9), 4: t(0.5, 0.6, 0.7, 0.2)})
+    (run / "diagnosis").mkdir()
+    sample = {"checkpoints": {
+        "latest-000004": {"cycle": 4, "critic": {"all": {"episodes": 20, "q_pi_minus_still": 0.1, "still_preferred": 0.2},
+                                                 "parked": {"episodes": 5, "still_preferred": 0.6}},
+                          "replay": {"her_goal_is_start": 0.02, "untouched_rows": 0.01, "untouched_buffer": 0.3,
+                                     "newest_rows": 0.1, "newest_buffer": 0.05},
+                          "moved_since": {"from": "latest-000003", "actor": 0.12, "critic": 0.08}},
+        "latest-000003": {"cycle": 3, "critic": {}, "replay": {}}}}
+    (run / "diagnosis" / "cycle000004.json").write_text(json.dumps(sample))
+    (run / "diagnosis" / "cycle000003.json").write_text(json.dumps({"checkpoints": {"latest-000003": {"cycle": 3}}}))
+    out = bench.main(["diagnosis", str(tmp_path)])
+    rows = out["ddpg"]["101"]
+    assert [r["cycle"] for r in rows] == [3, 4]
+    assert rows[0]["test"] == pytest.approx(0.3) and rows[0]["test_untouched"] == pytest.approx(0.9)  # cycle 2's
+    r = rows[1]
+    assert r["test"] == pytest.approx(0.7) and r["still_preferred_parked"] == 0.6 and r["actor_moved"] == 0.12
+    assert r["untouched_rows"] == 0.01 and r["untouched_buffer"] == 0.3
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == out
+    with pytest.raises(SystemExit, match="diagnose_live.sh"):
+        bench.main(["diagnosis", str(tmp_path / "ddpg")])
