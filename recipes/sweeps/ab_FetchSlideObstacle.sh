@@ -15,7 +15,7 @@ export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1
 EVAL_SEED=20261223
 EVAL_EPISODES=300
 
-ab=$(python recipes/benchmark.py ab results/ab/FetchMovingObstacle --complete 6 | tail -1) || exit 1
+ab=$(python recipes/benchmark.py ab "${RESULTS:-results}/ab/FetchMovingObstacle" --complete 6 | tail -1) || exit 1
 ARM=$(python -c 'import json, sys; print(next(a for a, s in json.loads(sys.argv[1]).items() if s["chosen"]))' "$ab")
 echo "arm (the FetchMovingObstacle A/B's choice): $ARM"
 mkdir -p runs/ab
@@ -31,10 +31,10 @@ run() {  # run <seed>
   fi
   [ -f "$dir/result.json" ] || { echo "seed $1 did not finish; the next call resumes it"; return 1; }
   [ -f "$dir/eval-best.json" ] || python recipes/evaluate.py run_dir=$dir tag=best episodes=$EVAL_EPISODES seed=$EVAL_SEED
-  python recipes/archive_runs.py runs/ab --dst results > /dev/null
+  python recipes/archive_runs.py runs/ab --dst "${RESULTS:-results}" > /dev/null
 }
 
-( while sleep 1800; do python recipes/archive_runs.py runs/ab --dst results > /dev/null; done ) &
+( while sleep 1800; do python recipes/archive_runs.py runs/ab --dst "${RESULTS:-results}" > /dev/null; done ) &
 ARCHIVER=$!
 trap 'kill $ARCHIVER 2>/dev/null' EXIT
 ( run 101; run 103 ) >> runs/ab/FetchSlideObstacle-1.log 2>&1 &

@@ -20,7 +20,7 @@ while true; do
     [ -f "$run/latest" ] && [ ! -f "$run/result.json" ] || continue
     latest=$(cat "$run/latest")
     before=$(ls -d "$run"/latest-[0-9]* 2>/dev/null | sort | tail -2 | head -1 | xargs -r basename)
-    out=results/${run#runs/}/diagnosis/cycle${latest#latest-}.json
+    out=${RESULTS:-results}/${run#runs/}/diagnosis/cycle${latest#latest-}.json
     [ -f "$out" ] && continue
     mkdir -p "$(dirname "$out")"
     tags="[$before,$latest]"; [ "$before" = "$latest" ] && tags="[$latest]"

@@ -20,7 +20,7 @@ LANES=${LANES:-2}
 EVAL_SEED=20261224
 EVAL_EPISODES=300
 
-ab=$(python recipes/benchmark.py ab results/ab/FetchMovingObstacle --complete 6 | tail -1) || exit 1
+ab=$(python recipes/benchmark.py ab "${RESULTS:-results}/ab/FetchMovingObstacle" --complete 6 | tail -1) || exit 1
 LEARNER=$(python -c 'import json, sys; print(next(a for a, s in json.loads(sys.argv[1]).items() if s["chosen"]))' "$ab")
 echo "learner (the A/B's choice): $LEARNER"
 
@@ -43,7 +43,7 @@ done
 mkdir -p runs/benchmark
 CLAIMS=$(mktemp -d)
 trap 'rm -rf "$CLAIMS"' EXIT
-archive() { python recipes/archive_runs.py runs/benchmark --dst results > /dev/null; }
+archive() { python recipes/archive_runs.py runs/benchmark --dst "${RESULTS:-results}" > /dev/null; }
 
 lane() {
   local i item dir

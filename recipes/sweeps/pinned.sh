@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Run a sweep with the code of one commit, whatever this checkout moves on to meanwhile (an A/B's arms and its
+# later seeds must run the same code):
+#
+#   bash recipes/sweeps/pinned.sh 42a2f7e recipes/sweeps/ab_FetchMovingObstacle.sh     # start or resume it
+#
+# It makes (once) a detached git worktree of <commit> in runs/.pinned/<commit> (git-ignored), whose runs/ is
+# this checkout's runs/ and whose results/<ab|benchmark> are this checkout's, and starts the sweep there in the
+# background with that worktree's bbhgg first on PYTHONPATH (each start's commit is in the run's starts.jsonl).
+# Its output: runs/.pinned/<commit>.log.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+commit=$(git rev-parse --verify "$1^{commit}")
+short=$(git rev-parse --short=7 "$commit")
+script=$2
+w=runs/.pinned/$short
+if [ ! -d "$w" ]; then
+  mkdir -p runs/.pinned
+  git worktree add --detach "$w" "$commit"
+fi
+[ -e "$w/runs" ] || ln -s ../.. "$w/runs"                        # runs/.pinned/<c>/runs -> runs
+for d in ab benchmark; do                                       # for sweeps that archive to results/ itself
+  mkdir -p "results/$d"
+  [ -e "$w/results/$d" ] || ln -s "../../../../results/$d" "$w/results/$d"
+done
+export RESULTS="$PWD/results"                                   # the sweeps archive to $RESULTS when it is set
+[ -f "$w/$script" ] || { echo "$script does not exist at $short" >&2; exit 2; }
+cd "$w"
+PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" setsid nohup bash "$script" >> "../$short.log" 2>&1 < /dev/null &
+echo "started $script at $short (pid $!): runs/.pinned/$short.log"
