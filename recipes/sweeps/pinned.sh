@@ -25,6 +25,12 @@ for d in ab benchmark; do                                       # for sweeps tha
 done
 export RESULTS="$PWD/results"                                   # the sweeps archive to $RESULTS when it is set
 [ -f "$w/$script" ] || { echo "$script does not exist at $short" >&2; exit 2; }
+here=$(cd "$w" && pwd -P)
+for p in /proc/[0-9]*; do                                       # one sweep per worktree: a second one's runs
+  if [ "$(readlink "$p/cwd" 2>/dev/null)" = "$here" ]; then     # would be refused by their locks
+    echo "a process already runs in $w (pid ${p#/proc/}): that sweep is still going" >&2; exit 1
+  fi
+done
 cd "$w"
 PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" setsid nohup bash "$script" >> "../$short.log" 2>&1 < /dev/null &
 echo "started $script at $short (pid $!): runs/.pinned/$short.log"
