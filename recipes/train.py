@@ -39,7 +39,7 @@ from bbhgg.train.paper import reach_line  # noqa: E402
 from bbhgg.train.provenance import record_start  # noqa: E402
 from bbhgg.train.resume import restore, rng_state, seed_everything  # noqa: E402
 from bbhgg.train.run_folder import RunFolder, RunFolderError  # noqa: E402
-from bbhgg.train.schedules import PenaltyHolders, PenaltySchedule  # noqa: E402
+from bbhgg.train.schedules import EnergyShare, PenaltyHolders, PenaltySchedule  # noqa: E402
 from bbhgg.train.update import update_normalizer  # noqa: E402
 from bbhgg.train.testing import RankedTests, make_tester, result_metrics, result_summary, tested_payload  # noqa: E402
 from bbhgg.train.threads import IdleCoreThreads  # noqa: E402
@@ -102,12 +102,14 @@ def main(dcfg: DictConfig) -> float:
                                batch_size=cfg.batch_size, device=device,
                                recompute="all" if schedule.is_scheduled else "relabelled")
     penalty = PenaltyHolders(schedule, penalty_holders(env, rb.reward_fn))   # the env's reward and HER's
+    share = EnergyShare(cfg.energy_uniform, cfg.energy_uniform_below)   # uniform draws mixed into the energy's
 
     # --- resume a killed run, or fork from another run's checkpoint --------------------------------------------
     digest = perception_digest(cfg)
     counters, logs = restore(cfg, run_folder.path, resuming, digest, learner=learner, sync_policy=sync_policy,
                              sampler=sampler, schedule=schedule, rb=rb, collector=collector, tester=tester,
                              fork_from=hydra.utils.to_absolute_path(cfg.fork_from) if cfg.fork_from else None)
+    share.load_state_dict(counters)          # the cycle the energy's new episodes were first starved, if one was
     try:                                     # a full disk or another I/O error: one line, the checkpoints untouched
         run_folder.write_text("config.json", json.dumps(cfg.to_dict(), indent=2))
         record_start(run_folder.path, start="resumed" if resuming else "forked" if cfg.fork_from else "new",
@@ -124,6 +126,8 @@ def main(dcfg: DictConfig) -> float:
     while counters["cycle"] < cfg.total_cycles:
         t0, cycle = time.perf_counter(), counters["cycle"]
         eta = penalty.apply(cycle)
+        if cfg.energy:
+            rb.sampler.uniform = share.at(cycle)
         threads.apply()
         batch = collector.collect(warm=counters["env_steps"] < cfg.warmup_steps)     # [episodes, T]
         t_collect = time.perf_counter() - t0
@@ -153,11 +157,14 @@ def main(dcfg: DictConfig) -> float:
         counters["wall_clock"] = time.perf_counter() - t_start              # after the last cycle's test
         counters["cpu_time"] = time.process_time() - cpu_start              # this process's CPU seconds
         train_success = batch["next", "is_success"][:, -1].float().mean().item()
+        newest = rb.sampler.sampling_ratio(new_rows // horizon, rb.n_episodes) if cfg.energy else 1.0
+        counters["energy_starved_at"] = share.observe(cycle, newest)   # the share's start, if it waits for one
         metrics = {
             "train/success": train_success, "train/hgg_active": float(method.hgg and sampler.active),
             "train/pool": float(len(pool)), "train/eta": eta, **hgg_goal_metrics(hgg_goals),
             # how often this cycle's episodes are drawn against their buffer share (near 0: starved)
-            "train/energy_newest_ratio": rb.sampler.sampling_ratio(new_rows // horizon, rb.n_episodes) if cfg.energy else 1.0,
+            "train/energy_newest_ratio": newest,
+            **({"train/energy_uniform": rb.sampler.uniform} if cfg.energy_uniform > 0 else {}),   # in force
             "time/collect": t_collect, "time/update": t_update, "time/eval": t_eval, "time/update_threads": update_threads,
             "time/wall_clock": counters["wall_clock"], "time/cpu": counters["cpu_time"],
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),

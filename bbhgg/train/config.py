@@ -101,6 +101,10 @@ class ExperimentConfig:
     depth: int = 3
     buffer_episodes: int = 10_000
     energy: bool = True
+    energy_uniform: float = 0.0       # uniform share of the energy's episode draws (bbhgg.train.schedules.EnergyShare;
+                                      # 0: the original prioritisation; not in the paper)
+    energy_uniform_below: float = 0.0  # > 0: that share only from the cycle after the new episodes were drawn below
+                                       # this ratio of their buffer share (a parked policy's), then for good
     her_ratio: float = 0.8
     warmup_steps: int = 10_000
     explore_eps: float = 0.3
@@ -190,8 +194,8 @@ def _without_unused(fingerprint: dict) -> dict:
 
 # Knobs removed from the configs (git history keeps them), at the value that made them inert: a run folder written
 # before they went is resumable only if it left them there (else it trained something these configs cannot say).
-_REMOVED = {"max_cycles_after_hgg_stop": None, "energy_uniform": 0.0, "energy_uniform_at_full_eta": False,
-            "energy_uniform_below": 0.0, "best_at_final_eta": False, "reach_line": None, "stop_at_reach": False}
+_REMOVED = {"max_cycles_after_hgg_stop": None, "energy_uniform_at_full_eta": False,
+            "best_at_final_eta": False, "reach_line": None, "stop_at_reach": False}
 _REMOVED_METHOD = {"hgg_value_weight": None, "hold_unseen": False, "box_heights": False,
                    "simulator_collision": False, "simulator_puck": False}
 
@@ -285,7 +289,7 @@ RANGES: dict[str, str | tuple[str, str]] = {
     "learner.tau": ("(0, 1]", "the soft target update's weight"), "learner.policy_delay": "(0, inf)",
     "learner.policy_noise": "[0, inf)", "learner.noise_clip": "[0, inf)", "learner.critics": "(0, inf)",
     "action_l2": "[0, inf)", "hidden": "(0, inf)", "depth": "(0, inf)", "buffer_episodes": "(0, inf)",
-    "her_ratio": "[0, 1]", "warmup_steps": "[0, inf)",
+    "her_ratio": "[0, 1]", "warmup_steps": "[0, inf)", "energy_uniform": "[0, 1]", "energy_uniform_below": "[0, inf)",
     "explore_eps": "[0, 1]", "explore_sigma": "[0, inf)", "eval_episodes": "(0, inf)", "eval_every": "(0, inf)",
     "threads": "(0, inf)", "collector_workers": "(0, inf)", "keep_best": "(0, inf)", "run_dir": "nonblank",
     "fork_from": "nonblank", "device": "nonblank",
@@ -471,6 +475,10 @@ def parse_config(cfg: Any) -> ExperimentConfig:
         if method.eta_final > method.eta:
             raise ConfigError(f"method.eta_final must be <= method.eta (a harsher penalty), got {method.eta_final} "
                               f"after {method.eta}")
+    if exp.energy_uniform > 0 and not exp.energy:
+        raise ConfigError("energy_uniform mixes uniform draws into the energy's: it needs energy=true")
+    if exp.energy_uniform_below > 0 and exp.energy_uniform == 0:
+        raise ConfigError("energy_uniform_below needs energy_uniform > 0: it says when that share starts")
     if exp.episodes % exp.collector_workers:
         raise ConfigError(f"episodes ({exp.episodes}) must split evenly over collector_workers ({exp.collector_workers})")
     if not (exp.device in ("cpu", "cuda", "auto") or exp.device.startswith("cuda:")):

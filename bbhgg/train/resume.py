@@ -38,7 +38,7 @@ def fresh_counters() -> dict:
         (-1.0, 0)
     """
     return {"cycle": 0, "env_steps": 0, "updates": 0, "episodes": 0, "best_success": -1.0, "wall_clock": 0.0,
-            "cpu_time": 0.0, "hgg_stopped_at": None, "reached_at": None}
+            "cpu_time": 0.0, "hgg_stopped_at": None, "reached_at": None, "energy_starved_at": None}
 
 
 def rng_state(collector, tester) -> dict:

@@ -1,4 +1,5 @@
-"""Schedules of a training run as small objects with a ``state_dict``: the collision penalty's eta.
+"""Schedules of a training run as small objects with a ``state_dict``: the collision penalty's eta, and the
+uniform share of the energy-based episode draws.
 
 A schedule is built from a run's config (:meth:`PenaltySchedule.from_method`), answers what holds during a cycle,
 learns the events it depends on through ``observe`` (HGG's curriculum stop) and keeps those events in its
@@ -18,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["PenaltySchedule", "PenaltyHolders"]
+__all__ = ["PenaltySchedule", "PenaltyHolders", "EnergyShare"]
 
 
 @dataclass
@@ -167,3 +168,61 @@ class PenaltyHolders:
         for h in self.holders:
             h.eta = eta
         return eta
+
+
+@dataclass
+class EnergyShare:
+    """The uniform share mixed into the energy-based episode draws (:class:`~bbhgg.replay.EnergySampler`'s
+    ``uniform``) during each cycle.
+
+    Energy-based prioritisation draws an episode by the energy of its object's trajectory, so episodes whose puck
+    never moved are almost never drawn: a policy that stops touching the puck (parks) is then not corrected from
+    its own episodes. ``share`` mixes ``share / n_episodes`` of uniform draws in; with ``below`` > 0 only from the
+    cycle after the first one whose new episodes were drawn below ``below`` times their share of the buffer
+    (``train/energy_newest_ratio``, the parking signal, learnt through :meth:`observe`), then for good. Not in the
+    paper. Built from the ``ExperimentConfig`` fields ``energy_uniform`` and ``energy_uniform_below``.
+
+    Attributes:
+        share (float): the uniform share, in [0, 1] (0: the original prioritisation).
+        below (float): the starvation ratio that switches the share on (0: on from the start).
+        starved_at (int, optional): the cycle at whose end the new episodes were first starved (state).
+
+    Examples:
+        >>> e = EnergyShare(share=0.2, below=0.25)
+        >>> e.at(0), e.observe(3, newest_ratio=1.4), e.at(4)
+        (0.0, None, 0.0)
+        >>> e.observe(4, newest_ratio=0.1), e.at(5), e.observe(6, newest_ratio=0.0)
+        (4, 0.2, 4)
+        >>> EnergyShare(share=0.2).at(0), EnergyShare().at(10)
+        (0.2, 0.0)
+    """
+
+    share: float = 0.0
+    below: float = 0.0
+    starved_at: int | None = None
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.share <= 1.0:
+            raise ValueError(f"share must be in [0, 1], got {self.share}")
+        if self.below < 0:
+            raise ValueError(f"below must be >= 0, got {self.below}")
+        if self.below > 0 and self.share == 0:
+            raise ValueError("below needs a share > 0: it says when the share starts")
+
+    def at(self, cycle: int | None = None) -> float:
+        """The uniform share in force during a cycle, given the starvation observed so far."""
+        return self.share if (self.below <= 0 or self.starved_at is not None) else 0.0
+
+    def observe(self, cycle: int, newest_ratio: float) -> int | None:
+        """Record the end of ``cycle``, whose new episodes were drawn at ``newest_ratio`` times their buffer
+        share; returns :attr:`starved_at`."""
+        if self.below > 0 and self.starved_at is None and newest_ratio < self.below:
+            self.starved_at = int(cycle)
+        return self.starved_at
+
+    def state_dict(self) -> dict:
+        return {"energy_starved_at": self.starved_at}
+
+    def load_state_dict(self, state: dict) -> None:
+        v = state.get("energy_starved_at")
+        self.starved_at = None if v is None else int(v)

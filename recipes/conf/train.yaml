@@ -6,6 +6,7 @@ defaults:
   - task: FetchPush
   - method: her
   - learner: ddpg
+  - replay: null        # the energy-based prioritisation as in the paper, or replay/<option>.yaml
   - _self_
   - experiment: paper   # an experiment preset overrides the values above
   - benchmark: null     # one named config per result (benchmark/<Task>.yaml) overrides everything above

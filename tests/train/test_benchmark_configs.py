@@ -115,3 +115,19 @@ def test_a_recipe_that_reads_a_run_folder_writes_nothing_of_hydras_into_it(path)
     values = yaml.safe_load(path.read_text())
     assert "${run_dir}" not in str(values.get("hydra", {}).get("run", {}).get("dir", ""))
     assert {"override hydra/job_logging": "stdout"} in values.get("defaults", []), path.name
+
+
+def test_the_replay_option_sets_the_energy_share_and_its_rules_hold():
+    cfg = parse_config(_compose("benchmark=FetchMovingObstacle", "replay=starved_uniform"))
+    assert (cfg.energy, cfg.energy_uniform, cfg.energy_uniform_below) == (True, 0.2, 0.25)
+    assert parse_config(_compose("benchmark=FetchMovingObstacle")).energy_uniform == 0.0      # the paper's EBP
+    defaults = asdict(ExperimentConfig())
+    for path in (CONF / "replay").glob("*.yaml"):
+        values = yaml.safe_load(path.read_text())
+        assert values and set(values) <= set(defaults) and not {k: v for k, v in values.items() if defaults[k] == v}
+    with pytest.raises(ValueError, match="energy_uniform_below needs energy_uniform > 0"):
+        parse_config(_compose("energy_uniform_below=0.25"))
+    with pytest.raises(ValueError, match="it needs energy=true"):
+        parse_config(_compose("energy=false", "energy_uniform=0.2"))
+    with pytest.raises(ValueError, match="energy_uniform"):
+        parse_config(_compose("energy_uniform=1.5"))

@@ -226,3 +226,22 @@ def test_max_cycles_stops_early_with_a_test_and_a_checkpoint_then_resumes(tmp_pa
     assert "resumed from" in p.stdout
     assert json.loads((run / "result.json").read_text())["cycle"] == 4
     assert [int(r.split(",")[0]) for r in (run / "log/scalars/test/success.csv").read_text().split()] == [2, 3, 4]
+
+
+def test_the_energy_share_waits_for_starvation_and_survives_a_resume(tmp_path):
+    """replay=starved_uniform's mechanism: the uniform share is off until a cycle's new episodes are drawn below
+    ``energy_uniform_below`` times their buffer share, then on for good, and a resume keeps the cycle it fired."""
+    run = tmp_path / "run"
+    share = ["energy_uniform=0.5", "energy_uniform_below=1e9"]     # any ratio is below: fires after cycle 0
+    train(run, *share)
+    assert json.loads((run / "result.json").read_text())["energy_starved_at"] == 0
+    rows = [r.split(",") for r in (run / "log/scalars/train/energy_uniform.csv").read_text().split()]
+    assert [(int(c), float(v)) for c, v in rows] == [(1, 0.0), (2, 0.5)]       # cycle 0 at 0, cycle 1 at the share
+    p = train(run, *share, "task.epochs=2")
+    assert "resumed from" in p.stdout and json.loads((run / "result.json").read_text())["energy_starved_at"] == 0
+    rows = [r.split(",") for r in (run / "log/scalars/train/energy_uniform.csv").read_text().split()]
+    assert [float(v) for _, v in rows] == [0.0, 0.5, 0.5, 0.5]
+    # without the share nothing of it is logged, and the counter stays None
+    train(tmp_path / "plain")
+    assert not (tmp_path / "plain/log/scalars/train/energy_uniform.csv").exists()
+    assert json.loads((tmp_path / "plain/result.json").read_text())["energy_starved_at"] is None
