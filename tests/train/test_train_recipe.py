@@ -36,6 +36,8 @@ def test_train_resume_and_refuse(tmp_path, method):
     p = train(run, *m)
     result = json.loads((run / "result.json").read_text())
     assert result["cycle"] == 2 and result["env_steps"] == 2 * 4 * 50 and result["updates"] > 0
+    assert result["energy_starved_at"] is None                       # no energy share: nothing of it logged
+    assert not (run / "log/scalars/train/energy_uniform.csv").exists()
     assert (run / "latest").exists() and (run / "best").exists()
     bests = sorted(run.glob("best-[0-9]*"))                         # the newest keep_best (5) are kept, pointed at last
     assert 1 <= len(bests) <= 5 and (run / "best").read_text().strip() == bests[-1].name
@@ -241,7 +243,3 @@ def test_the_energy_share_waits_for_starvation_and_survives_a_resume(tmp_path):
     assert "resumed from" in p.stdout and json.loads((run / "result.json").read_text())["energy_starved_at"] == 0
     rows = [r.split(",") for r in (run / "log/scalars/train/energy_uniform.csv").read_text().split()]
     assert [float(v) for _, v in rows] == [0.0, 0.5, 0.5, 0.5]
-    # without the share nothing of it is logged, and the counter stays None
-    train(tmp_path / "plain")
-    assert not (tmp_path / "plain/log/scalars/train/energy_uniform.csv").exists()
-    assert json.loads((tmp_path / "plain/result.json").read_text())["energy_starved_at"] is None
