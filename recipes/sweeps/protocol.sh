@@ -36,7 +36,7 @@ for t in FetchMovingObstacle FetchMovingCom FetchDoubleObstacle FetchSlideObstac
   for s in 201 202; do add $t/her/seed$s benchmark=$t method=her seed=$s; done
 done
 for s in 201 202; do
-  add FetchDoubleObstacle/bbox_hgg_no_state/seed$s benchmark=FetchDoubleObstacle method.state_extension=false seed=$s
+  add FetchDoubleObstacle/bbox_hgg_no_state/seed$s benchmark=FetchDoubleObstacle method.state_extension=false method.max_obstacle_distance=null seed=$s
   add FetchDoubleObstacle/bbox_hgg_eta-1/seed$s benchmark=FetchDoubleObstacle method.eta=-1 method.eta_final=null seed=$s
 done
 

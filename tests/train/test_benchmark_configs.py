@@ -131,3 +131,30 @@ def test_the_replay_option_sets_the_energy_share_and_its_rules_hold():
         parse_config(_compose("energy=false", "energy_uniform=0.2"))
     with pytest.raises(ValueError, match="energy_uniform"):
         parse_config(_compose("energy_uniform=1.5"))
+
+
+def _sweep_queue(script: Path) -> list[list[str]]:
+    """The queue a sweep script builds (its ``QUEUE=()`` ... block, run by bash): one override list per run."""
+    import subprocess
+
+    text = script.read_text()
+    block = text[text.index("QUEUE=()"):text.index("mkdir -p runs/benchmark")]
+    out = subprocess.run(["bash", "-c", block + '\nprintf "%s\\n" "${QUEUE[@]}"'], capture_output=True, text=True,
+                         check=True).stdout
+    return [line.split() for line in out.splitlines() if line.strip()]
+
+
+def test_every_run_of_the_protocol_sweep_composes_and_parses():
+    """recipes/sweeps/protocol.sh: each queued run's overrides compose and parse (a refused config would only show
+    once its turn came, hours into the sweep), into the run folder the queue names, with no seed used twice."""
+    queue = _sweep_queue(CONF.parent / "sweeps" / "protocol.sh")
+    assert len(queue) == 50 and len({q[0] for q in queue}) == 50
+    for folder, *overrides in queue:
+        cfg = parse_config(_compose(*overrides, "learner=td3", f"run_dir=runs/benchmark/{folder}"))
+        task, method, seed = folder.split("/")
+        assert cfg.task.name == task and seed == f"seed{cfg.seed}" and cfg.seed >= 201
+        assert cfg.method.name == method.split("_no_state")[0].split("_eta")[0]
+        if method == "bbox_hgg_eta-1":
+            assert cfg.method.eta == -1.0 and cfg.method.eta_final is None
+        if method == "bbox_hgg_no_state":
+            assert not cfg.method.state_extension and cfg.method.eta_final == -5.0
