@@ -65,7 +65,7 @@ HOLD_WITH_CHILDREN = textwrap.dedent("""
     pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))
     pool.submit(time.sleep, 600)
     time.sleep(1.0)
-    print(" ".join(str(k.pid) for k in kids), flush=True)
+    print(" ".join(str(pid) for pid in [k.pid for k in kids] + list(pool._processes)), flush=True)
     time.sleep(600)
 """)
 
@@ -95,7 +95,8 @@ class TestLock:
         run = tmp_path / "run"
         proc = subprocess.Popen([sys.executable, "-c", HOLD_WITH_CHILDREN, str(run)], stdout=subprocess.PIPE,
                                 text=True, env=ENV)
-        kids = [int(p) for p in proc.stdout.readline().split()]
+        kids = [int(p) for p in proc.stdout.readline().split()]   # the forked and the spawned child, the pool's worker
+        assert len(kids) == 3
         try:
             with pytest.raises(RunFolderError):
                 RunFolder(run).lock()
