@@ -114,3 +114,8 @@ def test_an_ab_run_keeps_its_arm_path_and_benchmark_ab_reads_the_copy(tmp_path, 
     assert not (tmp_path / "results" / "explorations").exists()
     out = bench.ab(folder)
     assert {arm: s["seeds"] for arm, s in out["arms"].items()} == {"ddpg": 1, "td3": 1}
+    second = tmp_path / "runs" / "ab2" / "FetchMovingObstacle" / "ddpg_starved_uniform" / "seed111"
+    (second / "log" / "scalars").mkdir(parents=True)
+    (second / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"}, "seed": 111,
+                                                    "method": {"name": "bbox_hgg"}}))
+    assert archive.target_of(second, tmp_path / "runs").as_posix() == "ab2/FetchMovingObstacle/ddpg_starved_uniform/seed111"

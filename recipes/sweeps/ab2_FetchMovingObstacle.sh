@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# The second A/B declared in docs/results.md ("The next candidate"): if the first A/B's chosen arm misses a target
+# (at least 5 of 6 seeds at the line, a mean best - final gap at N = 0 of at most 0.05), that arm against the same
+# arm with replay=starved_uniform, on seeds 111-116, 152 cycles, the same held-out evaluation (300 episodes of eval
+# seed 20261223). It refuses to start before the first A/B is complete, and when its chosen arm met both targets.
+#
+#   bash recipes/sweeps/ab2_FetchMovingObstacle.sh     # starts, or resumes, every run; safe to re-run
+#   python recipes/benchmark.py ab results/ab2/FetchMovingObstacle
+#
+# Runs go to runs/ab2/FetchMovingObstacle/<arm>/seed<k> (arms: <learner> and <learner>_starved_uniform), two lanes
+# side by side, one per arm; a stopped run is resumed by the next call, never dropped. Lane output: runs/ab2/<arm>.log.
+set -uo pipefail
+cd "$(dirname "$0")/../.."
+export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1
+SEEDS=(111 112 113 114 115 116)
+EVAL_SEED=20261223
+EVAL_EPISODES=300
+RESULTS=${RESULTS:-results}
+
+ab=$(python recipes/benchmark.py ab "$RESULTS/ab/FetchMovingObstacle" --complete 6 | tail -1) || exit 1
+LEARNER=$(python - "$ab" <<'PY'
+import json, sys
+arms = json.loads(sys.argv[1])
+arm, s = next((a, s) for a, s in arms.items() if s["chosen"])
+if s["reached"] >= 5 and s["final_N0_gap"] is not None and s["final_N0_gap"] <= 0.05:
+    sys.exit(f"the first A/B's arm {arm} met both targets ({s}): no second A/B")
+print(arm)
+PY
+) || exit 1
+echo "the first A/B chose $LEARNER and missed a target: $LEARNER against $LEARNER with replay=starved_uniform"
+mkdir -p runs/ab2
+archive() { python recipes/archive_runs.py runs/ab2 --dst "$RESULTS" > /dev/null; }
+
+lane() {  # lane <arm> [overrides...]
+  local arm=$1; shift
+  for seed in "${SEEDS[@]}"; do
+    local dir=runs/ab2/FetchMovingObstacle/$arm/seed$seed
+    if [ ! -f "$dir/result.json" ]; then
+      for attempt in 1 2 3; do
+        python recipes/train.py benchmark=FetchMovingObstacle learner=$LEARNER "$@" seed=$seed run_dir=$dir && break
+        echo "$(date -u +%FT%TZ) $arm seed $seed: train.py exited $?, resuming (attempt $attempt)"
+        sleep 30
+      done
+    fi
+    [ -f "$dir/result.json" ] || { echo "$arm seed $seed did not finish; the next call resumes it"; return 1; }
+    [ -f "$dir/eval-best.json" ] || python recipes/evaluate.py run_dir=$dir tag=best episodes=$EVAL_EPISODES seed=$EVAL_SEED
+    archive
+  done
+}
+
+( while sleep 1800; do archive; done ) &
+ARCHIVER=$!
+trap 'kill $ARCHIVER 2>/dev/null' EXIT
+lane "$LEARNER" >> "runs/ab2/$LEARNER.log" 2>&1 &
+A=$!
+lane "${LEARNER}_starved_uniform" replay=starved_uniform >> "runs/ab2/${LEARNER}_starved_uniform.log" 2>&1 &
+B=$!
+rc=0
+wait $A || rc=1
+wait $B || rc=1
+archive
+exit $rc
