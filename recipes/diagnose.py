@@ -339,6 +339,7 @@ def main(dcfg: DictConfig) -> dict:
                        int(dcfg.batches), dcfg.newest, float(dcfg.parked), float(dcfg.drop), float(dcfg.still_m))
     except ValueError as e:
         raise SystemExit(str(e)) from None
+    out["run"] = str(dcfg.run_dir)          # as given (relative paths stay relative: the output may be committed)
     print_report(out)
     print(json.dumps(out))
     return out
