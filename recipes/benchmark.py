@@ -426,36 +426,25 @@ def main(argv: list[str] | None = None) -> dict:
                             description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p_diag.add_argument("folder", type=Path)
     args = ap.parse_args(argv)
-    if args.command == "diagnosis":
-        try:
-            out = diagnosis(args.folder)
-        except (ValueError, FileNotFoundError) as e:
-            raise SystemExit(str(e)) from None
-        print_diagnosis(out)
-        print(json.dumps(out))
-        return out
-    if args.command == "summary":
-        try:
-            out = summary(args.folder, args.eval_seed, args.episodes)
-        except (ValueError, FileNotFoundError) as e:
-            raise SystemExit(str(e)) from None
-        print_summary(out)
-        print(json.dumps(out["tasks"]))
-        return out
+    compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
+        "ab": (lambda: ab(args.folder), print_ab, lambda out: out["arms"]),
+        "summary": (lambda: summary(args.folder, args.eval_seed, args.episodes), print_summary,
+                    lambda out: out["tasks"]),
+        "diagnosis": (lambda: diagnosis(args.folder), print_diagnosis, lambda out: out),
+    }[args.command]
+    try:
+        out = compute()
+    except (ValueError, FileNotFoundError) as e:
+        raise SystemExit(str(e)) from None
+    show(out)
+    print(json.dumps(last(out)))
     if args.command == "ab":
-        try:
-            out = ab(args.folder)
-        except (ValueError, FileNotFoundError) as e:
-            raise SystemExit(str(e)) from None
-        print_ab(out)
-        print(json.dumps(out["arms"]))
         short = {a: s["complete_seeds"] for a, s in out["arms"].items() if s["complete_seeds"] < (args.complete or 0)}
         if short:
             print(f"the A/B is not complete: seeds finished and evaluated per arm {short}, {args.complete} needed",
                   file=sys.stderr)
             raise SystemExit(1)
-        return out
-    raise SystemExit(f"unknown subcommand {args.command}")   # pragma: no cover - argparse refuses it first
+    return out
 
 
 if __name__ == "__main__":
