@@ -57,6 +57,7 @@ import math
 import sys
 from pathlib import Path
 
+from bbhgg.train.config import ExperimentConfig, budget_cycles
 from bbhgg.train.paper import PAPER_BBOX_HGG, meets_line, reach_line
 from bbhgg.train.run_logs import read_scalar
 
@@ -222,12 +223,9 @@ def t_interval(values: list[float], level: float = 0.95) -> tuple[float | None, 
 
 
 def _budget(cfg: dict) -> int | None:
-    task = cfg.get("task", {})
-    full = task.get("epochs", 0) * cfg.get("cycles", 20) if isinstance(task.get("epochs"), int) else None
-    mx = cfg.get("max_cycles")
-    if mx is None:
-        return full
-    return mx if full is None else min(full, mx)
+    """A saved config's budget in cycles (None where it says neither ``task.epochs`` nor ``max_cycles``)."""
+    return budget_cycles(cfg.get("task", {}).get("epochs"), cfg.get("cycles", ExperimentConfig.cycles),
+                         cfg.get("max_cycles"))
 
 
 def summary_seed(run: Path, eval_seed: int, episodes: int) -> dict:
@@ -259,6 +257,12 @@ def summary_seed(run: Path, eval_seed: int, episodes: int) -> dict:
     return out
 
 
+def _one_or_all(rows: list[dict], key: str):
+    """The value the rows share at ``key``, or the sorted list of their values where they differ."""
+    values = sorted({r[key] for r in rows}, key=str)
+    return values[0] if len(values) == 1 else values
+
+
 def summary(folder: Path, eval_seed: int = PROTOCOL_EVAL_SEED, episodes: int = PROTOCOL_EPISODES) -> dict:
     """The protocol's figures of ``folder`` (``<task>/<method>/seed<k>/``): ``{"tasks": {task: {method: figures}},
     "seeds": {task: {method: [seed rows]}}}`` (see the module docstring).
@@ -280,12 +284,8 @@ def summary(folder: Path, eval_seed: int = PROTOCOL_EVAL_SEED, episodes: int = P
                 raise ValueError(f"{method_dir} holds runs of {sorted({r['task'] for r in rows})}, "
                                  f"not {task_dir.name}")
             counted = [r for r in rows if r["counted"]]
-            fig: dict = {"seeds": [r["seed"] for r in counted],
-                         "budget_cycles": sorted({r["budget_cycles"] for r in rows}) if len(
-                             {r["budget_cycles"] for r in rows}) > 1 else rows[0]["budget_cycles"],
-                         "eval_seed": eval_seed, "eval_episodes": episodes,
-                         "learner": sorted({r["learner"] for r in rows})[0] if len({r["learner"] for r in rows}) == 1
-                         else sorted({r["learner"] for r in rows})}
+            fig: dict = {"seeds": [r["seed"] for r in counted], "budget_cycles": _one_or_all(rows, "budget_cycles"),
+                         "eval_seed": eval_seed, "eval_episodes": episodes, "learner": _one_or_all(rows, "learner")}
             for key in ("best", "final"):
                 fig[key], fig.setdefault("sd", {})[key] = {}, {}
                 for n in TOLERANCES:

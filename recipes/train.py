@@ -127,7 +127,7 @@ def main(dcfg: DictConfig) -> float:
         t0, cycle = time.perf_counter(), counters["cycle"]
         eta = penalty.apply(cycle)
         if cfg.energy:
-            rb.sampler.uniform = share.at(cycle)
+            rb.sampler.uniform = share.current
         threads.apply()
         batch = collector.collect(warm=counters["env_steps"] < cfg.warmup_steps)     # [episodes, T]
         t_collect = time.perf_counter() - t0

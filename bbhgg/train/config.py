@@ -128,8 +128,7 @@ class ExperimentConfig:
     @property
     def total_cycles(self) -> int:
         """The run's budget in cycles: ``task.epochs x cycles``, or ``max_cycles`` where that is fewer."""
-        full = self.task.epochs * self.cycles
-        return full if self.max_cycles is None else min(full, self.max_cycles)
+        return budget_cycles(self.task.epochs, self.cycles, self.max_cycles)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -141,6 +140,20 @@ class ExperimentConfig:
             d.pop(k)
         d["task"].pop("epochs")
         return _without_unused(d)
+
+
+def budget_cycles(epochs: int | None, cycles: int, max_cycles: int | None) -> int | None:
+    """A run's budget in cycles (:attr:`ExperimentConfig.total_cycles`): ``epochs x cycles``, or ``max_cycles``
+    where that is fewer; from a saved config that may lack either (None: unknown; both unknown: None).
+
+    Examples:
+        >>> budget_cycles(30, 20, 152), budget_cycles(30, 20, None), budget_cycles(None, 20, 152), budget_cycles(None, 20, None)
+        (152, 600, 152, None)
+    """
+    full = None if epochs is None else int(epochs) * int(cycles)
+    if max_cycles is None:
+        return full
+    return int(max_cycles) if full is None else min(full, int(max_cycles))
 
 
 #: the execution settings: how a run is carried out, not what it learns (not in the fingerprint)

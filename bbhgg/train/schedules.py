@@ -189,11 +189,11 @@ class EnergyShare:
 
     Examples:
         >>> e = EnergyShare(share=0.2, below=0.25)
-        >>> e.at(0), e.observe(3, newest_ratio=1.4), e.at(4)
+        >>> e.current, e.observe(3, newest_ratio=1.4), e.current
         (0.0, None, 0.0)
-        >>> e.observe(4, newest_ratio=0.1), e.at(5), e.observe(6, newest_ratio=0.0)
+        >>> e.observe(4, newest_ratio=0.1), e.current, e.observe(6, newest_ratio=0.0)
         (4, 0.2, 4)
-        >>> EnergyShare(share=0.2).at(0), EnergyShare().at(10)
+        >>> EnergyShare(share=0.2).current, EnergyShare().current
         (0.2, 0.0)
     """
 
@@ -209,8 +209,9 @@ class EnergyShare:
         if self.below > 0 and self.share == 0:
             raise ValueError("below needs a share > 0: it says when the share starts")
 
-    def at(self, cycle: int | None = None) -> float:
-        """The uniform share in force during a cycle, given the starvation observed so far."""
+    @property
+    def current(self) -> float:
+        """The uniform share in force now (for the next cycle), given the starvation observed so far."""
         return self.share if (self.below <= 0 or self.starved_at is not None) else 0.0
 
     def observe(self, cycle: int, newest_ratio: float) -> int | None:
