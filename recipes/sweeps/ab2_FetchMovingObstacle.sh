@@ -11,11 +11,10 @@
 # side by side, one per arm; a stopped run is resumed by the next call, never dropped. Lane output: runs/ab2/<arm>.log.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
-export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1
+source recipes/sweeps/_lib.sh
 SEEDS=(111 112 113 114 115 116)
 EVAL_SEED=20261223
 EVAL_EPISODES=300
-RESULTS=${RESULTS:-results}
 
 ab=$(python recipes/benchmark.py ab "$RESULTS/ab/FetchMovingObstacle" --complete 6 | tail -1) || exit 1
 LEARNER=$(python - "$ab" <<'PY'
@@ -29,28 +28,18 @@ PY
 ) || exit 1
 echo "the first A/B chose $LEARNER and missed a target: $LEARNER against $LEARNER with replay=starved_uniform"
 mkdir -p runs/ab2
-archive() { python recipes/archive_runs.py runs/ab2 --dst "$RESULTS" > /dev/null; }
 
 lane() {  # lane <arm> [overrides...]
-  local arm=$1; shift
+  local arm=$1 seed dir; shift
   for seed in "${SEEDS[@]}"; do
-    local dir=runs/ab2/FetchMovingObstacle/$arm/seed$seed
-    if [ ! -f "$dir/result.json" ]; then
-      for attempt in 1 2 3; do
-        python recipes/train.py benchmark=FetchMovingObstacle learner=$LEARNER "$@" seed=$seed run_dir=$dir && break
-        echo "$(date -u +%FT%TZ) $arm seed $seed: train.py exited $?, resuming (attempt $attempt)"
-        sleep 30
-      done
-    fi
-    [ -f "$dir/result.json" ] || { echo "$arm seed $seed did not finish; the next call resumes it"; return 1; }
-    [ -f "$dir/eval-best.json" ] || python recipes/evaluate.py run_dir=$dir tag=best episodes=$EVAL_EPISODES seed=$EVAL_SEED
-    archive
+    dir=runs/ab2/FetchMovingObstacle/$arm/seed$seed
+    train_to_end "$dir" benchmark=FetchMovingObstacle learner="$LEARNER" "$@" seed=$seed || return 1
+    evaluate_once "$dir" best $EVAL_SEED $EVAL_EPISODES
+    archive runs/ab2
   done
 }
 
-( while sleep 1800; do archive; done ) &
-ARCHIVER=$!
-trap 'kill $ARCHIVER 2>/dev/null' EXIT
+archive_every runs/ab2
 lane "$LEARNER" >> "runs/ab2/$LEARNER.log" 2>&1 &
 A=$!
 lane "${LEARNER}_starved_uniform" replay=starved_uniform >> "runs/ab2/${LEARNER}_starved_uniform.log" 2>&1 &
@@ -58,5 +47,5 @@ B=$!
 rc=0
 wait $A || rc=1
 wait $B || rc=1
-archive
+archive runs/ab2
 exit $rc

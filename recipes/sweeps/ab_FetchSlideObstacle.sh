@@ -11,32 +11,22 @@
 # call, never dropped. Lane output: runs/ab/FetchSlideObstacle-<k>.log.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
-export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1
+source recipes/sweeps/_lib.sh
 EVAL_SEED=20261223
 EVAL_EPISODES=300
 
-ab=$(python recipes/benchmark.py ab "${RESULTS:-results}/ab/FetchMovingObstacle" --complete 6 | tail -1) || exit 1
-ARM=$(python -c 'import json, sys; print(next(a for a, s in json.loads(sys.argv[1]).items() if s["chosen"]))' "$ab")
+ARM=$(ab_choice "$RESULTS/ab/FetchMovingObstacle") || exit 1
 echo "arm (the FetchMovingObstacle A/B's choice): $ARM"
 mkdir -p runs/ab
 
 run() {  # run <seed>
   local dir=runs/ab/FetchSlideObstacle/$ARM/seed$1
-  if [ ! -f "$dir/result.json" ]; then
-    for attempt in 1 2 3; do
-      python recipes/train.py benchmark=FetchSlideObstacle learner=$ARM seed=$1 run_dir=$dir && break
-      echo "$(date -u +%FT%TZ) seed $1: train.py exited $?, resuming (attempt $attempt)"
-      sleep 30
-    done
-  fi
-  [ -f "$dir/result.json" ] || { echo "seed $1 did not finish; the next call resumes it"; return 1; }
-  [ -f "$dir/eval-best.json" ] || python recipes/evaluate.py run_dir=$dir tag=best episodes=$EVAL_EPISODES seed=$EVAL_SEED
-  python recipes/archive_runs.py runs/ab --dst "${RESULTS:-results}" > /dev/null
+  train_to_end "$dir" benchmark=FetchSlideObstacle learner="$ARM" seed="$1" || return 1
+  evaluate_once "$dir" best $EVAL_SEED $EVAL_EPISODES
+  archive runs/ab
 }
 
-( while sleep 1800; do python recipes/archive_runs.py runs/ab --dst "${RESULTS:-results}" > /dev/null; done ) &
-ARCHIVER=$!
-trap 'kill $ARCHIVER 2>/dev/null' EXIT
+archive_every runs/ab
 ( run 101; run 103 ) >> runs/ab/FetchSlideObstacle-1.log 2>&1 &
 A=$!
 run 102 >> runs/ab/FetchSlideObstacle-2.log 2>&1 &
@@ -44,4 +34,5 @@ B=$!
 rc=0
 wait $A || rc=1
 wait $B || rc=1
+archive runs/ab
 exit $rc

@@ -15,13 +15,12 @@
 # copied to results/benchmark/ (recipes/archive_runs.py). Lane output: runs/benchmark/lane<k>.log.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
-export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1
+source recipes/sweeps/_lib.sh
 LANES=${LANES:-2}
 EVAL_SEED=20261224
 EVAL_EPISODES=300
 
-ab=$(python recipes/benchmark.py ab "${RESULTS:-results}/ab/FetchMovingObstacle" --complete 6 | tail -1) || exit 1
-LEARNER=$(python -c 'import json, sys; print(next(a for a, s in json.loads(sys.argv[1]).items() if s["chosen"]))' "$ab")
+LEARNER=$(ab_choice "$RESULTS/ab/FetchMovingObstacle") || exit 1
 echo "learner (the A/B's choice): $LEARNER"
 
 # the queue: <run folder below runs/benchmark> <overrides...>; the headline first, then baselines and ablations
@@ -42,37 +41,26 @@ done
 
 mkdir -p runs/benchmark
 CLAIMS=$(mktemp -d)
-trap 'rm -rf "$CLAIMS"' EXIT
-archive() { python recipes/archive_runs.py runs/benchmark --dst "${RESULTS:-results}" > /dev/null; }
 
 lane() {
-  local i item dir
+  local i item
   for i in "${!QUEUE[@]}"; do
     mkdir "$CLAIMS/$i" 2>/dev/null || continue          # another lane holds it
     set -- ${QUEUE[$i]}
     item=$1; shift
-    dir=runs/benchmark/$item
-    if [ ! -f "$dir/result.json" ]; then
-      for attempt in 1 2 3; do
-        python recipes/train.py "$@" learner=$LEARNER run_dir=$dir && break
-        echo "$(date -u +%FT%TZ) $item: train.py exited $?, resuming (attempt $attempt)"
-        sleep 30
-      done
-    fi
-    [ -f "$dir/result.json" ] || { echo "$item did not finish; next call resumes it"; continue; }
+    train_to_end "runs/benchmark/$item" "$@" learner="$LEARNER" || continue
     for tag in best latest; do
-      [ -f "$dir/eval-$tag.json" ] || python recipes/evaluate.py run_dir=$dir tag=$tag episodes=$EVAL_EPISODES seed=$EVAL_SEED
+      evaluate_once "runs/benchmark/$item" $tag $EVAL_SEED $EVAL_EPISODES
     done
-    archive
+    archive runs/benchmark
   done
 }
 
-( while sleep 1800; do archive; done ) &
-ARCHIVER=$!
+archive_every runs/benchmark
 trap 'kill $ARCHIVER 2>/dev/null; rm -rf "$CLAIMS"' EXIT
 PIDS=()
 for k in $(seq 1 "$LANES"); do lane >> runs/benchmark/lane$k.log 2>&1 & PIDS+=($!); done
 rc=0
 for p in "${PIDS[@]}"; do wait "$p" || rc=1; done
-archive
+archive runs/benchmark
 exit $rc

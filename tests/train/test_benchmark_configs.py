@@ -158,3 +158,38 @@ def test_every_run_of_the_protocol_sweep_composes_and_parses():
             assert cfg.method.eta == -1.0 and cfg.method.eta_final is None
         if method == "bbox_hgg_no_state":
             assert not cfg.method.state_extension and cfg.method.eta_final == -5.0
+
+
+def test_the_sweeps_shared_steps_resume_a_run_to_its_end_and_evaluate_once(tmp_path):
+    """recipes/sweeps/_lib.sh with a stand-in ``python`` (first train call fails, second finishes): train_to_end
+    resumes the run, a finished run is not trained again, evaluate_once evaluates once; ab_choice refuses an
+    A/B that is not complete."""
+    import os
+    import stat
+    import subprocess
+
+    fake = tmp_path / "bin" / "python"
+    fake.parent.mkdir()
+    fake.write_text(f"""#!/usr/bin/env bash
+echo "$*" >> {tmp_path}/calls
+case "$1" in
+  recipes/train.py) d=${{@: -1}}; d=${{d#run_dir=}}; mkdir -p "$d"
+     if [ -f "$d/started" ]; then touch "$d/result.json"; else touch "$d/started"; exit 3; fi ;;
+  recipes/evaluate.py) for a in "$@"; do case "$a" in run_dir=*) touch "${{a#run_dir=}}/eval-best.json";; esac; done ;;
+  recipes/benchmark.py) exit 1 ;;
+esac
+""")
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    lib = CONF.parent / "sweeps" / "_lib.sh"
+    script = f"""set -u; cd {tmp_path}; sleep() {{ :; }}; source {lib}
+train_to_end runs/x benchmark=FetchPush seed=1 && train_to_end runs/x benchmark=FetchPush seed=1
+evaluate_once runs/x best 7 300; evaluate_once runs/x best 7 300
+ab_choice results/ab/FetchMovingObstacle && echo chose || echo refused"""
+    p = subprocess.run(["bash", "-c", script], capture_output=True, text=True,
+                       env={**os.environ, "PATH": f"{fake.parent}:{os.environ['PATH']}"}, timeout=60)
+    assert p.returncode == 0, p.stderr
+    calls = (tmp_path / "calls").read_text().splitlines()
+    assert [c.split()[0] for c in calls] == ["recipes/train.py", "recipes/train.py", "recipes/evaluate.py",
+                                            "recipes/benchmark.py"]
+    assert calls[0].endswith("run_dir=runs/x") and "seed=7" in calls[2] and "episodes=300" in calls[2]
+    assert "resuming (attempt 1)" in p.stdout and p.stdout.strip().endswith("refused")
