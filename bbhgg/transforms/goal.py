@@ -12,6 +12,7 @@ import math
 import multiprocessing
 import os
 import tempfile
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -199,6 +200,15 @@ def _goal_spec(transform: Transform, observation_spec: TensorSpec, source: Neste
     return observation_spec
 
 
+def _remove_file(path: str, pid: int) -> None:
+    if os.getpid() != pid:      # a forked child's copy of the table: the file is its parent's
+        return
+    try:
+        os.remove(path)
+    except FileNotFoundError:
+        pass
+
+
 class AssignmentTable:
     """Starts and goals a learner hands to envs in other processes: a small file-backed shared table.
 
@@ -212,7 +222,9 @@ class AssignmentTable:
 
     Args:
         n (int): rows (envs).
-        path (str or Path, optional): the file; a fresh temporary file by default (removed by :meth:`close`).
+        path (str or Path, optional): the file; a fresh temporary file by default, removed by :meth:`close`, or
+            when the table is garbage-collected or the process exits normally without it (a killed process
+            leaves it behind).
 
     Examples:
         >>> t = AssignmentTable(2)
@@ -233,6 +245,7 @@ class AssignmentTable:
             fd, path = tempfile.mkstemp(prefix="bbhgg-assign-", suffix=".f64")
             os.close(fd)
         self.path = str(path)
+        self._finalizer = weakref.finalize(self, _remove_file, self.path, os.getpid()) if self._owned else None
         self._table = np.memmap(self.path, dtype=np.float64, mode="w+", shape=(self.n, self.COLUMNS))
         self._table[:, 6] = -1.0
 
@@ -262,9 +275,9 @@ class AssignmentTable:
         return np.array(np.memmap(path, dtype=np.float64, mode="r", shape=(n, AssignmentTable.COLUMNS))[rows])
 
     def close(self) -> None:
-        del self._table
-        if self._owned and os.path.exists(self.path):
-            os.remove(self.path)
+        self.__dict__.pop("_table", None)
+        if self._finalizer is not None:
+            self._finalizer()          # removes an owned file once
 
 
 class AssignedStartGoal(Transform):

@@ -203,3 +203,31 @@ def test_collision_reward_keys():
     assert "penalised" in env.full_reward_spec.keys() and td["next", "penalised"].shape == (2, 1)
     with pytest.raises(ValueError, match="same length"):
         CollisionPenaltyReward(-3.0, in_keys=["reward"], out_keys=["a", "b"])
+
+
+def test_assignment_table_removes_its_own_file():
+    import gc
+    import os
+    import subprocess
+    import sys
+
+    t = AssignmentTable(2)
+    assert os.path.exists(t.path)
+    t.close()
+    t.close()                                                   # twice is fine
+    assert not os.path.exists(t.path)
+    t = AssignmentTable(2)                                      # never closed: garbage collection removes it
+    path = t.path
+    del t
+    gc.collect()
+    assert not os.path.exists(path)
+    # a process that exits without closing it leaves no file; a forked child's exit does not remove the parent's
+    code = ("import os, sys\nfrom bbhgg.transforms import AssignmentTable\nt = AssignmentTable(2)\nprint(t.path)\n"
+            "pid = os.fork()\nif pid == 0:\n    sys.exit(0)\nos.waitpid(pid, 0)\n"
+            "print(os.path.exists(t.path))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out[1] == "True" and not os.path.exists(out[0])
+    given = AssignmentTable(2, path=path)                       # a caller's file is the caller's
+    given.close()
+    assert os.path.exists(path)
+    os.remove(path)
