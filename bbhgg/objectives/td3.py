@@ -196,7 +196,8 @@ class HERTD3Loss(TD3Loss):
         out = {"loss_qvalue": loss_qvalue, "pred_value": q.detach().mean(), "target_value": target.mean()}
         if actor:
             pi = self._actor(x)
-            q_pi = self.q_values(x, pi, self._cached_detach_qvalue_network_params)[0]
+            # only Q_1 is needed: the first critic's slice of the stacked (detached) weights, not all n critics
+            q_pi = self.q_values(x, pi, self._cached_detach_qvalue_network_params[:1])[0]
             out["loss_actor"] = -q_pi.mean() + self.action_l2 * pi.pow(2).mean()
             out["q_pi"] = q_pi.detach().mean()
         return TensorDict(out, batch_size=[])

@@ -184,3 +184,22 @@ def test_targets_follow_soft_update_and_value_is_the_clipped_min():
     q = loss.q_values(x, loss._actor(x))
     torch.testing.assert_close(v, q.min(0).values.clamp(loss.q_min, 0.0))
     assert not any("norm" in k for k in loss.target_actor_network_params.keys(True, True))
+
+
+@pytest.mark.parametrize("path", ["batched matmul", "vmap"])
+def test_actor_step_through_the_first_critic_alone_matches_all_critics(path):
+    """The actor loss runs Q_1 alone (its slice of the stacked weights): the same loss and actor gradient as
+    taking the first of every critic's output."""
+    n, actor, _, loss = build()
+    if path == "vmap":
+        loss._steps = None
+    td = batch()
+    out = loss(td)
+    grads = torch.autograd.grad(out["loss_actor"], list(actor.parameters()))
+    x = n.normalize(td)
+    pi = loss._actor(x)
+    q1 = loss.q_values(x, pi, loss._cached_detach_qvalue_network_params)[0]     # every critic, then the first
+    ref = -q1.mean() + pi.pow(2).mean()
+    torch.testing.assert_close(out["loss_actor"], ref)
+    for g, r in zip(grads, torch.autograd.grad(ref, list(actor.parameters()))):
+        torch.testing.assert_close(g, r)
