@@ -80,6 +80,8 @@ def _from_export(ecfg: DictConfig, episodes: int, seed: int) -> dict:
     from bbhgg.train.shipped import PolicyError, load_policy, shipped_agent_dir
 
     name, task = str(ecfg.policy), ecfg.get("task")
+    if isinstance(task, DictConfig):        # task=<Task> on the command line selects the task's config group
+        task = task.get("name")
     if task is not None and task not in task_names():
         raise SystemExit(f"unknown task {task!r}; one of {', '.join(task_names())}")
     if name == "shipped":

@@ -2,10 +2,11 @@
 # or an exported policy: python recipes/evaluate.py task=FetchMovingObstacle policy=shipped (docs/agents.md)
 defaults:
   - _self_
+  - task: null       # policy=shipped: whose agent (bbhgg/agents/<Task>); with a folder: checked against it. task=<Task>
+                     # selects the config group conf/task/<Task>.yaml (hydra needs the group here) and its name is used
   - override hydra/job_logging: stdout   # nothing of hydra's in the run folder (it may be missing, or training)
 run_dir: null        # a run folder, or ...
 policy: null         # ... a policy export's folder (recipes/export_policy.py), or `shipped` with task=<Task>
-task: null           # policy=shipped: whose agent (bbhgg/agents/<task>); with a folder: checked against it
 tag: best            # run_dir: best = the checkpoint with the highest training-test success; or latest, or a folder
                      # (best-000092: an earlier best, kept by train.py's keep_best)
 episodes: 100

@@ -314,3 +314,13 @@ def test_train_export_evaluate(tmp_path):
     assert torch.equal(restored.agent.policy(td.clone())["action"], shipped.make_policy(env)(td)["action"])
     restored.env.close()
     env.close()
+
+
+def test_evaluate_takes_task_on_the_command_line():
+    """``task=<Task>`` names a config group of recipes/conf too: hydra must accept it as the evaluate recipe's
+    task (the tests above call ``main`` with a made config, which would not see a CLI refusal)."""
+    p = _run("recipes/evaluate.py", "task=FetchPush", "policy=shipped", check=False)
+    if (AGENTS_DIR / "FetchPush").exists():
+        pytest.skip("an agent is shipped for FetchPush now")
+    last = (p.stdout + p.stderr).strip().splitlines()[-1]
+    assert p.returncode != 0 and last.startswith("no agent is shipped for FetchPush yet"), p.stdout + p.stderr
