@@ -16,7 +16,8 @@ from omegaconf import OmegaConf
 from bbhgg.train.builder import make_agent, make_task_env, perception_digest, restore_run
 from bbhgg.train.checkpoint import save_checkpoint, write_manifest
 from bbhgg.train.config import parse_config
-from bbhgg.train.shipped import AGENTS_DIR, POLICY_FORMAT, PolicyError, export_policy, load_policy
+from bbhgg.train.shipped import (AGENTS_DIR, POLICY_FORMAT, PolicyError, export_policy, load_policy,
+                                 shipped_agent_dir)
 
 ROOT = Path(__file__).resolve().parents[2]
 REAL = {"task": {"name": "FetchMovingObstacle"}, "method": {"name": "real", "state_extension": True, "eta": -5.0},
@@ -324,3 +325,35 @@ def test_evaluate_takes_task_on_the_command_line():
         pytest.skip("an agent is shipped for FetchPush now")
     last = (p.stdout + p.stderr).strip().splitlines()[-1]
     assert p.returncode != 0 and last.startswith("no agent is shipped for FetchPush yet"), p.stdout + p.stderr
+
+
+SHIPPED = sorted(p.parent.name for p in AGENTS_DIR.glob("*/manifest.json"))
+
+
+@pytest.mark.parametrize("task", SHIPPED)
+def test_a_shipped_agent_loads_acts_and_is_listed(task):
+    """Every agent in bbhgg/agents/ passes its manifest and perception-digest checks, acts in its task's env, and
+    the agents' README names it with its record."""
+    shipped = load_policy(shipped_agent_dir(task))
+    assert shipped.cfg.task.name == task
+    env = shipped.make_env(2, 0)
+    td = shipped.make_policy(env)(env.reset())
+    assert td["action"].shape == (2, 4) and bool(td["action"].abs().le(1).all())
+    env.close()
+    assert f"| {task} |" in (AGENTS_DIR / "README.md").read_text()
+    assert sum(p.stat().st_size for p in shipped_agent_dir(task).iterdir()) < 5_000_000
+
+
+@pytest.mark.slow
+@pytest.mark.skipif("FetchMovingObstacle" not in SHIPPED, reason="no FetchMovingObstacle agent is shipped")
+def test_the_readme_agent_command_crosses_and_records(tmp_path):
+    """The README's first command's evaluation, smaller: the shipped FetchMovingObstacle agent succeeds on the
+    default evaluation episodes and writes a GIF of one of them."""
+    gif = tmp_path / "agent.gif"
+    p = _run("recipes/evaluate.py", "task=FetchMovingObstacle", "policy=shipped", "episodes=10", f"video={gif}",
+             "video_episodes=1", "video_size=64")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["episodes"] == 10 and out["eval_seed"] == 20261213 and out["success"] >= 0.8, out
+    from PIL import Image
+    with Image.open(gif) as im:
+        assert im.n_frames >= 50 and im.size == (128, 64)
