@@ -59,24 +59,11 @@ def test_sigkill_mid_cycle_then_resume(tmp_path):
     assert dict(zip(cycles, steps)) == {k: 200 * k for k in range(1, 9)}
 
 
-def test_same_seed_same_first_epoch_metrics(tmp_path):
-    """Two runs of one seed and config log identical metrics; another seed does not."""
-    runs = {}
-    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
-        p = subprocess.run(_cmd(tmp_path / name, "cycles=3", f"seed={seed}"), capture_output=True, text=True,
-                           env=ENV, timeout=300)
-        assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
-        runs[name] = {k: _scalars(tmp_path / name, k) for k in
-                      ("loss/loss_value", "loss/q_pi", "test/final_distance", "train/success", "train/pool")}
-    assert runs["a"] == runs["b"]
-    assert runs["a"]["loss/loss_value"] != runs["c"]["loss/loss_value"]
-
-
 @pytest.mark.parametrize("workers,learner", [(1, "ddpg"), (2, "ddpg"), (1, "td3")])
 def test_resumed_run_repeats_an_uninterrupted_one(tmp_path, workers, learner):
-    """2 cycles, a stop, a resume to 4 cycles log exactly what 4 cycles in one go log (every generator is in the
-    checkpoint; with collector_workers=2 the workers reseed from the learner's checkpointed batch seeds; TD3's
-    delayed-actor step count and its smoothing noise's generator too)."""
+    """2 cycles, a stop, a resume to 4 cycles log exactly what 4 cycles in one go log, and another seed logs other
+    losses (every generator is in the checkpoint; with collector_workers=2 the workers reseed from the learner's
+    checkpointed batch seeds; TD3's delayed-actor step count and its smoothing noise's generator too)."""
     keys = ("loss/loss_value", "loss/loss_actor", "train/success", "train/pool", "test/final_distance")
     two = [f"collector_workers={workers}", f"learner={learner}", "cycles=2"]
     p = subprocess.run(_cmd(tmp_path / "whole", *two, "task.epochs=2"), capture_output=True, text=True, env=ENV,
@@ -90,7 +77,13 @@ def test_resumed_run_repeats_an_uninterrupted_one(tmp_path, workers, learner):
     whole = {k: _scalars(tmp_path / "whole", k) for k in keys}
     split = {k: _scalars(tmp_path / "split", k) for k in keys}
     assert [row[0] for row in whole["train/pool"]] == [1, 2, 3, 4]
-    assert whole == split
+    assert whole == split       # so two fresh runs of one seed log the same 2 first cycles too
+    if (workers, learner) == (1, "ddpg"):   # ... and another seed does not
+        p = subprocess.run(_cmd(tmp_path / "other", *two, "task.epochs=1", "seed=1"), capture_output=True,
+                           text=True, env=ENV, timeout=600)
+        assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+        other = _scalars(tmp_path / "other", "loss/loss_value")
+        assert other != whole["loss/loss_value"][:2]
 
 
 # --- kills at chosen points: the logs of a killed and resumed run equal an uninterrupted run's (issue 50, point 5)
