@@ -193,3 +193,53 @@ ab_choice results/ab/FetchMovingObstacle && echo chose || echo refused"""
                                             "recipes/benchmark.py"]
     assert calls[0].endswith("run_dir=runs/x") and "seed=7" in calls[2] and "episodes=300" in calls[2]
     assert "resuming (attempt 1)" in p.stdout and p.stdout.strip().endswith("refused")
+
+
+def test_the_live_diagnosis_reads_a_hard_linked_snapshot_and_records_the_runs_path(tmp_path):
+    """recipes/sweeps/diagnose_live.sh (ONCE=1) with a stand-in ``python``: diagnose.py reads a snapshot of the
+    run's latest two checkpoints (hard links, so a checkpoint the trainer rotates away meanwhile stays readable),
+    the record names the run, the snapshot is removed, a finished run and a sample already taken are skipped."""
+    import json
+    import os
+    import shutil
+    import stat
+    import subprocess
+    import sys
+
+    (tmp_path / "recipes" / "sweeps").mkdir(parents=True)
+    shutil.copy(CONF.parent / "sweeps" / "diagnose_live.sh", tmp_path / "recipes" / "sweeps")
+    real = sys.executable
+    fake = tmp_path / "bin" / "python"
+    fake.parent.mkdir()
+    fake.write_text(f"""#!/usr/bin/env bash
+[ "$1" = "-c" ] && exec {real} "$@"
+d=${{2#run_dir=}}
+echo "$d $3 links=$(stat -c %h "$d/latest-000002/state.json") $(ls "$d" | tr '\\n' ' ')" >> {tmp_path}/calls
+echo '{{"run": "'"$d"'", "checkpoints": {{}}}}'
+""")
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    run = tmp_path / "runs" / "ab" / "T" / "arm" / "seed1"
+    for c in ("latest-000001", "latest-000002"):
+        (run / c).mkdir(parents=True)
+        (run / c / "state.json").write_text("{}")
+    (run / "latest").write_text("latest-000002")
+    (run / "config.json").write_text("{}")
+    (run / "log").mkdir()
+    done = tmp_path / "runs" / "ab" / "T" / "arm" / "seed2"
+    shutil.copytree(run, done)
+    (done / "result.json").write_text("{}")
+    env = {**os.environ, "PATH": f"{fake.parent}:{os.environ['PATH']}", "ONCE": "1"}
+    for _ in range(2):                          # the second round finds the sample taken
+        p = subprocess.run(["bash", str(tmp_path / "recipes" / "sweeps" / "diagnose_live.sh")], capture_output=True,
+                           text=True, env=env, timeout=60)
+        assert p.returncode == 0, p.stderr
+    calls = (tmp_path / "calls").read_text().splitlines()
+    assert len(calls) == 1
+    snap, tags, links, *listing = calls[0].split()
+    assert snap == "runs/.diagnose/ab_T_arm_seed1" and tags == "tags=[latest-000001,latest-000002]"
+    assert links == "links=2" and sorted(listing) == ["config.json", "latest-000001", "latest-000002", "log"]
+    record = json.loads((tmp_path / "results" / "ab" / "T" / "arm" / "seed1" / "diagnosis" / "cycle000002.json")
+                        .read_text())
+    assert record["run"] == "runs/ab/T/arm/seed1"
+    assert not (tmp_path / "runs" / ".diagnose" / "ab_T_arm_seed1").exists()
+    assert not (tmp_path / "results" / "ab" / "T" / "arm" / "seed2").exists()
