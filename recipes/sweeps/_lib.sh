@@ -40,3 +40,12 @@ archive_every() {
   ARCHIVER=$!
   trap 'kill $ARCHIVER 2>/dev/null' EXIT
 }
+
+# finish_lanes <runs subfolder> <pid>...: wait for every lane, archive the subfolder once more; non-zero if a lane
+# failed (the sweeps' last step)
+finish_lanes() {
+  local folder=$1 rc=0 p; shift
+  for p in "$@"; do wait "$p" || rc=1; done
+  archive "$folder"
+  return $rc
+}

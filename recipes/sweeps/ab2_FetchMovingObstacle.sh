@@ -44,8 +44,4 @@ lane "$LEARNER" >> "runs/ab2/$LEARNER.log" 2>&1 &
 A=$!
 lane "${LEARNER}_starved_uniform" replay=starved_uniform >> "runs/ab2/${LEARNER}_starved_uniform.log" 2>&1 &
 B=$!
-rc=0
-wait $A || rc=1
-wait $B || rc=1
-archive runs/ab2
-exit $rc
+finish_lanes runs/ab2 $A $B

@@ -31,8 +31,4 @@ archive_every runs/ab
 A=$!
 run 102 >> runs/ab/FetchSlideObstacle-2.log 2>&1 &
 B=$!
-rc=0
-wait $A || rc=1
-wait $B || rc=1
-archive runs/ab
-exit $rc
+finish_lanes runs/ab $A $B

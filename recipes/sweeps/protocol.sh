@@ -60,7 +60,4 @@ archive_every runs/benchmark
 trap 'kill $ARCHIVER 2>/dev/null; rm -rf "$CLAIMS"' EXIT
 PIDS=()
 for k in $(seq 1 "$LANES"); do lane >> runs/benchmark/lane$k.log 2>&1 & PIDS+=($!); done
-rc=0
-for p in "${PIDS[@]}"; do wait "$p" || rc=1; done
-archive runs/benchmark
-exit $rc
+finish_lanes runs/benchmark "${PIDS[@]}"

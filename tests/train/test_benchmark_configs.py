@@ -184,15 +184,18 @@ esac
     script = f"""set -u; cd {tmp_path}; sleep() {{ :; }}; source {lib}
 train_to_end runs/x benchmark=FetchPush seed=1 && train_to_end runs/x benchmark=FetchPush seed=1
 evaluate_once runs/x best 7 300; evaluate_once runs/x best 7 300
-ab_choice results/ab/FetchMovingObstacle && echo chose || echo refused"""
+ab_choice results/ab/FetchMovingObstacle && echo chose || echo refused
+(exit 0) & a=$!; (exit 4) & b=$!; finish_lanes runs/x $a $b && echo lanes-ok || echo lanes-failed
+(exit 0) & a=$!; finish_lanes runs/x $a && echo lanes-ok || echo lanes-failed"""
     p = subprocess.run(["bash", "-c", script], capture_output=True, text=True,
                        env={**os.environ, "PATH": f"{fake.parent}:{os.environ['PATH']}"}, timeout=60)
     assert p.returncode == 0, p.stderr
     calls = (tmp_path / "calls").read_text().splitlines()
     assert [c.split()[0] for c in calls] == ["recipes/train.py", "recipes/train.py", "recipes/evaluate.py",
-                                            "recipes/benchmark.py"]
+                                            "recipes/benchmark.py", "recipes/archive_runs.py",
+                                            "recipes/archive_runs.py"]
     assert calls[0].endswith("run_dir=runs/x") and "seed=7" in calls[2] and "episodes=300" in calls[2]
-    assert "resuming (attempt 1)" in p.stdout and p.stdout.strip().endswith("refused")
+    assert "resuming (attempt 1)" in p.stdout and p.stdout.split()[-3:] == ["refused", "lanes-failed", "lanes-ok"]
 
 
 def test_the_live_diagnosis_reads_a_hard_linked_snapshot_and_records_the_runs_path(tmp_path):
