@@ -14,6 +14,7 @@
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"   # this checkout's bbhgg, whatever the environment has installed
 ROOT=${ROOT:-runs/ab}
 EVERY=${EVERY:-1800}
 EPISODES=${EPISODES:-20}
@@ -38,7 +39,7 @@ while true; do
       snap=$SNAPS/$(echo "${run#runs/}" | tr / _)
       if [ "$before" = "$latest" ]; then tags="[$latest]"; set -- "$latest"; else tags="[$before,$latest]"; set -- "$before" "$latest"; fi
       snapshot "$run" "$snap" "$@" || { sleep 5; continue; }
-      line=$(python recipes/diagnose.py run_dir="$snap" "tags=$tags" episodes=$EPISODES batches=10 2>/dev/null | tail -1)
+      line=$(python recipes/diagnose.py run_dir="$snap" "tags=$tags" episodes=$EPISODES batches=10 2>"$snap.err" | tail -1)
       rm -rf "$snap"
       [ "${line:0:1}" = "{" ] && break
       line=""
@@ -50,8 +51,10 @@ while true; do
       printf '%s\n' "$line" | python -c 'import json, sys; d = json.loads(sys.stdin.read()); d["run"] = sys.argv[1]; print(json.dumps(d))' "$run" > "$out.tmp" \
         && mv "$out.tmp" "$out"
     else
-      echo "$(date -u +%FT%TZ) $run: diagnose.py failed at $latest (3 snapshots)" >&2
+      echo "$(date -u +%FT%TZ) $run: diagnose.py failed at $latest (3 snapshots); its last error lines:" >&2
+      tail -n 5 "$snap.err" 2>/dev/null | sed 's/^/    /' >&2
     fi
+    rm -f "$snap.err"
   done
   [ "${ONCE:-0}" = 1 ] && exit 0
   sleep "$EVERY"

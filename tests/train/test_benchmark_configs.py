@@ -246,3 +246,41 @@ echo '{{"run": "'"$d"'", "checkpoints": {{}}}}'
     assert record["run"] == "runs/ab/T/arm/seed1"
     assert not (tmp_path / "runs" / ".diagnose" / "ab_T_arm_seed1").exists()
     assert not (tmp_path / "results" / "ab" / "T" / "arm" / "seed2").exists()
+
+
+def test_the_live_diagnosis_logs_why_a_sample_failed_and_runs_this_checkouts_bbhgg(tmp_path):
+    """A diagnose.py that fails leaves its last error lines in the sweep's log (not only "failed"), and no sample;
+    diagnose.py runs with the checkout first on PYTHONPATH, so an editable install of another tree is not used."""
+    import os
+    import shutil
+    import stat
+    import subprocess
+    import sys
+
+    (tmp_path / "recipes" / "sweeps").mkdir(parents=True)
+    shutil.copy(CONF.parent / "sweeps" / "diagnose_live.sh", tmp_path / "recipes" / "sweeps")
+    fake = tmp_path / "bin" / "python"
+    fake.parent.mkdir()
+    fake.write_text(f"""#!/usr/bin/env bash
+[ "$1" = "-c" ] && exec {sys.executable} "$@"
+echo "PYTHONPATH=$PYTHONPATH" >> {tmp_path}/calls
+echo "Traceback (most recent call last):" >&2
+echo "ModuleNotFoundError: No module named 'bbhgg'" >&2
+exit 1
+""")
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    run = tmp_path / "runs" / "ab" / "T" / "arm" / "seed1"
+    (run / "latest-000003").mkdir(parents=True)
+    (run / "latest").write_text("latest-000003")
+    (run / "config.json").write_text("{}")
+    (run / "log").mkdir()
+    env = {**os.environ, "PATH": f"{fake.parent}:{os.environ['PATH']}", "ONCE": "1", "PYTHONPATH": "/elsewhere"}
+    p = subprocess.run(["bash", str(tmp_path / "recipes" / "sweeps" / "diagnose_live.sh")], capture_output=True,
+                       text=True, env=env, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert "seed1: diagnose.py failed at latest-000003 (3 snapshots)" in p.stderr
+    assert "    ModuleNotFoundError: No module named 'bbhgg'" in p.stderr
+    calls = (tmp_path / "calls").read_text().splitlines()
+    assert len(calls) == 3 and set(calls) == {f"PYTHONPATH={tmp_path}:/elsewhere"}
+    assert not (tmp_path / "results").exists()
+    assert not list((tmp_path / "runs" / ".diagnose").iterdir())
