@@ -14,7 +14,13 @@ the input) and two grouped convs (``groups=K``), which is the same function as K
 They run in the channels_last memory format (:attr:`BboxEncoder.channels_last`), where oneDNN's direct kernels
 need no reorder of the 3-channel input; env pixels arrive in that layout anyway (a permuted ``[..., H, W, 3]``),
 other inputs (the dataset's NCHW tensors) are converted. The function is the same in either layout, the outputs
-agree to fp32 rounding; ``benchmarks/encoder_cost.py --layouts`` times both side by side.
+agree to fp32 rounding; ``benchmarks/encoder_cost.py --layouts`` times both side by side. Without a gradient on
+the CPU, in channels_last, the convs run on a few images at a time (:attr:`BboxEncoder.conv_chunk`), the heads on
+the whole batch: a batch of 50 frames' first-layer activations (35 x 35 x 160 floats each, 39 MB) leaves the
+caches, a chunk of 4 stays in them. Each image's convolution is its own, and oneDNN's channels_last kernels give
+the same numbers bit for bit at any batch size on the CPUs this was checked on (AMD EPYC, AVX2; a test checks it
+wherever the suite runs); its NCHW kernels do not at a batch of 1, so that layout runs the whole batch.
+``benchmarks/encoder_cost.py --chunks`` times chunk sizes side by side.
 Three MLP heads shared by the slots map each slot's features to ``z_pos`` (mean, std logit), ``z_dim`` (mean, std
 logit; the half size) and the presence logit. Sampling as the authors: ``pos = tanh(z_pos)``, ``scale =
 sigmoid(z_dim)``, std ``softplus + 1e-15``, presence a relaxed Bernoulli (temperature 2.5) of the logit
@@ -250,6 +256,10 @@ class BboxEncoder(nn.Module):
     #: Run the convs in the channels_last memory format (see the module docstring); False: the NCHW layout
     #: (whatever the input's layout: env pixels arrive channels_last, being a permuted ``[..., H, W, 3]``).
     channels_last: bool = True
+    #: Without a gradient on the CPU in channels_last, run the convs on at most this many images at a time (the heads
+    #: still see the whole batch), so that the activations stay in the caches; the outputs are the same bit for bit
+    #: (see the module docstring). ``None`` or 0: the whole batch at once.
+    conv_chunk: int | None = 4
 
     def __init__(self, cfg: BboxEncoderConfig = SMALL_BBOX) -> None:
         super().__init__()
@@ -279,7 +289,12 @@ class BboxEncoder(nn.Module):
         p = self.cfg.input_pad
         x = F.pad(x, (p, p, p, p), mode="replicate") if p else x
         x = x.contiguous(memory_format=torch.channels_last if self.channels_last else torch.contiguous_format)
-        h = self.convs(x).reshape(b, k, -1)   # reshape reads the logical [B, K * C, H, W] order in any layout
+        c = self.conv_chunk
+        if c and b > c and self.channels_last and x.device.type == "cpu" and not torch.is_grad_enabled():
+            h = torch.cat([self.convs(x[i:i + c]) for i in range(0, b, c)])
+        else:
+            h = self.convs(x)
+        h = h.reshape(b, k, -1)   # reshape reads the logical [B, K * C, H, W] order in any layout
         pos, dim = self.pos_head(h), self.dim_head(h)
         pres = 8.8 * torch.tanh(self.pres_head(h).squeeze(-1))
         return {"pos_mean": pos[..., :2], "pos_std": F.softplus(pos[..., 2:]) + 1e-15,

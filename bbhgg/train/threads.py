@@ -7,15 +7,24 @@ only where the results do not depend on the thread count: :func:`thread_count_in
 that the kernels the learner uses (linear layers forward and backward at the update's batch, the encoder's plain and
 grouped convolutions) give bit-identical outputs on 1 and ``n`` threads on this CPU; else the thread count stays
 fixed, so a run never depends on when its tests finish.
+
+The free cores are also the host's: a core that other processes keep busy (another run, a test suite) is not
+taken, because torch threads that share a core with another process wait for each other at every parallel region
+(on this project's 2-core host, beside two other runs: 1.2-1.6 s per DDPG update on two threads against 50 ms on
+one). :class:`HostLoad` measures, from ``/proc``, how many cores processes outside this one and its children kept
+busy over the last second or more.
 """
 from __future__ import annotations
 
 import functools
 import os
+import time
 
 import torch
 
-__all__ = ["IdleCoreThreads", "thread_count_invariant", "available_cores"]
+__all__ = ["IdleCoreThreads", "HostLoad", "thread_count_invariant", "available_cores"]
+
+_TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
 def available_cores() -> int:
@@ -50,10 +59,11 @@ def thread_count_invariant(threads: int) -> bool:
         a, b = w1.clone().requires_grad_(), w2.clone().requires_grad_()
         y = torch.nn.functional.linear(torch.relu(torch.nn.functional.linear(x, a)), b)
         y.square().mean().backward()
-        with torch.no_grad():
+        with torch.no_grad():   # the encoder's convs on a whole batch and on one of its chunks (conv_chunk)
             f = torch.relu(torch.nn.functional.conv2d(img, c1, stride=2))
+            f4 = torch.nn.functional.conv2d(f[:4], c2, stride=2, groups=5)
             f = torch.nn.functional.conv2d(f, c2, stride=2, groups=5)
-        return [y.detach(), a.grad, b.grad, f]
+        return [y.detach(), a.grad, b.grad, f, f4]
 
     before = torch.get_num_threads()
     try:
@@ -66,14 +76,84 @@ def thread_count_invariant(threads: int) -> bool:
     return all(torch.equal(u, v) for u, v in zip(one, many))
 
 
+def _host_busy_seconds() -> float | None:
+    """CPU seconds the whole host spent busy since boot (``/proc/stat``: all but idle and iowait), None off Linux."""
+    try:
+        with open("/proc/stat") as f:
+            ticks = [int(x) for x in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    return (sum(ticks) - ticks[3] - ticks[4]) / _TICK
+
+
+def _tree_cpu_seconds(root: int) -> float | None:
+    """CPU seconds used so far by the live process ``root`` and its live descendants (``/proc/<pid>/stat``, the
+    children from ``/proc/<pid>/task/<tid>/children``), None where ``/proc`` cannot tell."""
+    total, todo, seen = 0, [root], set()
+    while todo:
+        pid = todo.pop()
+        if pid in seen:
+            continue
+        seen.add(pid)
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rpartition(")")[2].split()
+            total += int(fields[11]) + int(fields[12])         # utime, stime
+            for tid in os.listdir(f"/proc/{pid}/task"):
+                with open(f"/proc/{pid}/task/{tid}/children") as f:
+                    todo.extend(int(c) for c in f.read().split())
+        except FileNotFoundError:
+            if pid == root:
+                return None
+        except (OSError, ValueError, IndexError):
+            return None
+    return total / _TICK
+
+
+class HostLoad:
+    """The cores that processes other than this one and its children (a test worker) keep busy, over the last
+    ``window`` seconds or more: the host's busy time less this process tree's, per second.
+
+    :meth:`others` is cheap to call often: it reads ``/proc`` again only once ``window`` seconds have passed, and
+    returns the last measurement in between (None before the first, and where ``/proc`` is not available).
+
+    Examples:
+        >>> load = HostLoad(window=0.0)
+        >>> load.others() is None or load.others() >= 0.0
+        True
+    """
+
+    def __init__(self, window: float = 1.0, pid: int | None = None) -> None:
+        self.window, self.pid = float(window), os.getpid() if pid is None else pid
+        self._last = self._sample()
+        self._others: float | None = None
+
+    def _sample(self) -> tuple[float, float, float] | None:
+        busy, own = _host_busy_seconds(), _tree_cpu_seconds(self.pid)
+        return None if busy is None or own is None else (time.perf_counter(), busy, own)
+
+    def others(self) -> float | None:
+        """Busy cores outside this process tree over the last window (None: unknown)."""
+        if self._last is not None and time.perf_counter() - self._last[0] < self.window:
+            return self._others
+        now = self._sample()
+        if now is not None and self._last is not None and now[0] > self._last[0]:
+            self._others = max(0.0, (now[1] - self._last[1]) - (now[2] - self._last[2])) / (now[0] - self._last[0])
+        self._last = now
+        return self._others
+
+
 class IdleCoreThreads:
     """Sets the learner's torch threads before each stage of a cycle: ``threads`` while ``tester.busy``, else
-    ``cores`` (default: :func:`available_cores`) where :func:`thread_count_invariant` holds.
+    ``cores`` (default: :func:`available_cores`) where :func:`thread_count_invariant` holds, less the cores other
+    processes keep busy (``load``; rounded to the nearest core), never fewer than ``threads``.
 
     Args:
         threads (int): the learner's threads while a test runs beside it (the config's ``threads``).
         tester: anything with a ``busy`` flag (:mod:`bbhgg.train.testing`'s testers).
         cores (int, optional): the threads while the tester idles. Defaults to the process's cores.
+        load: anything whose ``others()`` gives the cores busy outside this process tree, or None where unknown.
+            Defaults to a :class:`HostLoad`.
 
     Examples:
         >>> from types import SimpleNamespace
@@ -83,14 +163,20 @@ class IdleCoreThreads:
         (1, 1)
     """
 
-    def __init__(self, threads: int, tester, cores: int | None = None) -> None:
+    def __init__(self, threads: int, tester, cores: int | None = None, load=None) -> None:
         self.threads, self.tester = int(threads), tester
-        cores = available_cores() if cores is None else int(cores)
-        self.idle = max(self.threads, cores) if thread_count_invariant(max(self.threads, cores)) else self.threads
+        self.cores = available_cores() if cores is None else int(cores)
+        top = max(self.threads, self.cores)
+        self.idle = top if thread_count_invariant(top) else self.threads
+        self.load = (HostLoad() if self.idle > self.threads else None) if load is None else load
 
     def apply(self) -> int:
         """Set and return the thread count for the stage that starts now."""
         n = self.threads if self.tester.busy else self.idle
+        if n > self.threads and self.load is not None:
+            others = self.load.others()
+            if others is not None:
+                n = max(self.threads, min(n, int(self.cores - others + 0.5)))
         if torch.get_num_threads() != n:
             torch.set_num_threads(n)
         return n

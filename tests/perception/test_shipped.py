@@ -64,3 +64,29 @@ def test_shipped_encoder_gives_the_same_boxes_in_both_memory_layouts():
     for q in outs.values():
         for key in ref:
             torch.testing.assert_close(q[key], ref[key], rtol=1e-5, atol=1e-5)
+
+
+def test_shipped_encoder_gives_the_same_outputs_bit_for_bit_at_every_conv_chunk():
+    """Without a gradient the convs run ``conv_chunk`` images at a time (for the caches): the same numbers as the
+    whole batch at once, for any chunk size, a last chunk shorter than the others included; with a gradient (the
+    encoder's training) the batch runs whole, and agrees."""
+    encoder = load_bbox_encoder(SHIPPED_ENCODER)
+    assert encoder.channels_last and encoder.conv_chunk == 4
+    torch.manual_seed(0)
+    x = torch.rand(11, 3, 64, 64)
+    outs, calls = {}, []
+    encoder.convs.register_forward_hook(lambda m, inp, out: calls.append(inp[0].shape[0]))
+    for chunk in (None, 1, 3, 4, 11, 20):
+        encoder.conv_chunk = chunk
+        with torch.no_grad():
+            outs[chunk] = encoder.posterior(x)
+    assert calls == [11] + [1] * 11 + [3, 3, 3, 2] + [4, 4, 3] + [11, 11]
+    for chunk, q in outs.items():
+        assert all(torch.equal(q[k], outs[None][k]) for k in q), chunk
+    encoder.conv_chunk = 4
+    calls.clear()
+    with_grad = encoder.posterior(x)
+    assert calls == [11]
+    assert with_grad["pos_mean"].requires_grad
+    for k, v in with_grad.items():
+        torch.testing.assert_close(v.detach(), outs[None][k], rtol=1e-6, atol=1e-6)
