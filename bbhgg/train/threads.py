@@ -76,14 +76,24 @@ def thread_count_invariant(threads: int) -> bool:
     return all(torch.equal(u, v) for u, v in zip(one, many))
 
 
-def _host_busy_seconds() -> float | None:
-    """CPU seconds the whole host spent busy since boot (``/proc/stat``: all but idle and iowait), None off Linux."""
+def _host_busy_seconds(cpus: set[int] | None = None) -> float | None:
+    """CPU seconds the host's CPUs ``cpus`` (default: all) spent busy since boot (``/proc/stat``: all but idle and
+    iowait, steal included), None off Linux."""
     try:
         with open("/proc/stat") as f:
-            ticks = [int(x) for x in f.readline().split()[1:9]]
+            lines = f.read().splitlines()
+        total = 0
+        for line in lines:
+            if not line.startswith("cpu"):
+                break
+            name, *fields = line.split()
+            if (name != "cpu") if cpus is None else (name == "cpu" or int(name[3:]) not in cpus):
+                continue
+            ticks = [int(x) for x in fields[:8]]
+            total += sum(ticks) - ticks[3] - ticks[4]
     except (OSError, ValueError):
         return None
-    return (sum(ticks) - ticks[3] - ticks[4]) / _TICK
+    return total / _TICK
 
 
 def _tree_cpu_seconds(root: int) -> float | None:
@@ -112,7 +122,8 @@ def _tree_cpu_seconds(root: int) -> float | None:
 
 class HostLoad:
     """The cores that processes other than this one and its children (a test worker) keep busy, over the last
-    ``window`` seconds or more: the host's busy time less this process tree's, per second.
+    ``window`` seconds or more: the busy time of the CPUs this process may run on (its affinity: a scheduler's
+    cpuset, not the other jobs' cores) less this process tree's, per second.
 
     :meth:`others` is cheap to call often: it reads ``/proc`` again only once ``window`` seconds have passed, and
     returns the last measurement in between (None before the first, and where ``/proc`` is not available).
@@ -125,11 +136,15 @@ class HostLoad:
 
     def __init__(self, window: float = 1.0, pid: int | None = None) -> None:
         self.window, self.pid = float(window), os.getpid() if pid is None else pid
+        try:
+            self.cpus: set[int] | None = set(os.sched_getaffinity(0))
+        except AttributeError:        # not on Linux
+            self.cpus = None
         self._last = self._sample()
         self._others: float | None = None
 
     def _sample(self) -> tuple[float, float, float] | None:
-        busy, own = _host_busy_seconds(), _tree_cpu_seconds(self.pid)
+        busy, own = _host_busy_seconds(self.cpus), _tree_cpu_seconds(self.pid)
         return None if busy is None or own is None else (time.perf_counter(), busy, own)
 
     def others(self) -> float | None:

@@ -122,3 +122,17 @@ def test_host_load_counts_this_process_trees_cpu_as_its_own_and_the_rest_as_othe
         sleeper.kill()
         sleeper.wait()
     assert HostLoad(window=3600.0).others() is None          # no measurement before a window has passed
+
+
+@pytest.mark.skipif(not threads_mod._host_busy_seconds(), reason="needs Linux /proc")
+def test_host_load_reads_only_the_cpus_this_process_may_run_on():
+    """Under a scheduler's cpuset the other jobs' cores are not this job's load: the per-CPU lines of /proc/stat
+    of the affinity set are summed, and over every CPU they make the host's total."""
+    import os
+    cpus = set(os.sched_getaffinity(0))
+    with open("/proc/stat") as f:
+        n = sum(1 for line in f if line.startswith("cpu") and line[3].isdigit())
+    every, mine = threads_mod._host_busy_seconds(set(range(n))), threads_mod._host_busy_seconds(cpus)
+    total = threads_mod._host_busy_seconds()
+    assert abs(every - total) <= 0.05 * total + 1.0          # read moments apart
+    assert mine <= every + 1.0 and threads_mod._host_busy_seconds(set()) == 0.0
