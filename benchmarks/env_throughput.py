@@ -20,9 +20,11 @@ For each task and n_envs, three variants are timed round-robin in the same run:
 of steps per second without pixels over n_envs = 32 and the training size 50 (``env_vs_batch_step_per_task``
 gives both sizes; n_envs = 1 and 8 are in ``results``); ``env_vs_raw_mujoco`` is the same against the one-thread
 ``raw`` loop (a weaker baseline, kept for the record).
-``pixel_ms_per_frame`` is (pixels - env) time per rendered frame.
+``pixel_ms_per_frame`` is (pixels - env) time per rendered frame. Each variant is timed in blocks of
+``max(8, 320 // n_envs)`` batched steps, 7 rounds round-robin (the median); ``--sizes 32 50`` times the headline's
+sizes alone.
 
-    MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/env_throughput.py [--quick]
+    MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/env_throughput.py [--quick] [--sizes 32 50]
 """
 from __future__ import annotations
 
@@ -136,13 +138,15 @@ def main() -> None:
     p.add_argument("--sizes", nargs="*", type=int, default=[1, 8, 32, 50], help="n_envs (32 and 50 are the headline)")
     args = p.parse_args()
     torch.set_num_threads(1)
-    rounds = 3 if args.quick else 5
+    rounds = 3 if args.quick else 7
     results = {}
     print(f"{'task':22s} {'n':>3s} {'env st/s':>9s} {'pix st/s':>9s} {'raw st/s':>9s} {'batch st/s':>10s} "
           f"{'env/raw':>8s} {'env/batch':>9s} {'env/Batch.step':>14s} {'ms/frame':>8s}")
     for task in args.tasks:
         for n in args.sizes:
-            steps = max(4, (40 if args.quick else 120) // n)
+            # blocks of at least 8 batched steps (about 0.1 s at n = 32): shorter ones are mostly timer and
+            # scheduler noise on a shared host, and the headline is the worst of ten ratios
+            steps = max(4, 40 // n) if args.quick else max(8, 320 // n)
             r = bench(task, n, steps, rounds)
             results[f"{task}/n{n}"] = {k: round(v, 4) for k, v in r.items()}
             print(f"{task:22s} {n:3d} {r['env_sps']:9.1f} {r['pixels_sps']:9.1f} {r['raw_sps']:9.1f} "
