@@ -153,10 +153,11 @@ def main() -> None:
                   f"{r['raw_batch_sps']:10.1f} {r['env_vs_raw']:8.3f} {r['env_vs_raw_batch']:9.3f} "
                   f"{r['env_vs_batch_step']:14.3f} "
                   f"{r['pixel_ms_per_frame']:8.3f}", flush=True)
-    at32 = {t: results[f"{t}/n32"] for t in args.tasks}
+    ref_n = 32 if 32 in args.sizes else max(args.sizes)      # e.g. a smoke run at other sizes
+    at32 = {t: results[f"{t}/n{ref_n}"] for t in args.tasks}
     worst = min(at32, key=lambda t: at32[t]["env_vs_raw"])
-    head = {(t, n): results[f"{t}/n{n}"]["env_vs_batch_step"] for t in args.tasks for n in (32, 50)
-            if f"{t}/n{n}" in results}
+    sizes = [n for n in (32, 50) if n in args.sizes] or [ref_n]
+    head = {(t, n): results[f"{t}/n{n}"]["env_vs_batch_step"] for t in args.tasks for n in sizes}
     worst_b = min(head, key=head.get)
     emit({
         "benchmark": "env_throughput",

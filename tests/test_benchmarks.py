@@ -23,3 +23,26 @@ def test_perception_quality_runs_with_the_shipped_encoder_alone(tmp_path):
     assert figures["encoder"] == "shipped" and figures["ari"] is None and figures["dataset_iou"] is None
     assert 0.5 < figures["iou"] <= 1.0 and figures["encoder_ms_per_frame"] > 0
     assert figures["index_inference_runs"].endswith("/4")
+
+
+def _last_json(args, tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "egl", "LP_NUM_THREADS": "0"}
+    proc = subprocess.run([sys.executable, *map(str, args)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_env_throughput_runs_at_sizes_other_than_the_headlines(tmp_path):
+    """A smoke run at one small size gives its ratio as the headline (it stopped on a missing n = 32 before)."""
+    out = _last_json([ROOT / "benchmarks" / "env_throughput.py", "--quick", "--tasks", "FetchPush", "--sizes", "2"],
+                     tmp_path)
+    assert out["env_vs_batch_step_task"] == "FetchPush/n2" and out["env_vs_batch_step"] > 0
+    assert out["machine"]["torch_cpu_capability"]
+
+
+def test_encoder_cost_compares_conv_chunks_and_checks_their_outputs(tmp_path):
+    out = _last_json([ROOT / "benchmarks" / "encoder_cost.py", ROOT / "bbhgg" / "perception" / "assets" / "bbox_encoder.pt",
+                      "--n-envs", "6", "--chunks", "0", "4", "--rounds", "2", "--repeats", "1"], tmp_path)
+    (speedups,) = out["chunk_speedup"].values()
+    assert set(speedups) == {"4"} and speedups["4"] > 0 and out["threads"] == 1
