@@ -8,8 +8,10 @@ that the kernels the learner uses (linear layers forward and backward at the upd
 grouped convolutions) give bit-identical outputs on 1 and ``n`` threads on this CPU; else the thread count stays
 fixed, so a run never depends on when its tests finish.
 
-The free cores are also the host's: a core that other processes keep busy (another run, a test suite) is not
-taken, because torch threads that share a core with another process wait for each other at every parallel region
+The free cores are also the host's and the worker's: a core that other processes keep busy (another run, a test
+suite) or that the running test takes is not used, even below ``threads`` (where the kernels are thread-count
+invariant, so this changes no result), because torch threads that share a core with another process wait for each
+other at every parallel region
 (on this project's 2-core host, beside two other runs: 1.2-1.6 s per DDPG update on two threads against 50 ms on
 one). :class:`HostLoad` measures, from ``/proc``, how many cores processes outside this one and its children kept
 busy over the last second or more.
@@ -109,14 +111,17 @@ def _tree_cpu_seconds(root: int) -> float | None:
             with open(f"/proc/{pid}/stat") as f:
                 fields = f.read().rpartition(")")[2].split()
             total += int(fields[11]) + int(fields[12])         # utime, stime
-            for tid in os.listdir(f"/proc/{pid}/task"):
-                with open(f"/proc/{pid}/task/{tid}/children") as f:
-                    todo.extend(int(c) for c in f.read().split())
-        except FileNotFoundError:
+            tids = os.listdir(f"/proc/{pid}/task")
+        except (OSError, ValueError, IndexError):
             if pid == root:
                 return None
-        except (OSError, ValueError, IndexError):
-            return None
+            continue                     # a child that has just exited
+        for tid in tids:                 # threads come and go (torch's, MuJoCo's): one that has just ended is skipped
+            try:
+                with open(f"/proc/{pid}/task/{tid}/children") as f:
+                    todo.extend(int(c) for c in f.read().split())
+            except (OSError, ValueError):
+                continue
     return total / _TICK
 
 
@@ -159,16 +164,19 @@ class HostLoad:
 
 
 class IdleCoreThreads:
-    """Sets the learner's torch threads before each stage of a cycle: ``threads`` while ``tester.busy``, else
-    ``cores`` (default: :func:`available_cores`) where :func:`thread_count_invariant` holds, less the cores other
-    processes keep busy (``load``; rounded to the nearest core), never fewer than ``threads``.
+    """Sets the learner's torch threads before each stage of a cycle.
+
+    Where :func:`thread_count_invariant` holds (the thread count cannot change a result): at most ``threads``
+    while ``tester.busy``, else at most ``cores`` (default: :func:`available_cores`), and never more than the
+    cores left free, that is ``cores`` less the cores other processes keep busy (``load``) and less the test
+    worker's while it runs, rounded to the nearest core, at least one. Elsewhere: ``threads``, always.
 
     Args:
         threads (int): the learner's threads while a test runs beside it (the config's ``threads``).
         tester: anything with a ``busy`` flag (:mod:`bbhgg.train.testing`'s testers).
         cores (int, optional): the threads while the tester idles. Defaults to the process's cores.
-        load: anything whose ``others()`` gives the cores busy outside this process tree, or None where unknown.
-            Defaults to a :class:`HostLoad`.
+        load: anything whose ``others()`` gives the cores busy outside this process tree, or None where unknown
+            (then only the first two rules apply). Defaults to a :class:`HostLoad`.
 
     Examples:
         >>> from types import SimpleNamespace
@@ -182,16 +190,18 @@ class IdleCoreThreads:
         self.threads, self.tester = int(threads), tester
         self.cores = available_cores() if cores is None else int(cores)
         top = max(self.threads, self.cores)
-        self.idle = top if thread_count_invariant(top) else self.threads
-        self.load = (HostLoad() if self.idle > self.threads else None) if load is None else load
+        self.adaptive = thread_count_invariant(top)
+        self.idle = top if self.adaptive else self.threads
+        self.load = (HostLoad() if self.adaptive and top > 1 else None) if load is None else load
 
     def apply(self) -> int:
         """Set and return the thread count for the stage that starts now."""
-        n = self.threads if self.tester.busy else self.idle
-        if n > self.threads and self.load is not None:
+        busy = self.tester.busy
+        n = self.threads if busy else self.idle
+        if self.adaptive and n > 1 and self.load is not None:
             others = self.load.others()
             if others is not None:
-                n = max(self.threads, min(n, int(self.cores - others + 0.5)))
+                n = max(1, min(n, int(self.cores - others - (1 if busy else 0) + 0.5)))
         if torch.get_num_threads() != n:
             torch.set_num_threads(n)
         return n

@@ -31,9 +31,9 @@ def test_threads_stay_fixed_where_the_kernels_depend_on_the_thread_count(monkeyp
     assert IdleCoreThreads(1, Tester(), cores=2).apply() == 1
 
 
-def test_never_fewer_than_the_configured_threads(monkeypatch):
+def test_more_configured_threads_than_cores_are_kept_while_the_load_is_unknown(monkeypatch):
     monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: True)
-    assert IdleCoreThreads(3, Tester(), cores=2).apply() == 3
+    assert IdleCoreThreads(3, Tester(), cores=2, load=Load(None)).apply() == 3
 
 
 def test_the_invariance_check_restores_the_thread_count():
@@ -71,14 +71,30 @@ def test_the_cores_other_processes_keep_busy_are_not_taken(monkeypatch, others, 
     assert plan.apply() == expected and torch.get_num_threads() == expected and load.calls == 1
 
 
-def test_a_busy_tester_needs_no_load_reading_and_the_configured_threads_stay(monkeypatch):
+@pytest.mark.parametrize("threads, cores, busy, others, expected", [
+    (1, 2, True, 5.0, 1),      # one thread needs no reading of the load
+    (2, 2, True, 0.0, 1),      # beside the running test worker on 2 cores: 1 (2 would share a core with it)
+    (2, 2, True, None, 2),     # no reading yet: the configured threads
+    (2, 4, True, 0.0, 2),
+    (2, 4, True, 2.0, 1),
+    (2, 2, False, 1.0, 1),     # the config's default of 2 on a host two other runs keep busy: 1
+    (2, 2, False, 0.1, 2),
+    (1, 4, False, 1.2, 3),
+])
+def test_threads_are_the_free_cores_within_the_configured_bounds(monkeypatch, threads, cores, busy, others, expected):
     monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: True)
+    tester, load = Tester(), Load(others)
+    tester.busy = busy
+    assert IdleCoreThreads(threads, tester, cores=cores, load=load).apply() == expected
+    assert load.calls == (0 if (threads if busy else max(threads, cores)) == 1 else 1)
+
+
+def test_without_thread_count_invariance_the_configured_threads_stay_whatever_the_load(monkeypatch):
+    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: False)
     tester, load = Tester(), Load(5.0)
-    tester.busy = True
-    assert IdleCoreThreads(1, tester, cores=2, load=load).apply() == 1 and load.calls == 0
-    tester.busy = False
-    assert IdleCoreThreads(2, tester, cores=4, load=load).apply() == 2      # never fewer than `threads`
-    assert IdleCoreThreads(1, tester, cores=4, load=Load(1.2)).apply() == 3
+    plan = IdleCoreThreads(2, tester, cores=4, load=load)
+    assert plan.apply() == 2 and load.calls == 0
+    assert IdleCoreThreads(2, tester, cores=4).load is None      # nothing to measure
 
 
 def _spinner(cpu_seconds: float):
