@@ -152,3 +152,30 @@ def test_host_load_reads_only_the_cpus_this_process_may_run_on():
     total = threads_mod._host_busy_seconds()
     assert abs(every - total) <= 0.05 * total + 1.0          # read moments apart
     assert mine <= every + 1.0 and threads_mod._host_busy_seconds(set()) == 0.0
+
+
+@pytest.mark.skipif(not threads_mod._host_busy_seconds(), reason="needs Linux /proc")
+def test_the_process_trees_cpu_is_read_while_threads_come_and_go():
+    """torch's and MuJoCo's threads start and end while /proc is read: an ended thread is skipped, not a failed
+    reading (the first version gave None in 16 % of 2000 calls under this churn)."""
+    import os
+    import threading
+    import time
+    stop = threading.Event()
+
+    def churn():
+        while not stop.is_set():
+            t = threading.Thread(target=time.sleep, args=(0.0005,))
+            t.start()
+            t.join(0)
+
+    workers = [threading.Thread(target=churn) for _ in range(3)]
+    for w in workers:
+        w.start()
+    try:
+        readings = [threads_mod._tree_cpu_seconds(os.getpid()) for _ in range(1000)]
+    finally:
+        stop.set()
+        for w in workers:
+            w.join()
+    assert all(r is not None for r in readings)
