@@ -158,6 +158,7 @@ def ab(folder: Path) -> dict:
         parked = [r["longest_parked"] for r in rows if r["longest_parked"] is not None]
         arms[arm] = {"chosen": False, "task": tasks[0], "seeds": len(rows),
                      "complete_seeds": sum(r["complete"] for r in rows),
+                     "lost_attempts": _lost_attempts(folder / arm),
                      "reached": sum(r["reached"] is not None for r in rows),
                      "final_N0_gap": None if not gaps else round(_mean(gaps), 4),
                      "longest_parked_cycles": max(parked) if parked else None}
@@ -165,6 +166,13 @@ def ab(folder: Path) -> dict:
                                       math.inf if arms[a]["final_N0_gap"] is None else arms[a]["final_N0_gap"], a))
     arms[chosen]["chosen"] = True
     return {"arms": arms, "seeds": seeds}
+
+
+def _lost_attempts(arm: Path) -> int:
+    """Attempts of an arm's runs whose folders were lost unfinished with their machine and that started again
+    (``<arm>/lost/seed<k>.<n>``, set aside by ``recipes/sweeps/_lib.sh``): launched runs, so they are counted."""
+    lost = arm / "lost"
+    return sum(1 for r in lost.iterdir() if r.name.startswith("seed")) if lost.is_dir() else 0
 
 
 def _cell(v, digits: int = 2) -> str:
@@ -185,11 +193,12 @@ def print_ab(out: dict) -> None:
             print(f"| {arm} | {r['seed']} | {reached} | {best} | {r['best_source'] or '-'} | {final} ({r['final_tests']}) "
                   f"| {_cell(r['longest_parked'])} | {r['tests']} |")
     print()
-    print("| arm | task | seeds | reached | final N0 gap (mean best - final) | longest parked (cycles) | chosen |")
-    print("|---|---|---|---|---|---|---|")
+    print("| arm | task | seeds | reached | final N0 gap (mean best - final) | longest parked (cycles) | "
+          "attempts lost and started again | chosen |")
+    print("|---|---|---|---|---|---|---|---|")
     for arm, a in out["arms"].items():
         print(f"| {arm} | {a['task']} | {a['seeds']} | {a['reached']} | {_cell(a['final_N0_gap'], 3)} | "
-              f"{_cell(a['longest_parked_cycles'])} | {'yes' if a['chosen'] else ''} |")
+              f"{_cell(a['longest_parked_cycles'])} | {a['lost_attempts']} | {'yes' if a['chosen'] else ''} |")
 
 
 # --- summary: the protocol's tables --------------------------------------------------------------------------

@@ -1,8 +1,11 @@
 # What the sweeps of recipes/sweeps/ share (sourced by them, from the repository root): the A/B's choice, a run
 # trained to its end through resumes, an evaluation made once, the logs archived every 30 minutes.
 # RESULTS: where archives go and A/B results are read (default results/; recipes/sweeps/pinned.sh sets it).
+# CODE: the tree whose recipes/ and bbhgg/ the sweep runs (default: this checkout; recipes/sweeps/pinned.sh sets it
+# to a worktree of the pinned commit, and the sweep, which is this checkout's, goes on there).
 RESULTS=${RESULTS:-results}
 export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1   # two runs share the cores: one learner thread each
+if [ -n "${CODE:-}" ]; then cd "$CODE" || exit 2; fi
 
 # ab_choice <A/B results folder>: print the arm the A/B chose; fail unless each arm has 6 finished, evaluated seeds
 ab_choice() {
@@ -11,10 +14,37 @@ ab_choice() {
   python -c 'import json, sys; print(next(a for a, s in json.loads(sys.argv[1]).items() if s["chosen"]))' "${out##*$'\n'}"
 }
 
+# archived <run_dir>: where recipes/archive_runs.py keeps the run runs/<ab|benchmark>/... ($RESULTS/<same path>)
+archived() { echo "$RESULTS/${1#runs/}"; }
+
+# archived_done <run_dir> <eval tag>...: true when the run folder is gone but its archive holds these evaluations
+# (a finished run whose folder went with its machine: nothing is left to train or evaluate)
+archived_done() {
+  local dir=$1 tag; shift
+  [ ! -e "$dir/config.json" ] || return 1
+  for tag in "$@"; do [ -f "$(archived "$dir")/eval-$tag.json" ] || return 1; done
+}
+
+# set_lost_aside <run_dir>: a run whose archive holds logs but whose folder is gone (lost with its machine, its
+# checkpoints with it) starts again at cycle 0; the archived attempt moves to <arm>/lost/seed<k>.<n> beside the
+# seeds, where `recipes/benchmark.py ab` counts it, so the new attempt's archive does not overwrite it
+set_lost_aside() {
+  local dir=$1 a n=1
+  a=$(archived "$dir")
+  [ ! -e "$dir/config.json" ] && [ -f "$a/config.json" ] || return 0
+  while [ -e "$(dirname "$a")/lost/$(basename "$a").$n" ]; do n=$((n + 1)); done
+  mkdir -p "$(dirname "$a")/lost" && mv "$a" "$(dirname "$a")/lost/$(basename "$a").$n" || return 1
+  local to; to=$(dirname "$a")/lost/$(basename "$a").$n
+  echo "$(date -u +%FT%TZ) $dir: its folder is gone and its archive is not evaluated: the attempt archived at" \
+       "cycle $(tail -1 "$to/log/scalars/train/success.csv" 2>/dev/null | cut -d, -f1) is now $to; the run starts" \
+       "again at cycle 0"
+}
+
 # train_to_end <run_dir> <overrides...>: train, resuming a started run, until result.json (3 tries); a run that
-# still stops is left for the next call to resume, never dropped
+# still stops is left for the next call to resume, never dropped; a run lost with its folder is set aside first
 train_to_end() {
   local dir=$1 attempt; shift
+  set_lost_aside "$dir" || return 1
   for attempt in 1 2 3; do
     [ -f "$dir/result.json" ] && return 0
     if ! python recipes/train.py "$@" run_dir="$dir"; then

@@ -8,43 +8,33 @@
 #
 # Two lanes run side by side (one per arm, seed after seed), so the arms stay at equal seed counts when the
 # machine is cut off. A run that stops is resumed from its latest checkpoint by the next call (resume=true); a
-# finished run and an existing evaluation are skipped. Every 30 minutes, and after each run, the logs and
-# evaluations are copied to results/ab/ (recipes/archive_runs.py). Lane output: runs/ab/<arm>.log.
+# finished run and an existing evaluation are skipped, and so is a run whose folder is gone but whose archive holds
+# its evaluation; a run whose folder was lost unfinished starts again (its archived attempt kept in
+# results/ab/<Task>/<arm>/lost/). Every 30 minutes, and after each run, the logs and evaluations are copied to
+# results/ab/ (recipes/archive_runs.py). Lane output: runs/ab/<arm>.log.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
-export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1   # two runs share the cores: one learner thread each
+source recipes/sweeps/_lib.sh
 TASK=FetchMovingObstacle
 SEEDS=(101 102 103 104 105 106)
 EVAL_SEED=20261223
 EVAL_EPISODES=300
 mkdir -p runs/ab
 
-archive() { python recipes/archive_runs.py runs/ab --dst results > /dev/null; }
-
 lane() {  # lane <arm> [overrides...]
-  local arm=$1; shift
+  local arm=$1 seed dir; shift
   for seed in "${SEEDS[@]}"; do
-    local dir=runs/ab/$TASK/$arm/seed$seed
-    for attempt in 1 2 3; do    # a run that dies is resumed, never dropped
-      python recipes/train.py benchmark=$TASK "$@" seed=$seed run_dir=$dir && break
-      echo "$(date -u +%FT%TZ) $arm seed $seed: train.py exited $?, resuming (attempt $attempt)"
-      sleep 30
-    done
-    if [ ! -f "$dir/eval-best.json" ]; then
-      python recipes/evaluate.py run_dir=$dir tag=best episodes=$EVAL_EPISODES seed=$EVAL_SEED || return 1
-    fi
-    archive
+    dir=runs/ab/$TASK/$arm/seed$seed
+    archived_done "$dir" best && continue
+    train_to_end "$dir" benchmark=$TASK "$@" seed=$seed || return 1
+    evaluate_once "$dir" best $EVAL_SEED $EVAL_EPISODES || return 1
+    archive runs/ab
   done
 }
 
-( while sleep 1800; do archive; done ) &
-ARCHIVER=$!
-trap 'kill $ARCHIVER 2>/dev/null' EXIT
+archive_every runs/ab
 lane ddpg >> runs/ab/ddpg.log 2>&1 &
 A=$!
 lane td3 learner=td3 >> runs/ab/td3.log 2>&1 &
 B=$!
-wait $A; ra=$?
-wait $B; rb=$?
-archive
-exit $(( ra || rb ))
+finish_lanes runs/ab $A $B

@@ -5,8 +5,10 @@
 #   bash recipes/sweeps/pinned.sh 42a2f7e recipes/sweeps/ab_FetchMovingObstacle.sh     # start or resume it
 #
 # It makes (once) a detached git worktree of <commit> in runs/.pinned/<commit> (git-ignored), whose runs/ is
-# this checkout's runs/ and whose results/<ab|benchmark> are this checkout's, and starts the sweep there in the
-# background with that worktree's bbhgg first on PYTHONPATH (each start's commit is in the run's starts.jsonl).
+# this checkout's runs/ and whose results/<ab|benchmark> are this checkout's, and starts the sweep in the
+# background. The sweep script (which runs, in what order, what is skipped as done) is this checkout's; what it
+# runs (recipes/, bbhgg/, the configs) is the commit's: the sweep works in that worktree (CODE, see _lib.sh), with
+# its bbhgg first on PYTHONPATH (each start's commit is in the run's starts.jsonl).
 # Its output: runs/.pinned/<commit>.log.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -24,13 +26,14 @@ for d in ab benchmark; do                                       # for sweeps tha
   [ -e "$w/results/$d" ] || ln -s "../../../../results/$d" "$w/results/$d"
 done
 export RESULTS="$PWD/results"                                   # the sweeps archive to $RESULTS when it is set
-[ -f "$w/$script" ] || { echo "$script does not exist at $short" >&2; exit 2; }
+[ -f "$script" ] || { echo "$script: no such sweep" >&2; exit 2; }
+grep -q "source recipes/sweeps/_lib.sh" "$script" || { echo "$script does not source _lib.sh: it would not run in $w" >&2; exit 2; }
+script=$(cd "$(dirname "$script")" && pwd -P)/$(basename "$script")
 here=$(cd "$w" && pwd -P)
 for p in /proc/[0-9]*; do                                       # one sweep per worktree: a second one's runs
   if [ "$(readlink "$p/cwd" 2>/dev/null)" = "$here" ]; then     # would be refused by their locks
     echo "a process already runs in $w (pid ${p#/proc/}): that sweep is still going" >&2; exit 1
   fi
 done
-cd "$w"
-PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" setsid nohup bash "$script" >> "../$short.log" 2>&1 < /dev/null &
-echo "started $script at $short (pid $!): runs/.pinned/$short.log"
+CODE=$here PYTHONPATH="$here${PYTHONPATH:+:$PYTHONPATH}" setsid nohup bash "$script" >> "runs/.pinned/$short.log" 2>&1 < /dev/null &
+echo "started $script on the code of $short (pid $!): runs/.pinned/$short.log"

@@ -48,6 +48,7 @@ lane() {
     mkdir "$CLAIMS/$i" 2>/dev/null || continue          # another lane holds it
     set -- ${QUEUE[$i]}
     item=$1; shift
+    archived_done "runs/benchmark/$item" best latest && continue
     train_to_end "runs/benchmark/$item" "$@" learner="$LEARNER" || continue
     for tag in best latest; do
       evaluate_once "runs/benchmark/$item" $tag $EVAL_SEED $EVAL_EPISODES

@@ -9,7 +9,7 @@ import pytest
 def write_run(run, task="FetchMovingObstacle", eval_every=2, tests=None, eval_best=None, reach=None):
     """tests: {cycle: {"success_N0": .., "success_N2": .., "success_N4": .., "outcome_untouched": ..}}."""
     (run / "log" / "scalars" / "test").mkdir(parents=True)
-    cfg = {"task": {"name": task}, "seed": int(run.name.removeprefix("seed")), "eval_every": eval_every}
+    cfg = {"task": {"name": task}, "seed": int(run.name.removeprefix("seed").split(".")[0]), "eval_every": eval_every}
     if reach is not None:
         cfg["reach_line"] = reach
     (run / "config.json").write_text(json.dumps(cfg))
@@ -43,6 +43,7 @@ def folder(tmp_path):
     write_run(b / "seed0", tests={c: t(0.9, 0.95, 0.96, 0.0) for c in range(2, 22, 2)})
     write_run(b / "seed1", tests={c: {k: v for k, v in t(0.82, 0.92, 0.92).items()} for c in (2, 4)})
     write_run(b / "seed10", tests={2: t(0.2, 0.3, 0.3, 0.6)})
+    write_run(b / "lost" / "seed1.1", tests={2: t(0.0, 0.0, 0.0, 1.0)})   # an attempt lost with its machine
     (tmp_path / "ab" / "notes").mkdir()                       # a folder without runs is no arm
     return tmp_path / "ab"
 
@@ -72,10 +73,11 @@ def test_ab_arm_summary_and_choice(recipe, folder, capsys):
     out = bench.main(["ab", str(folder)])
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last == out["arms"]
-    assert last["td3"] == {"chosen": True, "task": "FetchMovingObstacle", "seeds": 3, "complete_seeds": 0, "reached": 2,
+    assert last["td3"] == {"chosen": True, "task": "FetchMovingObstacle", "seeds": 3, "complete_seeds": 0,
+                           "lost_attempts": 1, "reached": 2,
                            "final_N0_gap": pytest.approx(round(((0.9 - 0.9) + (0.82 - 0.82) + 0.0) / 3, 4)),
                            "longest_parked_cycles": 2}
-    assert last["ddpg"]["chosen"] is False and last["ddpg"]["reached"] == 1
+    assert last["ddpg"]["chosen"] is False and last["ddpg"]["reached"] == 1 and last["ddpg"]["lost_attempts"] == 0
     assert last["ddpg"]["final_N0_gap"] == pytest.approx(round(((0.9 - 0.31) + (0.8 - 0.7)) / 2, 4))
     assert last["ddpg"]["longest_parked_cycles"] == 6
     with pytest.raises(SystemExit) as e:                     # no budget in these configs: no seed is complete

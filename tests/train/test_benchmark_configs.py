@@ -284,3 +284,45 @@ exit 1
     assert len(calls) == 3 and set(calls) == {f"PYTHONPATH={tmp_path}:/elsewhere"}
     assert not (tmp_path / "results").exists()
     assert not list((tmp_path / "runs" / ".diagnose").iterdir())
+
+
+def test_a_sweep_skips_a_run_done_in_the_archive_and_sets_a_lost_attempt_aside(tmp_path):
+    """recipes/sweeps/_lib.sh when run folders went with their machine (only results/ survives): a run whose
+    archive holds its evaluation is skipped; one archived unfinished moves to <arm>/lost/seed<k>.<n> (counted, not
+    overwritten by the new attempt) and starts again; a run whose folder is there is resumed, its archive left."""
+    import os
+    import stat
+    import subprocess
+
+    fake = tmp_path / "bin" / "python"
+    fake.parent.mkdir()
+    fake.write_text(f"""#!/usr/bin/env bash
+echo "$*" >> {tmp_path}/calls
+case "$1" in
+  recipes/train.py) d=${{@: -1}}; d=${{d#run_dir=}}; mkdir -p "$d"; touch "$d/config.json" "$d/result.json" ;;
+esac
+""")
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    arm = tmp_path / "results" / "ab" / "T" / "a"
+    for seed, files in ((1, ["config.json", "eval-best.json"]), (2, ["config.json"]), (3, ["config.json"])):
+        (arm / f"seed{seed}" / "log" / "scalars" / "train").mkdir(parents=True)
+        (arm / f"seed{seed}" / "log" / "scalars" / "train" / "success.csv").write_text("0,0.0\n1,0.5\n")
+        for f in files:
+            (arm / f"seed{seed}" / f).write_text("{}")
+    (arm / "lost" / "seed2.1").mkdir(parents=True)              # an earlier lost attempt of seed 2
+    (tmp_path / "runs" / "ab" / "T" / "a" / "seed3").mkdir(parents=True)
+    (tmp_path / "runs" / "ab" / "T" / "a" / "seed3" / "config.json").write_text("{}")   # still here: resumed
+    lib = CONF.parent / "sweeps" / "_lib.sh"
+    script = f"""set -u; cd {tmp_path}; source {lib}
+for s in 1 2 3; do d=runs/ab/T/a/seed$s; archived_done $d best && echo "skip $s" && continue; train_to_end $d seed=$s; done
+archived_done runs/ab/T/a/seed2 best && echo wrong || echo "seed2 not done" """
+    p = subprocess.run(["bash", "-c", script], capture_output=True, text=True,
+                       env={**os.environ, "PATH": f"{fake.parent}:{os.environ['PATH']}"}, timeout=60)
+    assert p.returncode == 0, p.stderr
+    calls = (tmp_path / "calls").read_text().splitlines()
+    assert [c.split()[-1] for c in calls] == ["run_dir=runs/ab/T/a/seed2", "run_dir=runs/ab/T/a/seed3"]
+    assert "skip 1" in p.stdout and "seed2 not done" in p.stdout
+    assert "archived at cycle 1 is now results/ab/T/a/lost/seed2.2" in p.stdout
+    assert sorted(x.name for x in (arm / "lost").iterdir()) == ["seed2.1", "seed2.2"]
+    assert not (arm / "seed2").exists() and (arm / "seed3" / "config.json").exists() and (arm / "seed1").exists()
+    assert (arm / "lost" / "seed2.2" / "log" / "scalars" / "train" / "success.csv").read_text() == "0,0.0\n1,0.5\n"
