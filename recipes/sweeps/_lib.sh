@@ -14,6 +14,20 @@ ab_choice() {
   python -c 'import json, sys; print(next(a for a, s in json.loads(sys.argv[1]).items() if s["chosen"]))' "${out##*$'\n'}"
 }
 
+# NEW_RUNS: how many runs each lane may start from cycle 0 in this call (default: no limit); runs already started
+# are resumed whatever it says. Run folders, checkpoints included, live on the machine: one that will be taken back
+# before a run can finish should start none, and NEW_RUNS=0 finishes only what was started.
+NEW_RUNS=${NEW_RUNS:-}
+_NEW_STARTED=0
+
+# may_start <run_dir>: true for a started run (its folder holds config.json), and for a new one while this lane (a
+# background subshell: the count is its own) has started fewer than NEW_RUNS
+may_start() {
+  [ -e "$1/config.json" ] || [ -z "$NEW_RUNS" ] && return 0
+  [ "$_NEW_STARTED" -lt "$NEW_RUNS" ] || { echo "$(date -u +%FT%TZ) $1: not started (NEW_RUNS=$NEW_RUNS)"; return 1; }
+  _NEW_STARTED=$((_NEW_STARTED + 1))
+}
+
 # archived <run_dir>: where recipes/archive_runs.py keeps the run runs/<ab|benchmark>/... ($RESULTS/<same path>)
 archived() { echo "$RESULTS/${1#runs/}"; }
 

@@ -34,6 +34,7 @@ lane() {  # lane <arm> [overrides...]
   for seed in "${SEEDS[@]}"; do
     dir=runs/ab2/FetchMovingObstacle/$arm/seed$seed
     archived_done "$dir" best && continue
+    may_start "$dir" || break
     train_to_end "$dir" benchmark=FetchMovingObstacle learner="$LEARNER" "$@" seed=$seed || return 1
     evaluate_once "$dir" best $EVAL_SEED $EVAL_EPISODES
     archive runs/ab2

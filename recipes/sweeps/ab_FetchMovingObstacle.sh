@@ -11,7 +11,8 @@
 # finished run and an existing evaluation are skipped, and so is a run whose folder is gone but whose archive holds
 # its evaluation; a run whose folder was lost unfinished starts again (its archived attempt kept in
 # results/ab/<Task>/<arm>/lost/). Every 30 minutes, and after each run, the logs and evaluations are copied to
-# results/ab/ (recipes/archive_runs.py). Lane output: runs/ab/<arm>.log.
+# results/ab/ (recipes/archive_runs.py). Lane output: runs/ab/<arm>.log. NEW_RUNS=<n> (see _lib.sh): each lane starts at
+# most n runs from cycle 0, then stops (a run takes 2-3 hours here: start one pair when it can finish).
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 source recipes/sweeps/_lib.sh
@@ -26,6 +27,7 @@ lane() {  # lane <arm> [overrides...]
   for seed in "${SEEDS[@]}"; do
     dir=runs/ab/$TASK/$arm/seed$seed
     archived_done "$dir" best && continue
+    may_start "$dir" || break
     train_to_end "$dir" benchmark=$TASK "$@" seed=$seed || return 1
     evaluate_once "$dir" best $EVAL_SEED $EVAL_EPISODES || return 1
     archive runs/ab

@@ -22,6 +22,7 @@ mkdir -p runs/ab
 run() {  # run <seed>
   local dir=runs/ab/FetchSlideObstacle/$ARM/seed$1
   archived_done "$dir" best && return 0
+  may_start "$dir" || return 0
   train_to_end "$dir" benchmark=FetchSlideObstacle learner="$ARM" seed="$1" || return 1
   evaluate_once "$dir" best $EVAL_SEED $EVAL_EPISODES
   archive runs/ab

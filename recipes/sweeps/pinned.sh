@@ -3,6 +3,7 @@
 # later seeds must run the same code):
 #
 #   bash recipes/sweeps/pinned.sh 42a2f7e recipes/sweeps/ab_FetchMovingObstacle.sh     # start or resume it
+#   NEW_RUNS=1 bash recipes/sweeps/pinned.sh ...     # each lane starts at most one run from cycle 0 (_lib.sh)
 #
 # It makes (once) a detached git worktree of <commit> in runs/.pinned/<commit> (git-ignored), whose runs/ is
 # this checkout's runs/ and whose results/<ab|benchmark> are this checkout's, and starts the sweep in the

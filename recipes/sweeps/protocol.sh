@@ -49,6 +49,7 @@ lane() {
     set -- ${QUEUE[$i]}
     item=$1; shift
     archived_done "runs/benchmark/$item" best latest && continue
+    may_start "runs/benchmark/$item" || { rmdir "$CLAIMS/$i"; continue; }
     train_to_end "runs/benchmark/$item" "$@" learner="$LEARNER" || continue
     for tag in best latest; do
       evaluate_once "runs/benchmark/$item" $tag $EVAL_SEED $EVAL_EPISODES

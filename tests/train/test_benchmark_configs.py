@@ -326,3 +326,24 @@ archived_done runs/ab/T/a/seed2 best && echo wrong || echo "seed2 not done" """
     assert sorted(x.name for x in (arm / "lost").iterdir()) == ["seed2.1", "seed2.2"]
     assert not (arm / "seed2").exists() and (arm / "seed3" / "config.json").exists() and (arm / "seed1").exists()
     assert (arm / "lost" / "seed2.2" / "log" / "scalars" / "train" / "success.csv").read_text() == "0,0.0\n1,0.5\n"
+
+
+def test_a_sweep_lane_starts_at_most_new_runs_fresh_runs_and_resumes_started_ones(tmp_path):
+    """recipes/sweeps/_lib.sh's NEW_RUNS: a lane resumes every started run, starts at most NEW_RUNS new ones (each
+    lane, a background subshell, counting its own), and NEW_RUNS=0 starts none."""
+    import os
+    import subprocess
+
+    (tmp_path / "runs" / "b").mkdir(parents=True)
+    (tmp_path / "runs" / "b" / "config.json").write_text("{}")          # b was started: always resumed
+    lib = CONF.parent / "sweeps" / "_lib.sh"
+    lane = "lane() { for r in a b c d; do may_start runs/$r && echo \"$1 go $r\" || echo \"$1 no $r\"; done; }"
+    script = f"""set -u; cd {tmp_path}; source {lib}; {lane}
+NEW_RUNS=1; lane x > x.out & a=$!; lane y > y.out & b=$!; wait $a $b; cat x.out y.out
+NEW_RUNS=0; lane z; NEW_RUNS=; lane w"""
+    p = subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=dict(os.environ), timeout=60)
+    assert p.returncode == 0, p.stderr
+    said = [line for line in p.stdout.splitlines() if line[:2] in ("x ", "y ", "z ", "w ")]
+    assert said == ["x go a", "x go b", "x no c", "x no d", "y go a", "y go b", "y no c", "y no d",
+                    "z no a", "z go b", "z no c", "z no d", "w go a", "w go b", "w go c", "w go d"]
+    assert "runs/c: not started (NEW_RUNS=1)" in p.stdout
