@@ -78,9 +78,10 @@ evaluate_once() {
 archive() { python recipes/archive_runs.py "$1" --dst "$RESULTS" > /dev/null; }
 
 # archive_every <runs subfolder>: archive it every 30 minutes in the background (pid in ARCHIVER) until the
-# sweep exits
+# sweep exits; its sleep goes with it (a sleep left behind in the sweep's folder would make pinned.sh refuse the
+# next call for up to 30 minutes: "a process already runs")
 archive_every() {
-  ( while sleep 1800; do archive "$1"; done ) &
+  ( trap 'kill $s 2>/dev/null; exit 0' TERM; while true; do sleep "${ARCHIVE_EVERY:-1800}" & s=$!; wait $s; archive "$1"; done ) &
   ARCHIVER=$!
   trap 'kill $ARCHIVER 2>/dev/null' EXIT
 }

@@ -347,3 +347,23 @@ NEW_RUNS=0; lane z; NEW_RUNS=; lane w"""
     assert said == ["x go a", "x go b", "x no c", "x no d", "y go a", "y go b", "y no c", "y no d",
                     "z no a", "z go b", "z no c", "z no d", "w go a", "w go b", "w go c", "w go d"]
     assert "runs/c: not started (NEW_RUNS=1)" in p.stdout
+
+
+def test_the_sweeps_archiver_leaves_no_sleep_behind(tmp_path):
+    """recipes/sweeps/_lib.sh's archive_every: when the sweep exits, the archiver goes and so does its sleep (a
+    sleep left in the sweep's folder made recipes/sweeps/pinned.sh refuse the next call for 30 minutes)."""
+    import os
+    import subprocess
+    import time
+
+    lib = CONF.parent / "sweeps" / "_lib.sh"
+    marker = 4000 + os.getpid() % 1000          # a sleep length no other process uses
+    script = f"""set -u; cd {tmp_path}; ARCHIVE_EVERY={marker}; source {lib}; archive() {{ :; }}
+(archive_every runs/x; sleep 0.5)"""
+    p = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    time.sleep(0.5)
+    left = subprocess.run(["pgrep", "-f", f"^sleep {marker}$"], capture_output=True, text=True).stdout.split()
+    for pid in left:
+        os.kill(int(pid), 9)
+    assert not left
