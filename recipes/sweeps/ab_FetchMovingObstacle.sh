@@ -12,7 +12,8 @@
 # its evaluation; a run whose folder was lost unfinished starts again (its archived attempt kept in
 # results/ab/<Task>/<arm>/lost/). Every 30 minutes, and after each run, the logs and evaluations are copied to
 # results/ab/ (recipes/archive_runs.py). Lane output: runs/ab/<arm>.log. NEW_RUNS=<n> (see _lib.sh): each lane starts at
-# most n runs from cycle 0, then stops (a run takes 2-3 hours here: start one pair when it can finish).
+# most n runs from cycle 0, then stops (a pair of runs took 80 minutes on an idle 2-core host, 2-4 hours beside other
+# work: start a pair only when the machine will outlive it).
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 source recipes/sweeps/_lib.sh

@@ -23,7 +23,7 @@ if [ ! -d "$w" ]; then
 fi
 [ -e "$w/runs" ] || ln -s ../.. "$w/runs"                        # runs/.pinned/<c>/runs -> runs
 for d in ab benchmark; do                                       # for sweeps that archive to results/ itself
-  mkdir -p "results/$d"
+  mkdir -p "results/$d" "$w/results"
   [ -e "$w/results/$d" ] || ln -s "../../../../results/$d" "$w/results/$d"
 done
 export RESULTS="$PWD/results"                                   # the sweeps archive to $RESULTS when it is set

@@ -367,3 +367,47 @@ def test_the_sweeps_archiver_leaves_no_sleep_behind(tmp_path):
     for pid in left:
         os.kill(int(pid), 9)
     assert not left
+
+
+def test_a_pinned_sweep_runs_this_checkouts_script_on_the_pinned_commits_code(tmp_path):
+    """recipes/sweeps/pinned.sh: the sweep script is this checkout's (a driver fixed after the commit), what it runs
+    is a worktree of the commit (its working directory and first on PYTHONPATH), runs/ and results/ are this
+    checkout's; a script that does not source _lib.sh is refused."""
+    import os
+    import shutil
+    import subprocess
+    import time
+
+    repo = tmp_path / "repo"
+    (repo / "recipes" / "sweeps").mkdir(parents=True)
+    for name in ("pinned.sh", "_lib.sh"):
+        shutil.copy(CONF.parent / "sweeps" / name, repo / "recipes" / "sweeps")
+    (repo / "code.txt").write_text("pinned\n")
+    (repo / ".gitignore").write_text("runs/\nresults/ab\nresults/benchmark\n")
+    git = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
+    subprocess.run([*git, "init", "-q"], cwd=repo, check=True)
+    subprocess.run([*git, "add", "-A"], cwd=repo, check=True)
+    subprocess.run([*git, "commit", "-qm", "pinned"], cwd=repo, check=True)
+    commit = subprocess.run(["git", "rev-parse", "--short=7", "HEAD"], cwd=repo, capture_output=True, text=True,
+                            check=True).stdout.strip()
+    (repo / "code.txt").write_text("later\n")                     # this checkout moved on
+    sweep = repo / "recipes" / "sweeps" / "s.sh"
+    sweep.write_text('cd "$(dirname "$0")/../.."\nsource recipes/sweeps/_lib.sh\nmkdir -p runs\n'
+                     '{ pwd -P; echo "$PYTHONPATH"; cat code.txt; echo "$RESULTS"; } > runs/out.txt\n')
+    p = subprocess.run(["bash", "recipes/sweeps/pinned.sh", commit, "recipes/sweeps/s.sh"], cwd=repo,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    out = repo / "runs" / "out.txt"
+    for _ in range(100):
+        if out.exists() and len(out.read_text().splitlines()) == 4:
+            break
+        time.sleep(0.1)
+    cwd, pythonpath, code, results = out.read_text().splitlines()
+    worktree = (repo / "runs" / ".pinned" / commit).resolve()
+    assert cwd == str(worktree) and pythonpath.split(":")[0] == str(worktree)
+    assert code == "pinned" and results == str(repo.resolve() / "results")
+    assert (worktree / "runs").resolve() == (repo / "runs").resolve()
+    (repo / "recipes" / "sweeps" / "bare.sh").write_text("echo no lib\n")
+    p = subprocess.run(["bash", "recipes/sweeps/pinned.sh", commit, "recipes/sweeps/bare.sh"], cwd=repo,
+                       capture_output=True, text=True, timeout=60, env={**os.environ})
+    assert p.returncode == 2 and "does not source _lib.sh" in p.stderr
