@@ -23,7 +23,9 @@ Subcommands (each prints markdown tables, then one JSON line last)::
 Per arm: ``seeds``, ``complete_seeds`` (seeds whose last test is at their budget and that have
 ``eval-best.json``; ``--complete N`` exits 1 unless every arm has N), ``reached`` (seeds with a reached cycle), ``final_N0_gap`` (the seeds' mean of
 ``best_N0 - final_N0``: how much of the best checkpoint's N = 0 success the final policy lost) and
-``longest_parked_cycles`` (the longest over its seeds). **The chosen arm** is the one with the most seeds reaching
+``longest_parked_cycles`` (the longest over its seeds), and ``lost_attempts`` (the attempts set aside in
+``<arm>/lost/`` when a run's folder went unfinished with its machine and the run started again: launched runs,
+counted, not in the figures). **The chosen arm** is the one with the most seeds reaching
 the line; a tie goes to the smaller ``final_N0_gap`` (an arm without one loses the tie), then to the arm name. The
 JSON line: ``{"<arm>": {"chosen": bool, "task": ..., "seeds": n, "reached": k, "final_N0_gap": x,
 "longest_parked_cycles": c}, ...}``.
@@ -38,7 +40,7 @@ counts when it ran its whole budget and both evaluations are on ``--episodes`` e
 seeds: best and final success at N = 0, 2, 4 (mean, sample std, 95 % t-interval), beside the paper's Bbox-HGG
 line. The JSON line: ``{"<task>": {"<method>": {"seeds": [...], "budget_cycles": n, "eval_seed": s,
 "eval_episodes": k, "best": {"N0": x, "N2": x, "N4": x}, "final": {...}, "ci95_N0": [lo, hi], "sd": {...},
-"not_counted": {seed: reason}}}}`` (``"meets_paper"`` too where the paper has a line for the task:
+"not_counted": {seed: reason}, "lost_attempts": n}}}`` (``lost_attempts`` as for ``ab``; ``"meets_paper"`` too where the paper has a line for the task:
 the best-checkpoint means at or above it at every N).
 
 ``diagnosis``: the series ``recipes/sweeps/diagnose_live.sh`` keeps (``<arm>/seed<k>/diagnosis/cycle<n>.json``,
@@ -308,6 +310,7 @@ def summary(folder: Path, eval_seed: int = PROTOCOL_EVAL_SEED, episodes: int = P
             if line is not None and counted:
                 fig["meets_paper"] = meets_line({f"success_N{n}": fig["best"][f"N{n}"] for n in line}, line)
             fig["not_counted"] = {str(r["seed"]): r["reason"] for r in rows if not r["counted"]}
+            fig["lost_attempts"] = _lost_attempts(method_dir)   # started again after their folders were lost
             tasks.setdefault(task_dir.name, {})[method_dir.name] = fig
             rows_of.setdefault(task_dir.name, {})[method_dir.name] = rows
     if not tasks:
@@ -327,8 +330,8 @@ def print_summary(out: dict) -> None:
     for task, methods in out["tasks"].items():
         print(f"### {task}  (paper, Bbox-HGG N = 0 / 2 / 4: {_paper_cell(task)})\n")
         print("| method | seeds | budget | best N0 / N2 / N4, mean (sd) | 95 % CI N0 | "
-              "final N0 / N2 / N4, mean (sd) | 95 % CI N0 (final) | not counted |")
-        print("|---|---|---|---|---|---|---|---|")
+              "final N0 / N2 / N4, mean (sd) | 95 % CI N0 (final) | not counted | attempts lost and started again |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for method, f in methods.items():
             cells = []
             for key in ("best", "final"):
@@ -337,7 +340,7 @@ def print_summary(out: dict) -> None:
             ci = lambda c: "-" if c is None else f"[{c[0]:.2f}, {c[1]:.2f}]"  # noqa: E731
             nc = ", ".join(f"{s}: {r}" for s, r in f["not_counted"].items()) or "-"
             print(f"| {method} | {len(f['seeds'])} | {f['budget_cycles']} | {cells[0]} | {ci(f['ci95_N0'])} | "
-                  f"{cells[1]} | {ci(f['ci95_N0_final'])} | {nc} |")
+                  f"{cells[1]} | {ci(f['ci95_N0_final'])} | {nc} | {f['lost_attempts']} |")
         print()
         print("| method | seed | cycles | best N0 / N2 / N4 | best checkpoint | final N0 / N2 / N4 | counted |")
         print("|---|---|---|---|---|---|---|")

@@ -131,7 +131,7 @@ def write_protocol_run(run, task, best, final, last=150, budget=150, eval_seed=2
                        learner="ddpg"):
     (run / "log" / "scalars" / "test").mkdir(parents=True)
     cfg = {"task": {"name": task, "epochs": 30}, "cycles": 20, "max_cycles": budget,
-           "seed": int(run.name.removeprefix("seed")), "learner": {"name": learner}}
+           "seed": int(run.name.removeprefix("seed").split(".")[0]), "learner": {"name": learner}}
     (run / "config.json").write_text(json.dumps(cfg))
     (run / "log" / "scalars" / "test" / "success.csv").write_text(f"2,0.1\n{last},0.5\n")
     for tag, fig in (("best", best), ("latest", final)):
@@ -151,6 +151,7 @@ def test_summary_counts_whole_evaluated_runs_and_gives_t_intervals(recipe, tmp_p
     write_protocol_run(b / "seed204", "FetchMovingObstacle", (0.2, 0.2, 0.2), None, last=80, budget=152)   # unfinished
     write_protocol_run(b / "seed205", "FetchMovingObstacle", (0.9, 0.9, 0.9), (0.9, 0.9, 0.9), last=152, budget=152,
                        eval_seed=20261213, episodes=100)                          # the old development set
+    write_protocol_run(b / "lost" / "seed202.1", "FetchMovingObstacle", (0.0, 0.0, 0.0), None, last=40, budget=152)
     h = root / "FetchMovingObstacle" / "hgg"
     write_protocol_run(h / "seed201", "FetchMovingObstacle", (0.1, 0.2, 0.3), (0.0, 0.1, 0.1), last=152, budget=152)
     out = bench.summary(root)
@@ -165,9 +166,10 @@ def test_summary_counts_whole_evaluated_runs_and_gives_t_intervals(recipe, tmp_p
     assert set(f["not_counted"]) == {"204", "205"}
     assert "ran 80 of 152 cycles" in f["not_counted"]["204"] and "no eval-latest.json" in f["not_counted"]["204"]
     assert "100 episodes of seed 20261213" in f["not_counted"]["205"]
+    assert f["lost_attempts"] == 1                       # seed 202's first attempt, lost with its machine
     g = out["tasks"]["FetchMovingObstacle"]["hgg"]
     assert g["seeds"] == [201] and g["ci95_N0"] is None and g["sd"]["best"]["N0"] is None
-    assert g["meets_paper"] is False
+    assert g["meets_paper"] is False and g["lost_attempts"] == 0
     out = bench.main(["summary", str(root)])
     printed = capsys.readouterr().out
     last = json.loads(printed.strip().splitlines()[-1])
@@ -175,6 +177,7 @@ def test_summary_counts_whole_evaluated_runs_and_gives_t_intervals(recipe, tmp_p
     assert {"seeds", "budget_cycles", "eval_seed", "eval_episodes", "best", "final", "ci95_N0"} <= set(
         last["FetchMovingObstacle"]["bbox_hgg"])
     assert "### FetchMovingObstacle" in printed and "| bbox_hgg | 3 | 152 |" in printed
+    assert any(line.startswith("| bbox_hgg | 3 |") and line.endswith("| 1 |") for line in printed.splitlines())
 
 
 def test_summary_refuses_an_empty_or_mixed_folder(recipe, tmp_path):
