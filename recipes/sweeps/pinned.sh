@@ -26,7 +26,12 @@ for d in ab benchmark; do                                       # for sweeps tha
   mkdir -p "results/$d" "$w/results"
   [ -e "$w/results/$d" ] || ln -s "../../../../results/$d" "$w/results/$d"
 done
-export RESULTS="$PWD/results"                                   # the sweeps archive to $RESULTS when it is set
+r=runs/.pinned/$short.results      # the sweep's $RESULTS: this checkout's results/ab and results/benchmark, and
+mkdir -p "$r"                      # no explorations/ (the commit's archive_runs.py would rewrite its INDEX.md in
+for d in ab benchmark; do          # the commit's format)
+  [ -e "$r/$d" ] || ln -s "../../../results/$d" "$r/$d"
+done
+export RESULTS="$(cd "$r" && pwd -P)"                           # the sweeps archive to $RESULTS when it is set
 [ -f "$script" ] || { echo "$script: no such sweep" >&2; exit 2; }
 grep -q "source recipes/sweeps/_lib.sh" "$script" || { echo "$script does not source _lib.sh: it would not run in $w" >&2; exit 2; }
 script=$(cd "$(dirname "$script")" && pwd -P)/$(basename "$script")

@@ -405,7 +405,9 @@ def test_a_pinned_sweep_runs_this_checkouts_script_on_the_pinned_commits_code(tm
     cwd, pythonpath, code, results = out.read_text().splitlines()
     worktree = (repo / "runs" / ".pinned" / commit).resolve()
     assert cwd == str(worktree) and pythonpath.split(":")[0] == str(worktree)
-    assert code == "pinned" and results == str(repo.resolve() / "results")
+    assert code == "pinned" and Path(results) == (repo / "runs" / ".pinned" / f"{commit}.results").resolve()
+    assert (Path(results) / "ab").resolve() == (repo / "results" / "ab").resolve()     # this checkout's archives,
+    assert not (Path(results) / "explorations").exists()                               # and no INDEX.md to rewrite
     assert (worktree / "runs").resolve() == (repo / "runs").resolve()
     (repo / "recipes" / "sweeps" / "bare.sh").write_text("echo no lib\n")
     p = subprocess.run(["bash", "recipes/sweeps/pinned.sh", commit, "recipes/sweeps/bare.sh"], cwd=repo,
