@@ -154,8 +154,8 @@ def main() -> None:
                   f"{r['env_vs_batch_step']:14.3f} "
                   f"{r['pixel_ms_per_frame']:8.3f}", flush=True)
     ref_n = 32 if 32 in args.sizes else max(args.sizes)      # e.g. a smoke run at other sizes
-    at32 = {t: results[f"{t}/n{ref_n}"] for t in args.tasks}
-    worst = min(at32, key=lambda t: at32[t]["env_vs_raw"])
+    at_ref = {t: results[f"{t}/n{ref_n}"] for t in args.tasks}
+    worst = min(at_ref, key=lambda t: at_ref[t]["env_vs_raw"])
     sizes = [n for n in (32, 50) if n in args.sizes] or [ref_n]
     head = {(t, n): results[f"{t}/n{n}"]["env_vs_batch_step"] for t in args.tasks for n in sizes}
     worst_b = min(head, key=head.get)
@@ -164,9 +164,9 @@ def main() -> None:
         "env_vs_batch_step": head[worst_b],
         "env_vs_batch_step_task": f"{worst_b[0]}/n{worst_b[1]}",
         "env_vs_batch_step_per_task": {f"{t}/n{n}": v for (t, n), v in head.items()},
-        "env_vs_raw_mujoco": at32[worst]["env_vs_raw"],
+        "env_vs_raw_mujoco": at_ref[worst]["env_vs_raw"],
         "env_vs_raw_mujoco_task": worst,
-        "pixel_ms_per_frame_max_n32": max(v["pixel_ms_per_frame"] for v in at32.values()),
+        "pixel_ms_per_frame_max_n32": max(v["pixel_ms_per_frame"] for v in at_ref.values()),   # at ref_n
         "results": results,
         "machine": machine(),
     })

@@ -18,8 +18,8 @@ agree to fp32 rounding; ``benchmarks/encoder_cost.py --layouts`` times both side
 the CPU, in channels_last, the convs run on a few images at a time (:attr:`BboxEncoder.conv_chunk`), the heads on
 the whole batch: a batch of 50 frames' first-layer activations (35 x 35 x 160 floats each, 39 MB) leaves the
 caches, a chunk of 4 stays in them. Each image's convolution is its own, and oneDNN's channels_last kernels give
-the same numbers bit for bit at any batch size on the CPUs this was checked on (AMD EPYC, AVX2; a test checks it
-wherever the suite runs); its NCHW kernels do not at a batch of 1, so that layout runs the whole batch.
+the same numbers bit for bit at any batch size on the CPUs this was checked on (AMD EPYC with AVX2 and with
+AVX-512; a test checks it wherever the suite runs); its NCHW kernels do not at a batch of 1, so that layout runs the whole batch.
 ``benchmarks/encoder_cost.py --chunks`` times chunk sizes side by side.
 Three MLP heads shared by the slots map each slot's features to ``z_pos`` (mean, std logit), ``z_dim`` (mean, std
 logit; the half size) and the presence logit. Sampling as the authors: ``pos = tanh(z_pos)``, ``scale =

@@ -23,7 +23,7 @@ _NEW_STARTED=0
 # may_start <run_dir>: true for a started run (its folder holds config.json), and for a new one while this lane (a
 # background subshell: the count is its own) has started fewer than NEW_RUNS
 may_start() {
-  [ -e "$1/config.json" ] || [ -z "$NEW_RUNS" ] && return 0
+  if [ -e "$1/config.json" ] || [ -z "$NEW_RUNS" ]; then return 0; fi
   [ "$_NEW_STARTED" -lt "$NEW_RUNS" ] || { echo "$(date -u +%FT%TZ) $1: not started (NEW_RUNS=$NEW_RUNS)"; return 1; }
   _NEW_STARTED=$((_NEW_STARTED + 1))
 }
