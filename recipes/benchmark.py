@@ -3,10 +3,11 @@
 Subcommands (each prints markdown tables, then one JSON line last)::
 
     python recipes/benchmark.py ab <results folder>     # an A/B of learner configs: <folder>/<arm>/seed<k>/
+    python recipes/benchmark.py ab --arm before=<folder> --arm after=<folder>   # arms from any folders of seed<k>/
     python recipes/benchmark.py summary [results/benchmark] [--eval-seed 20261224] [--episodes 300]
     python recipes/benchmark.py diagnosis <results folder of an A/B>   # the live diagnosis series of its runs
 
-``ab``: for every arm (a sub-folder) and seed (its ``seed<k>`` run folders), per seed:
+``ab``: for every arm (a sub-folder, or a ``--arm NAME=FOLDER``) and seed (its ``seed<k>`` run folders), per seed:
 
 * ``reached``: the first cycle whose per-cycle test meets the line at every N (the run's ``reach_line`` if its
   config has one, else the paper's Bbox-HGG line of the task, :func:`bbhgg.train.paper.reach_line`); only cycles
@@ -21,7 +22,8 @@ Subcommands (each prints markdown tables, then one JSON line last)::
   cycles), 0 if none; None where the run did not log the outcome.
 
 Per arm: ``seeds``, ``complete_seeds`` (seeds whose last test is at their budget and that have
-``eval-best.json``; ``--complete N`` exits 1 unless every arm has N), ``reached`` (seeds with a reached cycle), ``final_N0_gap`` (the seeds' mean of
+``eval-best.json``; ``--complete N`` exits 1 unless every arm has N), ``reached`` (seeds with a reached cycle) and
+``reached_cycles`` (those cycles, sorted), ``final_N0_gap`` (the seeds' mean of
 ``best_N0 - final_N0``: how much of the best checkpoint's N = 0 success the final policy lost) and
 ``longest_parked_cycles`` (the longest over its seeds), and ``lost_attempts`` (the attempts set aside in
 ``<arm>/lost/`` when a run's folder went unfinished with its machine and the run started again: launched runs,
@@ -136,21 +138,32 @@ def seed_figures(run: Path) -> dict:
     return out
 
 
-def ab(folder: Path) -> dict:
-    """The A/B of ``folder``: ``{"arms": {arm: summary}, "seeds": {arm: [seed figures]}}``.
+def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> dict:
+    """The A/B of ``folder`` (its sub-folders are the arms) or of ``arms`` (arm name -> a folder of ``seed<k>`` run
+    folders, e.g. an archived config's folder beside an A/B arm's): ``{"arms": {arm: summary}, "seeds": {arm: [seed
+    figures]}}``.
 
     Raises:
-        ValueError: no arm with ``seed<k>`` run folders, or an arm mixing tasks.
+        ValueError: no arm with ``seed<k>`` run folders, an arm mixing tasks, or both or neither of ``folder`` and
+            ``arms``.
     """
-    folder = Path(folder)
+    if (folder is None) == (arms is None):
+        raise ValueError("give either the A/B's folder or its arms (name -> folder), not both or neither")
+    if arms is None:
+        folder = Path(folder)
+        arms = {p.name: p for p in sorted(p for p in folder.iterdir() if p.is_dir())}
+    where = folder if folder is not None else ", ".join(str(p) for p in arms.values())
+    dirs = {name: Path(p) for name, p in arms.items()}
     seeds: dict[str, list[dict]] = {}
-    for arm in sorted(p for p in folder.iterdir() if p.is_dir()):
+    for name, arm in dirs.items():
+        if not arm.is_dir():
+            raise ValueError(f"arm {name}: no folder {arm}")
         runs = sorted((r for r in arm.iterdir() if r.name.startswith("seed") and (r / "config.json").is_file()
                        and (r / "log" / "scalars").is_dir()), key=_seed_key)
         if runs:
-            seeds[arm.name] = [seed_figures(r) for r in runs]
+            seeds[name] = [seed_figures(r) for r in runs]
     if not seeds:
-        raise ValueError(f"no <arm>/seed<k>/ run folders (config.json + log/scalars/) in {folder}")
+        raise ValueError(f"no <arm>/seed<k>/ run folders (config.json + log/scalars/) in {where}")
     arms = {}
     for arm, rows in seeds.items():
         tasks = sorted({r["task"] for r in rows})
@@ -160,14 +173,28 @@ def ab(folder: Path) -> dict:
         parked = [r["longest_parked"] for r in rows if r["longest_parked"] is not None]
         arms[arm] = {"chosen": False, "task": tasks[0], "seeds": len(rows),
                      "complete_seeds": sum(r["complete"] for r in rows),
-                     "lost_attempts": _lost_attempts(folder / arm),
+                     "lost_attempts": _lost_attempts(dirs[arm]),
                      "reached": sum(r["reached"] is not None for r in rows),
+                     "reached_cycles": sorted(r["reached"] for r in rows if r["reached"] is not None),
                      "final_N0_gap": None if not gaps else round(_mean(gaps), 4),
                      "longest_parked_cycles": max(parked) if parked else None}
     chosen = min(arms, key=lambda a: (-arms[a]["reached"],
                                       math.inf if arms[a]["final_N0_gap"] is None else arms[a]["final_N0_gap"], a))
     arms[chosen]["chosen"] = True
     return {"arms": arms, "seeds": seeds}
+
+
+def _named_folders(pairs: list[str] | None) -> dict[str, Path] | None:
+    """``["before=path", ...]`` -> ``{"before": Path("path"), ...}`` (None for None)."""
+    if pairs is None:
+        return None
+    out = {}
+    for pair in pairs:
+        name, sep, path = pair.partition("=")
+        if not sep or not name or not path or name in out:
+            raise ValueError(f"--arm wants NAME=FOLDER with distinct names, got {pair!r}")
+        out[name] = Path(path)
+    return out
 
 
 def _lost_attempts(arm: Path) -> int:
@@ -199,7 +226,8 @@ def print_ab(out: dict) -> None:
           "attempts lost and started again | chosen |")
     print("|---|---|---|---|---|---|---|---|")
     for arm, a in out["arms"].items():
-        print(f"| {arm} | {a['task']} | {a['seeds']} | {a['reached']} | {_cell(a['final_N0_gap'], 3)} | "
+        at = f" (at {', '.join(map(str, a['reached_cycles']))})" if a["reached_cycles"] else ""
+        print(f"| {arm} | {a['task']} | {a['seeds']} | {a['reached']}{at} | {_cell(a['final_N0_gap'], 3)} | "
               f"{_cell(a['longest_parked_cycles'])} | {a['lost_attempts']} | {'yes' if a['chosen'] else ''} |")
 
 
@@ -423,7 +451,11 @@ def main(argv: list[str] | None = None) -> dict:
     sub = ap.add_subparsers(dest="command", required=True)
     p_ab = sub.add_parser("ab", help="an A/B of configs: <folder>/<arm>/seed<k>/ run folders",
                           description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p_ab.add_argument("folder", type=Path, help="the A/B's results folder")
+    p_ab.add_argument("folder", type=Path, nargs="?", default=None,
+                      help="the A/B's results folder (its sub-folders are the arms)")
+    p_ab.add_argument("--arm", action="append", default=None, metavar="NAME=FOLDER",
+                      help="instead of a folder: an arm and its folder of seed<k> run folders (repeat it), e.g. "
+                           "before=results/explorations/<task>/<config> after=results/ab/<task>/ddpg")
     p_ab.add_argument("--complete", type=int, default=None, metavar="N",
                       help="exit 1 unless every arm has N seeds that ran their whole budget and have eval-best.json "
                            "(before a sweep that uses the A/B's choice)")
@@ -439,7 +471,7 @@ def main(argv: list[str] | None = None) -> dict:
     p_diag.add_argument("folder", type=Path)
     args = ap.parse_args(argv)
     compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
-        "ab": (lambda: ab(args.folder), print_ab, lambda out: out["arms"]),
+        "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm)), print_ab, lambda out: out["arms"]),
         "summary": (lambda: summary(args.folder, args.eval_seed, args.episodes), print_summary,
                     lambda out: out["tasks"]),
         "diagnosis": (lambda: diagnosis(args.folder), print_diagnosis, lambda out: out),

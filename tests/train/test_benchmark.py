@@ -74,7 +74,7 @@ def test_ab_arm_summary_and_choice(recipe, folder, capsys):
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last == out["arms"]
     assert last["td3"] == {"chosen": True, "task": "FetchMovingObstacle", "seeds": 3, "complete_seeds": 0,
-                           "lost_attempts": 1, "reached": 2,
+                           "lost_attempts": 1, "reached": 2, "reached_cycles": [2, 2],
                            "final_N0_gap": pytest.approx(round(((0.9 - 0.9) + (0.82 - 0.82) + 0.0) / 3, 4)),
                            "longest_parked_cycles": 2}
     assert last["ddpg"]["chosen"] is False and last["ddpg"]["reached"] == 1 and last["ddpg"]["lost_attempts"] == 0
@@ -99,6 +99,27 @@ def test_ab_complete_seeds_ran_their_budget_and_were_evaluated(recipe, tmp_path,
     assert {a: s["complete_seeds"] for a, s in out["arms"].items()} == {"ddpg": 1, "td3": 1}
     with pytest.raises(SystemExit):
         bench.main(["ab", str(tmp_path), "--complete", "2"])
+
+
+def test_ab_arms_from_named_folders(recipe, folder, tmp_path, capsys):
+    """--arm NAME=FOLDER: arms from any folders of seed<k> runs (an archived config beside an A/B arm)."""
+    bench = recipe("benchmark")
+    before = tmp_path / "explorations" / "bbox_hgg-abc123"           # a config's archived seeds, no lost/ folder
+    write_run(before / "seed3", tests={2: t(0.1, 0.1, 0.1, 0.0), 4: t(0.9, 0.95, 0.95, 0.0)})
+    write_run(before / "seed4", tests={2: t(0.1, 0.1, 0.1, 0.0)})
+    out = bench.main(["ab", "--arm", f"before={before}", "--arm", f"after={folder / 'td3'}"])
+    assert list(out["arms"]) == ["before", "after"]                  # in the order given
+    assert out["arms"]["before"]["reached_cycles"] == [4] and out["arms"]["before"]["lost_attempts"] == 0
+    assert out["arms"]["after"]["reached_cycles"] == [2, 2] and out["arms"]["after"]["lost_attempts"] == 1
+    assert out["seeds"]["after"] == bench.ab(folder)["seeds"]["td3"]   # the same figures as within the A/B
+    assert "| after | FetchMovingObstacle | 3 | 2 (at 2, 2) |" in capsys.readouterr().out
+    for argv, match in ((["ab"], "either the A/B's folder or its arms"),
+                        (["ab", str(folder), "--arm", f"a={before}"], "not both"),
+                        (["ab", "--arm", str(before)], "NAME=FOLDER"),
+                        (["ab", "--arm", f"a={before}", "--arm", f"a={before}"], "distinct names"),
+                        (["ab", "--arm", f"a={tmp_path / 'nowhere'}"], "arm a: no folder")):
+        with pytest.raises(SystemExit, match=match):
+            bench.main(argv)
 
 
 def test_ab_ties_go_to_the_smaller_final_gap_and_errors(recipe, tmp_path):
