@@ -149,11 +149,8 @@ def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> di
     """
     if (folder is None) == (arms is None):
         raise ValueError("give either the A/B's folder or its arms (name -> folder), not both or neither")
-    if arms is None:
-        folder = Path(folder)
-        arms = {p.name: p for p in sorted(p for p in folder.iterdir() if p.is_dir())}
-    where = folder if folder is not None else ", ".join(str(p) for p in arms.values())
-    dirs = {name: Path(p) for name, p in arms.items()}
+    dirs = ({p.name: p for p in sorted(p for p in Path(folder).iterdir() if p.is_dir())} if arms is None
+            else {name: Path(p) for name, p in arms.items()})
     seeds: dict[str, list[dict]] = {}
     for name, arm in dirs.items():
         if not arm.is_dir():
@@ -163,7 +160,7 @@ def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> di
         if runs:
             seeds[name] = [seed_figures(r) for r in runs]
     if not seeds:
-        raise ValueError(f"no <arm>/seed<k>/ run folders (config.json + log/scalars/) in {where}")
+        raise ValueError(f"no <arm>/seed<k>/ run folders (config.json + log/scalars/) in {folder if arms is None else ', '.join(map(str, dirs.values()))}")
     arms = {}
     for arm, rows in seeds.items():
         tasks = sorted({r["task"] for r in rows})
@@ -455,7 +452,7 @@ def main(argv: list[str] | None = None) -> dict:
                       help="the A/B's results folder (its sub-folders are the arms)")
     p_ab.add_argument("--arm", action="append", default=None, metavar="NAME=FOLDER",
                       help="instead of a folder: an arm and its folder of seed<k> run folders (repeat it), e.g. "
-                           "before=results/explorations/<task>/<config> after=results/ab/<task>/ddpg")
+                           "--arm before=results/explorations/<task>/<config> --arm after=results/ab/<task>/ddpg")
     p_ab.add_argument("--complete", type=int, default=None, metavar="N",
                       help="exit 1 unless every arm has N seeds that ran their whole budget and have eval-best.json "
                            "(before a sweep that uses the A/B's choice)")
