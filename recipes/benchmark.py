@@ -51,7 +51,13 @@ the test's success and untouched share; the critic on the sample's episodes (``Q
 steps where holding still is valued above the policy's action, on all episodes and on the parked ones); what the
 updates are fed (relabelled goals equal to the start, rows from untouched episodes and from the newest cycle,
 each against its share of the buffer); and how far the actor and the critic moved since the sample's previous
-checkpoint. The JSON line: ``{"<arm>": {"<seed>": [row, ...]}}``.
+checkpoint; and the critic's bias on the sample's first states, ``Q(s_0, pi(s_0))`` minus the true discounted
+return, on the parked episodes and on the crossing successes (> 0: the critic expects more than the episodes
+got). Then, per arm, the samples grouped by what the policy does (:func:`diagnosis_state`: ``parked``, more than
+half of the sample's episodes with the puck untouched; else ``failing`` or ``succeeding``, the nearest test below
+or at least 0.5) with each figure's mean over the group, and the draw ratios (rows drawn from untouched and from
+the newest episodes divided by their share of the buffer: 1 is a uniform draw). The JSON line:
+``{"runs": {"<arm>": {"<seed>": [row, ...]}}, "groups": {"<arm>": {"<state>": {"samples": n, ...}}}}``.
 """
 from __future__ import annotations
 
@@ -395,7 +401,7 @@ def diagnosis_rows(run: Path) -> list[dict]:
             continue
         last = checkpoints[max(checkpoints, key=lambda k: checkpoints[k].get("cycle", -1))]
         critic, replay, moved = last.get("critic", {}), last.get("replay", {}), last.get("moved_since", {})
-        allg, parked = critic.get("all", {}), critic.get("parked", {})
+        allg, parked, crossing = critic.get("all", {}), critic.get("parked", {}), critic.get("crossing_success", {})
         cycle = int(last.get("cycle", -1))
         rows.append({
             "cycle": cycle, "test": _nearest_before(test, cycle), "test_untouched": _nearest_before(untouched, cycle),
@@ -406,12 +412,67 @@ def diagnosis_rows(run: Path) -> list[dict]:
             "untouched_rows": replay.get("untouched_rows"), "untouched_buffer": replay.get("untouched_buffer"),
             "newest_rows": replay.get("newest_rows"), "newest_buffer": replay.get("newest_buffer"),
             "actor_moved": moved.get("actor"), "critic_moved": moved.get("critic"),
+            "q0_bias_parked": _bias(parked), "q0_bias_crossing": _bias(crossing),
         })
+        rows[-1]["state"] = diagnosis_state(rows[-1])
     return rows
 
 
+def _bias(group: dict) -> float | None:
+    """``Q(s_0, pi(s_0))`` minus the true discounted return of a group of a sample's episodes, None if it has none."""
+    if not group.get("episodes") or group.get("q0_pi") is None or group.get("return") is None:
+        return None
+    return group["q0_pi"] - group["return"]
+
+
+def diagnosis_state(row: dict) -> str | None:
+    """What the sampled policy does: ``parked`` (more than half of the sample's episodes left the puck untouched),
+    else ``succeeding`` (the nearest per-cycle test at least 0.5) or ``failing``; None without the figures.
+
+    Examples:
+        >>> diagnosis_state({"episodes": 20, "parked_episodes": 11, "test": 0.0})
+        'parked'
+        >>> diagnosis_state({"episodes": 20, "parked_episodes": 0, "test": 0.5})
+        'succeeding'
+    """
+    if not row.get("episodes") or row.get("parked_episodes") is None:
+        return None
+    if row["parked_episodes"] > row["episodes"] / 2:
+        return "parked"
+    if row.get("test") is None:
+        return None
+    return "succeeding" if row["test"] >= 0.5 else "failing"
+
+
+GROUP_FIGURES = ("q_pi_minus_still", "still_preferred", "q0_bias_parked", "q0_bias_crossing", "her_goal_is_start",
+                 "untouched_draw_ratio", "newest_draw_ratio", "actor_moved", "critic_moved")
+
+
+def _ratio(rows_share, buffer_share):
+    return rows_share / buffer_share if rows_share is not None and buffer_share else None
+
+
+def diagnosis_groups(runs: dict) -> dict:
+    """Per arm and :func:`diagnosis_state`: the number of samples and seeds, and each of :data:`GROUP_FIGURES`'
+    mean over the samples that have it (None if none)."""
+    out: dict = {}
+    for arm, seeds in runs.items():
+        by_state: dict = {}
+        for seed, rows in seeds.items():
+            for r in rows:
+                if r.get("state") is None:
+                    continue
+                r = dict(r, untouched_draw_ratio=_ratio(r["untouched_rows"], r["untouched_buffer"]),
+                         newest_draw_ratio=_ratio(r["newest_rows"], r["newest_buffer"]))
+                by_state.setdefault(r["state"], []).append((seed, r))
+        out[arm] = {state: {"samples": len(items), "seeds": sorted({s for s, _ in items}, key=int),
+                            **{k: _mean([r[k] for _, r in items if r.get(k) is not None]) for k in GROUP_FIGURES}}
+                    for state, items in sorted(by_state.items())}
+    return out
+
+
 def diagnosis(folder: Path) -> dict:
-    """``{arm: {seed: rows}}`` of an A/B folder's diagnosis series.
+    """``{"runs": {arm: {seed: rows}}, "groups": diagnosis_groups(runs)}`` of an A/B folder's diagnosis series.
 
     Raises:
         ValueError: no run folder with a ``diagnosis/`` series.
@@ -424,22 +485,35 @@ def diagnosis(folder: Path) -> dict:
                 out.setdefault(arm.name, {})[run.name.removeprefix("seed")] = rows
     if not out:
         raise ValueError(f"no <arm>/seed<k>/diagnosis/cycle<n>.json in {folder} (recipes/sweeps/diagnose_live.sh)")
-    return out
+    return {"runs": out, "groups": diagnosis_groups(out)}
 
 
 def print_diagnosis(out: dict) -> None:
-    print("| arm | seed | cycle | test | test untouched | Q(pi) - Q(still) | still preferred (all / parked) | "
-          "HER goal = start | untouched rows (buffer) | newest rows (buffer) | actor / critic moved |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for arm, seeds in out.items():
+    print("| arm | seed | cycle | state | test | test untouched | Q(pi) - Q(still) | still preferred (all / parked) | "
+          "Q(s0) - return (parked / crossing) | HER goal = start | untouched rows (buffer) | newest rows (buffer) | "
+          "actor / critic moved |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for arm, seeds in out["runs"].items():
         for seed, rows in seeds.items():
             for r in rows:
-                print(f"| {arm} | {seed} | {r['cycle']} | {_cell(r['test'])} | {_cell(r['test_untouched'])} | "
-                      f"{_cell(r['q_pi_minus_still'], 3)} | {_cell(r['still_preferred'])} / "
-                      f"{_cell(r['still_preferred_parked'])} | {_cell(r['her_goal_is_start'], 3)} | "
+                print(f"| {arm} | {seed} | {r['cycle']} | {r['state'] or '-'} | {_cell(r['test'])} | "
+                      f"{_cell(r['test_untouched'])} | {_cell(r['q_pi_minus_still'], 3)} | "
+                      f"{_cell(r['still_preferred'])} / {_cell(r['still_preferred_parked'])} | "
+                      f"{_cell(r['q0_bias_parked'], 1)} / {_cell(r['q0_bias_crossing'], 1)} | "
+                      f"{_cell(r['her_goal_is_start'], 3)} | "
                       f"{_cell(r['untouched_rows'], 3)} ({_cell(r['untouched_buffer'])}) | "
                       f"{_cell(r['newest_rows'], 3)} ({_cell(r['newest_buffer'], 3)}) | "
                       f"{_cell(r['actor_moved'], 4)} / {_cell(r['critic_moved'], 4)} |")
+    print()
+    print("| arm | state | samples (seeds) | Q(pi) - Q(still) | still preferred | Q(s0) - return (parked / crossing) | "
+          "HER goal = start | draw ratio untouched / newest | actor / critic moved |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for arm, states in out["groups"].items():
+        for state, g in states.items():
+            print(f"| {arm} | {state} | {g['samples']} ({len(g['seeds'])}) | {_cell(g['q_pi_minus_still'], 3)} | "
+                  f"{_cell(g['still_preferred'])} | {_cell(g['q0_bias_parked'], 1)} / {_cell(g['q0_bias_crossing'], 1)} | "
+                  f"{_cell(g['her_goal_is_start'], 3)} | {_cell(g['untouched_draw_ratio'], 3)} / "
+                  f"{_cell(g['newest_draw_ratio'], 2)} | {_cell(g['actor_moved'], 4)} / {_cell(g['critic_moved'], 4)} |")
 
 
 def main(argv: list[str] | None = None) -> dict:

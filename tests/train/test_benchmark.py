@@ -217,20 +217,43 @@ def test_diagnosis_series_rows_beside_the_nearest_test(recipe, tmp_path, capsys)
     (run / "diagnosis").mkdir()
     sample = {"checkpoints": {
         "latest-000004": {"cycle": 4, "critic": {"all": {"episodes": 20, "q_pi_minus_still": 0.1, "still_preferred": 0.2},
-                                                 "parked": {"episodes": 5, "still_preferred": 0.6}},
+                                                 "parked": {"episodes": 5, "still_preferred": 0.6, "q0_pi": -14.0,
+                                                            "return": -43.0},
+                                                 "crossing_success": {"episodes": 0}},
                           "replay": {"her_goal_is_start": 0.02, "untouched_rows": 0.01, "untouched_buffer": 0.3,
                                      "newest_rows": 0.1, "newest_buffer": 0.05},
                           "moved_since": {"from": "latest-000003", "actor": 0.12, "critic": 0.08}},
         "latest-000003": {"cycle": 3, "critic": {}, "replay": {}}}}
     (run / "diagnosis" / "cycle000004.json").write_text(json.dumps(sample))
     (run / "diagnosis" / "cycle000003.json").write_text(json.dumps({"checkpoints": {"latest-000003": {"cycle": 3}}}))
+    parked_run = tmp_path / "ddpg" / "seed102"                  # a second seed, parked at its sample
+    write_run(parked_run, tests={2: t(0.0, 0.0, 0.0, 1.0)})
+    (parked_run / "diagnosis").mkdir()
+    (parked_run / "diagnosis" / "cycle000002.json").write_text(json.dumps({"checkpoints": {"latest-000002": {
+        "cycle": 2, "critic": {"all": {"episodes": 20, "q_pi_minus_still": -0.01},
+                               "parked": {"episodes": 20, "q0_pi": -50.0, "return": -43.0}},
+        "replay": {"untouched_rows": 0.005, "untouched_buffer": 0.5, "newest_rows": 0.0, "newest_buffer": 0.01}}}}))
     out = bench.main(["diagnosis", str(tmp_path)])
-    rows = out["ddpg"]["101"]
+    rows = out["runs"]["ddpg"]["101"]
     assert [r["cycle"] for r in rows] == [3, 4]
     assert rows[0]["test"] == pytest.approx(0.3) and rows[0]["test_untouched"] == pytest.approx(0.9)  # cycle 2's
+    assert rows[0]["state"] is None                                   # a sample without its critic's figures
     r = rows[1]
     assert r["test"] == pytest.approx(0.7) and r["still_preferred_parked"] == 0.6 and r["actor_moved"] == 0.12
     assert r["untouched_rows"] == 0.01 and r["untouched_buffer"] == 0.3
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == out
+    assert r["q0_bias_parked"] == pytest.approx(29.0) and r["q0_bias_crossing"] is None
+    assert r["state"] == "succeeding"                                 # 5 of 20 parked; the test 0.7
+    groups = out["groups"]["ddpg"]
+    assert set(groups) == {"succeeding", "parked"}
+    assert groups["succeeding"]["samples"] == 1 and groups["succeeding"]["seeds"] == ["101"]
+    assert groups["succeeding"]["untouched_draw_ratio"] == pytest.approx(0.01 / 0.3)
+    assert groups["succeeding"]["newest_draw_ratio"] == pytest.approx(2.0)
+    p = groups["parked"]
+    assert p["seeds"] == ["102"] and p["q0_bias_parked"] == pytest.approx(-7.0)
+    assert p["untouched_draw_ratio"] == pytest.approx(0.01) and p["newest_draw_ratio"] == 0.0
+    assert p["actor_moved"] is None                                   # no sample of the group has it
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert json.loads(printed[-1]) == out
+    assert any(line.startswith("| ddpg | parked | 1 (1) | -0.010 |") for line in printed)
     with pytest.raises(SystemExit, match="diagnose_live.sh"):
         bench.main(["diagnosis", str(tmp_path / "ddpg")])
