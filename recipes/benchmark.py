@@ -56,8 +56,11 @@ return, on the parked episodes and on the crossing successes (> 0: the critic ex
 got). Then, per arm, the samples grouped by what the policy does (:func:`diagnosis_state`: ``parked``, more than
 half of the sample's episodes with the puck untouched; else ``failing`` or ``succeeding``, the nearest test below
 or at least 0.5) with each figure's mean over the group, and the draw ratios (rows drawn from untouched and from
-the newest episodes divided by their share of the buffer: 1 is a uniform draw). The JSON line:
-``{"runs": {"<arm>": {"<seed>": [row, ...]}}, "groups": {"<arm>": {"<state>": {"samples": n, ...}}}}``.
+the newest episodes divided by their share of the buffer: 1 is a uniform draw). And per seed, from every run's
+logs, the churn of its per-cycle tests (:func:`churn`): after its first test at ``CHURN_LEVEL`` (0.8) or above, how
+many tests fell ``CHURN_DROP`` (0.3) or more below the best test before them, and the mean absolute change between
+consecutive tests over its last ``CHURN_TESTS`` (20) tests. The JSON line: ``{"runs": {"<arm>": {"<seed>": [row,
+...]}}, "groups": {"<arm>": {"<state>": {"samples": n, ...}}}, "churn": {"<arm>": {"<seed>": {...}}}}``.
 """
 from __future__ import annotations
 
@@ -471,6 +474,30 @@ def diagnosis_groups(runs: dict) -> dict:
     return out
 
 
+CHURN_LEVEL, CHURN_DROP, CHURN_TESTS = 0.8, 0.3, 20
+
+
+def churn(run: Path) -> dict:
+    """How much a run's per-cycle tests (``test/success``) swing once it has learnt.
+
+    ``first_at_level``: the first cycle with a test at ``CHURN_LEVEL`` or above (None if none); ``tests_after``
+    and ``drops``: the tests after it, and those of them at least ``CHURN_DROP`` below the best test before them;
+    ``late_swing``: the mean ``|test_k - test_(k-1)|`` over the last ``CHURN_TESTS`` tests (None with fewer than 2).
+    """
+    test = read_scalar(run, "test/success")
+    best, first, after, drops = -1.0, None, 0, 0
+    for c in sorted(test):
+        if first is not None:
+            after += 1
+            drops += test[c] <= best - CHURN_DROP
+        elif test[c] >= CHURN_LEVEL:
+            first = c
+        best = max(best, test[c])
+    late = [test[c] for c in sorted(test)[-CHURN_TESTS:]]
+    return {"first_at_level": first, "tests_after": after, "drops": drops,
+            "late_swing": _mean(abs(a - b) for a, b in zip(late[1:], late)) if len(late) > 1 else None}
+
+
 def diagnosis(folder: Path) -> dict:
     """``{"runs": {arm: {seed: rows}}, "groups": diagnosis_groups(runs)}`` of an A/B folder's diagnosis series.
 
@@ -478,14 +505,18 @@ def diagnosis(folder: Path) -> dict:
         ValueError: no run folder with a ``diagnosis/`` series.
     """
     out: dict = {}
+    swings: dict = {}
     for arm in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
         for run in sorted((r for r in arm.iterdir() if r.name.startswith("seed")), key=_seed_key):
+            seed = run.name.removeprefix("seed")
             rows = diagnosis_rows(run) if (run / "diagnosis").is_dir() else []
             if rows:
-                out.setdefault(arm.name, {})[run.name.removeprefix("seed")] = rows
+                out.setdefault(arm.name, {})[seed] = rows
+            if (run / "log").is_dir():
+                swings.setdefault(arm.name, {})[seed] = churn(run)
     if not out:
         raise ValueError(f"no <arm>/seed<k>/diagnosis/cycle<n>.json in {folder} (recipes/sweeps/diagnose_live.sh)")
-    return {"runs": out, "groups": diagnosis_groups(out)}
+    return {"runs": out, "groups": diagnosis_groups(out), "churn": swings}
 
 
 def print_diagnosis(out: dict) -> None:
@@ -514,6 +545,14 @@ def print_diagnosis(out: dict) -> None:
                   f"{_cell(g['still_preferred'])} | {_cell(g['q0_bias_parked'], 1)} / {_cell(g['q0_bias_crossing'], 1)} | "
                   f"{_cell(g['her_goal_is_start'], 3)} | {_cell(g['untouched_draw_ratio'], 3)} / "
                   f"{_cell(g['newest_draw_ratio'], 2)} | {_cell(g['actor_moved'], 4)} / {_cell(g['critic_moved'], 4)} |")
+    print()
+    print(f"| arm | seed | first test >= {CHURN_LEVEL} | tests after it | of them >= {CHURN_DROP} below the best before | "
+          f"mean swing, last {CHURN_TESTS} tests |")
+    print("|---|---|---|---|---|---|")
+    for arm, seeds in out["churn"].items():
+        for seed, c in seeds.items():
+            print(f"| {arm} | {seed} | {c['first_at_level'] if c['first_at_level'] is not None else 'never'} | "
+                  f"{c['tests_after']} | {c['drops']} | {_cell(c['late_swing'], 3)} |")
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -255,5 +255,18 @@ def test_diagnosis_series_rows_beside_the_nearest_test(recipe, tmp_path, capsys)
     printed = capsys.readouterr().out.strip().splitlines()
     assert json.loads(printed[-1]) == out
     assert any(line.startswith("| ddpg | parked | 1 (1) | -0.010 |") for line in printed)
+    assert out["churn"]["ddpg"]["102"] == {"first_at_level": None, "tests_after": 0, "drops": 0, "late_swing": None}
+    assert out["churn"]["ddpg"]["101"]["first_at_level"] is None      # its best test is 0.7
     with pytest.raises(SystemExit, match="diagnose_live.sh"):
         bench.main(["diagnosis", str(tmp_path / "ddpg")])
+
+
+def test_churn_counts_the_drops_after_the_first_test_at_the_level(recipe, tmp_path):
+    bench = recipe("benchmark")
+    run = tmp_path / "seed1"
+    # success (N4 stands for it): 0.2, 0.9 (first >= 0.8), 0.5 (0.4 below 0.9: a drop), 0.7, 1.0, 0.6 (a drop)
+    values = [0.2, 0.9, 0.5, 0.7, 1.0, 0.6]
+    write_run(run, tests={2 * (i + 1): t(0, 0, v) for i, v in enumerate(values)})
+    c = bench.churn(run)
+    assert c["first_at_level"] == 4 and c["tests_after"] == 4 and c["drops"] == 2
+    assert c["late_swing"] == pytest.approx((0.7 + 0.4 + 0.2 + 0.3 + 0.4) / 5)
