@@ -60,7 +60,8 @@ the newest episodes divided by their share of the buffer: 1 is a uniform draw). 
 logs, the churn of its per-cycle tests (:func:`churn`): after its first test at ``CHURN_LEVEL`` (0.8) or above, how
 many tests fell ``CHURN_DROP`` (0.3) or more below the best test before them, and the mean absolute change between
 consecutive tests over its last ``CHURN_TESTS`` (20) tests. The JSON line: ``{"runs": {"<arm>": {"<seed>": [row,
-...]}}, "groups": {"<arm>": {"<state>": {"samples": n, ...}}}, "churn": {"<arm>": {"<seed>": {...}}}}``.
+...]}}, "groups": {"<arm>": {"<state>": {"samples": n, ...}}}, "groups_from_cycle": c, "churn": {"<arm>":
+{"<seed>": {...}}}}`` (``--from-cycle C``: the groups leave out the samples before cycle C).
 """
 from __future__ import annotations
 
@@ -455,15 +456,15 @@ def _ratio(rows_share, buffer_share):
     return rows_share / buffer_share if rows_share is not None and buffer_share else None
 
 
-def diagnosis_groups(runs: dict) -> dict:
+def diagnosis_groups(runs: dict, from_cycle: int = 0) -> dict:
     """Per arm and :func:`diagnosis_state`: the number of samples and seeds, and each of :data:`GROUP_FIGURES`'
-    mean over the samples that have it (None if none)."""
+    mean over the samples that have it (None if none); samples of cycles before ``from_cycle`` are left out."""
     out: dict = {}
     for arm, seeds in runs.items():
         by_state: dict = {}
         for seed, rows in seeds.items():
             for r in rows:
-                if r.get("state") is None:
+                if r.get("state") is None or r["cycle"] < from_cycle:
                     continue
                 r = dict(r, untouched_draw_ratio=_ratio(r["untouched_rows"], r["untouched_buffer"]),
                          newest_draw_ratio=_ratio(r["newest_rows"], r["newest_buffer"]))
@@ -498,8 +499,9 @@ def churn(run: Path) -> dict:
             "late_swing": _mean(abs(a - b) for a, b in zip(late[1:], late)) if len(late) > 1 else None}
 
 
-def diagnosis(folder: Path) -> dict:
-    """``{"runs": {arm: {seed: rows}}, "groups": diagnosis_groups(runs)}`` of an A/B folder's diagnosis series.
+def diagnosis(folder: Path, from_cycle: int = 0) -> dict:
+    """``{"runs": {arm: {seed: rows}}, "groups": diagnosis_groups(runs, from_cycle), "churn": {arm: {seed:
+    churn(run)}}, "groups_from_cycle": from_cycle}`` of an A/B folder's diagnosis series.
 
     Raises:
         ValueError: no run folder with a ``diagnosis/`` series.
@@ -516,7 +518,7 @@ def diagnosis(folder: Path) -> dict:
                 swings.setdefault(arm.name, {})[seed] = churn(run)
     if not out:
         raise ValueError(f"no <arm>/seed<k>/diagnosis/cycle<n>.json in {folder} (recipes/sweeps/diagnose_live.sh)")
-    return {"runs": out, "groups": diagnosis_groups(out), "churn": swings}
+    return {"runs": out, "groups": diagnosis_groups(out, from_cycle), "groups_from_cycle": from_cycle, "churn": swings}
 
 
 def print_diagnosis(out: dict) -> None:
@@ -536,6 +538,9 @@ def print_diagnosis(out: dict) -> None:
                       f"{_cell(r['newest_rows'], 3)} ({_cell(r['newest_buffer'], 3)}) | "
                       f"{_cell(r['actor_moved'], 4)} / {_cell(r['critic_moved'], 4)} |")
     print()
+    if out["groups_from_cycle"]:
+        print(f"Samples from cycle {out['groups_from_cycle']} on:")
+        print()
     print("| arm | state | samples (seeds) | Q(pi) - Q(still) | still preferred | Q(s0) - return (parked / crossing) | "
           "HER goal = start | draw ratio untouched / newest | actor / critic moved |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -579,12 +584,14 @@ def main(argv: list[str] | None = None) -> dict:
     p_diag = sub.add_parser("diagnosis", help="the live diagnosis series of an A/B: <folder>/<arm>/seed<k>/diagnosis/",
                             description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p_diag.add_argument("folder", type=Path)
+    p_diag.add_argument("--from-cycle", type=int, default=0, metavar="C",
+                        help="group only the samples of cycle C on (e.g. past the untrained first cycles)")
     args = ap.parse_args(argv)
     compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
         "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm)), print_ab, lambda out: out["arms"]),
         "summary": (lambda: summary(args.folder, args.eval_seed, args.episodes), print_summary,
                     lambda out: out["tasks"]),
-        "diagnosis": (lambda: diagnosis(args.folder), print_diagnosis, lambda out: out),
+        "diagnosis": (lambda: diagnosis(args.folder, args.from_cycle), print_diagnosis, lambda out: out),
     }[args.command]
     try:
         out = compute()

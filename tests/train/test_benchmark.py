@@ -257,6 +257,9 @@ def test_diagnosis_series_rows_beside_the_nearest_test(recipe, tmp_path, capsys)
     assert any(line.startswith("| ddpg | parked | 1 (1) | -0.010 |") for line in printed)
     assert out["churn"]["ddpg"]["102"] == {"first_at_level": None, "tests_after": 0, "drops": 0, "late_swing": None}
     assert out["churn"]["ddpg"]["101"]["first_at_level"] is None      # its best test is 0.7
+    later = bench.main(["diagnosis", str(tmp_path), "--from-cycle", "3"])
+    assert later["groups_from_cycle"] == 3 and set(later["groups"]["ddpg"]) == {"succeeding"}   # cycle 2 left out
+    assert later["runs"] == out["runs"]
     with pytest.raises(SystemExit, match="diagnose_live.sh"):
         bench.main(["diagnosis", str(tmp_path / "ddpg")])
 
