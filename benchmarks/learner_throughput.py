@@ -32,6 +32,15 @@ plain-torch loop this script has; ``ratio_vs_plain_fused_energy`` the same for `
 in this thread's CPU seconds (``*_cpu_ms``, ``time.thread_time``), which other processes on a loaded host
 disturb less than wall-clock.
 
+How close the update is to this CPU's matrix-multiply rate: ``update_flops`` is the multiply-add work of one
+``bbhgg_update_only`` (``torch.utils.flop_counter.FlopCounterMode``: the matrix products of the forward and backward
+passes, 2 FLOP per multiply-add; the elementwise work and Adam are not counted), ``update_gflops`` that work over its
+measured time, and ``gemm_gflops`` the rate of one of the networks' hidden-layer products alone (``addmm`` of a
+``[batch, 256]`` input and a ``256 x 256`` weight, timed round-robin with the variants), with
+``gemm_gflops_large`` (a 1024 x 1024 product: the core's rate on large matrices) beside it;
+``update_share_of_gemm`` = ``update_gflops / gemm_gflops``: near 1, the update is as fast as its products alone
+allow at this precision and thread count, and only fewer products, a lower precision or more cores make it faster.
+
     python benchmarks/learner_throughput.py [--threads 1] [--updates 200] [--rounds 5]
 """
 from __future__ import annotations
@@ -49,6 +58,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 import torch  # noqa: E402
 from _common import emit, interleaved, machine  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
+from torch.utils._python_dispatch import TorchDispatchMode  # noqa: E402
+from torch.utils.flop_counter import flop_registry  # noqa: E402
 from torchrl.objectives import SoftUpdate  # noqa: E402
 
 from bbhgg.modules import InputNormalizer, make_actor_critic  # noqa: E402
@@ -137,6 +148,25 @@ class Plain:
                     torch._foreach_lerp_(list(dst.parameters()), list(src.parameters()), 0.05)
 
 
+class ProductFlops(TorchDispatchMode):
+    """Counts the FLOPs of the matrix products run inside it, with ``torch.utils.flop_counter``'s formulas.
+
+    ``FlopCounterMode`` itself cannot be used here: its module tracker tests TensorDict inputs for truth.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.flops = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        out = func(*args, **kwargs)
+        formula = flop_registry.get(func._overloadpacket)
+        if formula is not None:
+            self.flops += formula(*args, **kwargs, out_val=out)
+        return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--threads", type=int, default=1)
@@ -200,6 +230,21 @@ def main() -> None:
     fixed_plain = plain_fixed.sample()
     plain_fixed.sample = lambda: fixed_plain
 
+    # the multiply-add work of one update, and the rate of the networks' hidden-layer product alone
+    with ProductFlops() as counter:
+        bbhgg_update_only()
+    update_flops = counter.flops
+    hidden_x, hidden_w, hidden_b = torch.randn(B, 256), torch.randn(256, 256), torch.randn(256)
+    large = torch.randn(1024, 1024)
+    gemm_per_update = max(1, round(update_flops / (2 * B * 256 * 256)))   # as much product work as an update
+
+    def hidden_gemm():
+        for _ in range(gemm_per_update):
+            torch.addmm(hidden_b, hidden_x, hidden_w)
+
+    def large_gemm():
+        torch.mm(large, large)
+
     cpu = {}
 
     def block(name, fn):
@@ -213,7 +258,7 @@ def main() -> None:
     variants = {"bbhgg": bbhgg_update, "plain": plain.update, "plain_fused_adam": plain_fused.update,
                 "plain_fast": plain_fast.update, "torchrl_stock": stock_update,
                 "bbhgg_energy": lambda: bbhgg_update(rb_energy), "bbhgg_update_only": bbhgg_update_only,
-                "plain_fast_update_only": plain_fixed.update}
+                "plain_fast_update_only": plain_fixed.update, "hidden_gemm": hidden_gemm, "large_gemm": large_gemm}
     for fn in variants.values():  # warm up
         for _ in range(10):
             fn()
@@ -222,7 +267,12 @@ def main() -> None:
     ups = {k: args.updates / v for k, v in t.items()}
     cpu_ms = {k: 1000 * statistics.median(v) for k, v in cpu.items()}
     for k, v in ups.items():
-        print(f"{k:22s} {v:7.1f} updates/s  ({1000 / v:.2f} ms per update, {cpu_ms[k]:.2f} ms of CPU)")
+        print(f"{k:22s} {v:7.1f} calls/s  ({1000 / v:.2f} ms per call, {cpu_ms[k]:.2f} ms of CPU)")
+    update_gflops = update_flops * ups["bbhgg_update_only"] / 1e9
+    gemm_gflops = gemm_per_update * 2 * B * 256 * 256 * ups["hidden_gemm"] / 1e9
+    gemm_gflops_large = 2 * 1024 ** 3 * ups["large_gemm"] / 1e9
+    print(f"update: {update_flops / 1e6:.0f} MFLOP of products, {update_gflops:.1f} GFLOP/s; the hidden-layer "
+          f"product alone {gemm_gflops:.1f} GFLOP/s, a 1024 x 1024 product {gemm_gflops_large:.1f} GFLOP/s")
     best_plain = max(ups["plain_fused_adam"], ups["plain_fast"])
     best_plain_cpu = min(cpu_ms["plain_fused_adam"], cpu_ms["plain_fast"])
     emit({"benchmark": "learner_throughput", "threads": args.threads, "batch": B,
@@ -239,7 +289,10 @@ def main() -> None:
           "ratio_vs_plain_torch_fused_adam": ups["bbhgg"] / ups["plain_fused_adam"],
           "plain_fast_updates_per_s": ups["plain_fast"],
           "ratio_vs_plain_fused": ups["bbhgg"] / best_plain,
-          "stock_ratio_vs_plain_torch": ups["torchrl_stock"] / ups["plain"], "machine": machine()})
+          "stock_ratio_vs_plain_torch": ups["torchrl_stock"] / ups["plain"],
+          "update_flops": update_flops, "update_gflops": update_gflops, "gemm_gflops": gemm_gflops,
+          "gemm_gflops_large": gemm_gflops_large, "update_share_of_gemm": update_gflops / gemm_gflops,
+          "machine": machine()})
 
 
 if __name__ == "__main__":

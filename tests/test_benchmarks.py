@@ -46,3 +46,19 @@ def test_encoder_cost_compares_conv_chunks_and_checks_their_outputs(tmp_path):
                       "--n-envs", "6", "--chunks", "0", "4", "--rounds", "2", "--repeats", "1"], tmp_path)
     (speedups,) = out["chunk_speedup"].values()
     assert set(speedups) == {"4"} and speedups["4"] > 0 and out["threads"] == 1
+
+
+def test_learner_throughput_counts_the_products_of_an_update(tmp_path):
+    """The FLOP counter behind ``update_share_of_gemm``: a linear layer's forward and backward products exactly."""
+    import importlib.util
+
+    import torch
+    spec = importlib.util.spec_from_file_location("learner_throughput", ROOT / "benchmarks" / "learner_throughput.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    layer, x = torch.nn.Linear(8, 4), torch.randn(3, 8, requires_grad=True)
+    with module.ProductFlops() as counter:
+        layer(x).sum().backward()
+    assert counter.flops == 3 * (2 * 3 * 8 * 4)          # forward, the input's gradient, the weight's gradient
+    out = _last_json([ROOT / "benchmarks" / "learner_throughput.py", "--updates", "3", "--rounds", "1"], tmp_path)
+    assert out["update_flops"] > 100e6 and 0 < out["update_share_of_gemm"] and out["gemm_gflops_large"] > 0
