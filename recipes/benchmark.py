@@ -407,7 +407,7 @@ def diagnosis_rows(run: Path) -> list[dict]:
         critic, replay, moved = last.get("critic", {}), last.get("replay", {}), last.get("moved_since", {})
         allg, parked, crossing = critic.get("all", {}), critic.get("parked", {}), critic.get("crossing_success", {})
         cycle = int(last.get("cycle", -1))
-        rows.append({
+        row = {
             "cycle": cycle, "test": _nearest_before(test, cycle), "test_untouched": _nearest_before(untouched, cycle),
             "episodes": allg.get("episodes"), "parked_episodes": parked.get("episodes"),
             "q_pi_minus_still": allg.get("q_pi_minus_still"), "still_preferred": allg.get("still_preferred"),
@@ -417,8 +417,8 @@ def diagnosis_rows(run: Path) -> list[dict]:
             "newest_rows": replay.get("newest_rows"), "newest_buffer": replay.get("newest_buffer"),
             "actor_moved": moved.get("actor"), "critic_moved": moved.get("critic"),
             "q0_bias_parked": _bias(parked), "q0_bias_crossing": _bias(crossing),
-        })
-        rows[-1]["state"] = diagnosis_state(rows[-1])
+        }
+        rows.append({**row, "state": diagnosis_state(row)})
     return rows
 
 
