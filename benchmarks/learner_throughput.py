@@ -33,8 +33,8 @@ in this thread's CPU seconds (``*_cpu_ms``, ``time.thread_time``), which other p
 disturb less than wall-clock.
 
 How close the update is to this CPU's matrix-multiply rate: ``update_flops`` is the multiply-add work of one
-``bbhgg_update_only`` (``torch.utils.flop_counter.FlopCounterMode``: the matrix products of the forward and backward
-passes, 2 FLOP per multiply-add; the elementwise work and Adam are not counted), ``update_gflops`` that work over its
+``bbhgg_update_only`` (:class:`ProductFlops`, with ``torch.utils.flop_counter``'s formulas: the matrix products of the
+forward and backward passes, 2 FLOP per multiply-add; the elementwise work and Adam are not counted), ``update_gflops`` that work over its
 measured time, and ``gemm_gflops`` the rate of one of the networks' hidden-layer products alone (``addmm`` of a
 ``[batch, 256]`` input and a ``256 x 256`` weight, timed round-robin with the variants), with
 ``gemm_gflops_large`` (a 1024 x 1024 product: the core's rate on large matrices) beside it;
