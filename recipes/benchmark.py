@@ -6,6 +6,7 @@ Subcommands (each prints markdown tables, then one JSON line last)::
     python recipes/benchmark.py ab --arm before=<folder> --arm after=<folder>   # arms from any folders of seed<k>/
     python recipes/benchmark.py summary [results/benchmark] [--eval-seed 20261224] [--episodes 300]
     python recipes/benchmark.py diagnosis <results folder of an A/B>   # the live diagnosis series of its runs
+    python recipes/benchmark.py choice results/ab/<Task> [results/ab2/<Task>]   # the config the A/Bs chose
 
 ``ab``: for every arm (a sub-folder, or a ``--arm NAME=FOLDER``) and seed (its ``seed<k>`` run folders), per seed:
 
@@ -62,6 +63,15 @@ many tests fell ``CHURN_DROP`` (0.3) or more below the best test before them, an
 consecutive tests over its last ``CHURN_TESTS`` (20) tests. The JSON line: ``{"runs": {"<arm>": {"<seed>": [row,
 ...]}}, "groups": {"<arm>": {"<state>": {"samples": n, ...}}}, "groups_from_cycle": c, "churn": {"<arm>":
 {"<seed>": {...}}}}`` (``--from-cycle C``: the groups leave out the samples before cycle C).
+
+``choice``: the config the learner A/Bs chose (docs/results.md, "A/B"), for the sweeps that use it. The first A/B
+(``--complete`` 6 seeds per arm, or it fails) chooses an arm, a ``learner``. If that arm meets both targets
+(:func:`met_targets`: at least ``TARGET_REACHED`` seeds at the line, a mean best - final gap at N = 0 of at most
+``TARGET_GAP``), it is the choice. If not, the second A/B decides (its folder given, complete, or there is no
+choice yet): its arms are ``<learner>`` and ``<learner>_starved_uniform``, and the second adds
+``replay=starved_uniform``. The JSON line: ``{"first": {"folder": ..., "arm": a, "met_targets": bool}, "second":
+{...} or null, "arm": the deciding A/B's chosen arm or null, "overrides": ["learner=<a>", ...] or null}`` (null:
+the first missed a target and the second has not run).
 """
 from __future__ import annotations
 
@@ -189,6 +199,61 @@ def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> di
                                       math.inf if arms[a]["final_N0_gap"] is None else arms[a]["final_N0_gap"], a))
     arms[chosen]["chosen"] = True
     return {"arms": arms, "seeds": seeds}
+
+
+TARGET_REACHED, TARGET_GAP, AB_SEEDS = 5, 0.05, 6
+
+
+def met_targets(arm: dict) -> bool:
+    """Does an A/B arm's summary (:func:`ab`) meet the A/B's targets (at least ``TARGET_REACHED`` seeds at the
+    line, a mean best - final gap at N = 0 of at most ``TARGET_GAP``)?
+
+    Examples:
+        >>> met_targets({"reached": 5, "final_N0_gap": 0.04}), met_targets({"reached": 5, "final_N0_gap": 0.1})
+        (True, False)
+    """
+    return arm["reached"] >= TARGET_REACHED and arm["final_N0_gap"] is not None and arm["final_N0_gap"] <= TARGET_GAP
+
+
+def _complete_choice(folder: Path, seeds: int) -> tuple[str, dict]:
+    arms = ab(folder)["arms"]
+    short = {a: s["complete_seeds"] for a, s in arms.items() if s["complete_seeds"] < seeds}
+    if short:
+        raise ValueError(f"the A/B of {folder} is not complete: seeds finished and evaluated per arm {short}, "
+                         f"{seeds} needed")
+    arm = next(a for a, s in arms.items() if s["chosen"])
+    return arm, arms[arm]
+
+
+def choice(first: Path, second: Path | None = None, seeds: int = AB_SEEDS) -> dict:
+    """The config the A/Bs chose (see the module docstring).
+
+    Raises:
+        ValueError: an A/B that is needed and not complete, or a second A/B whose arms are not the first's.
+    """
+    arm, summary = _complete_choice(first, seeds)
+    out = {"first": {"folder": str(first), "arm": arm, "met_targets": met_targets(summary)}, "second": None,
+           "arm": None, "overrides": None}
+    if out["first"]["met_targets"]:
+        return {**out, "arm": arm, "overrides": [f"learner={arm}"]}
+    if second is None or not Path(second).is_dir():
+        return out
+    starved = f"{arm}_starved_uniform"
+    arms = {p.name for p in Path(second).iterdir() if p.is_dir()}
+    if arms != {arm, starved}:
+        raise ValueError(f"the second A/B's arms should be {arm} and {starved}; {second} has {sorted(arms)}")
+    arm2, summary2 = _complete_choice(second, seeds)
+    return {**out, "second": {"folder": str(second), "arm": arm2, "met_targets": met_targets(summary2)},
+            "arm": arm2, "overrides": [f"learner={arm}"] + (["replay=starved_uniform"] if arm2 == starved else [])}
+
+
+def print_choice(out: dict) -> None:
+    f, s = out["first"], out["second"]
+    print(f"first A/B ({f['folder']}): {f['arm']}, targets {'met' if f['met_targets'] else 'missed'}")
+    if s is not None:
+        print(f"second A/B ({s['folder']}): {s['arm']}, targets {'met' if s['met_targets'] else 'missed'}")
+    print("chosen: " + (" ".join(out["overrides"]) if out["overrides"] else
+                        "none yet (the first A/B's arm missed a target and the second A/B has not finished)"))
 
 
 def _named_folders(pairs: list[str] | None) -> dict[str, Path] | None:
@@ -586,12 +651,17 @@ def main(argv: list[str] | None = None) -> dict:
     p_diag.add_argument("folder", type=Path)
     p_diag.add_argument("--from-cycle", type=int, default=0, metavar="C",
                         help="group only the samples of cycle C on (e.g. past the untrained first cycles)")
+    p_choice = sub.add_parser("choice", help="the config the learner A/Bs chose: the first's folder, the second's",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p_choice.add_argument("first", type=Path)
+    p_choice.add_argument("second", type=Path, nargs="?", default=None)
     args = ap.parse_args(argv)
     compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
         "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm)), print_ab, lambda out: out["arms"]),
         "summary": (lambda: summary(args.folder, args.eval_seed, args.episodes), print_summary,
                     lambda out: out["tasks"]),
         "diagnosis": (lambda: diagnosis(args.folder, args.from_cycle), print_diagnosis, lambda out: out),
+        "choice": (lambda: choice(args.first, args.second), print_choice, lambda out: out),
     }[args.command]
     try:
         out = compute()

@@ -1,4 +1,4 @@
-# What the sweeps of recipes/sweeps/ share (sourced by them, from the repository root): the A/B's choice, a run
+# What the sweeps of recipes/sweeps/ share (sourced by them, from the repository root): the A/Bs' choice, a run
 # trained to its end through resumes, an evaluation made once, the logs archived every 30 minutes.
 # RESULTS: where archives go and A/B results are read (default results/; recipes/sweeps/pinned.sh sets it).
 # CODE: the tree whose recipes/ and bbhgg/ the sweep runs (default: this checkout; recipes/sweeps/pinned.sh sets it
@@ -7,11 +7,23 @@ RESULTS=${RESULTS:-results}
 export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1   # two runs share the cores: one learner thread each
 if [ -n "${CODE:-}" ]; then cd "$CODE" || exit 2; fi
 
-# ab_choice <A/B results folder>: print the arm the A/B chose; fail unless each arm has 6 finished, evaluated seeds
-ab_choice() {
-  local out
-  out=$(python recipes/benchmark.py ab "$1" --complete 6) || return 1      # its last line: the JSON of the arms
-  python -c 'import json, sys; print(next(a for a, s in json.loads(sys.argv[1]).items() if s["chosen"]))' "${out##*$'\n'}"
+# chosen first|arm|overrides: the learner A/Bs' choice on FetchMovingObstacle (`recipes/benchmark.py choice`, docs/
+# results.md "A/B"). `first`: the first A/B's arm and whether it met its targets ("ddpg missed"); `arm`: the chosen
+# arm (the second A/B's where the first's arm missed a target); `overrides`: the chosen config's overrides
+# ("learner=ddpg replay=starved_uniform"). Fails unless every A/B it needs has 6 finished, evaluated seeds per arm.
+chosen() {
+  local out second=()
+  [ "$1" = first ] || second=("$RESULTS/ab2/FetchMovingObstacle")
+  out=$(python recipes/benchmark.py choice "$RESULTS/ab/FetchMovingObstacle" "${second[@]}") || return 1
+  python -c '
+import json, sys
+field, d = sys.argv[1], json.loads(sys.argv[2])
+if field == "first":
+    print(d["first"]["arm"], "met" if d["first"]["met_targets"] else "missed")
+elif d["overrides"] is None:
+    sys.exit("no choice yet: the first A/B missed a target, and the second (ab2_FetchMovingObstacle.sh) has not run")
+else:
+    print(d["arm"] if field == "arm" else " ".join(d["overrides"]))' "$1" "${out##*$'\n'}"
 }
 
 # NEW_RUNS: how many runs each lane may start from cycle 0 in this call (default: no limit); runs already started

@@ -16,16 +16,9 @@ SEEDS=(111 112 113 114 115 116)
 EVAL_SEED=20261223
 EVAL_EPISODES=300
 
-ab=$(python recipes/benchmark.py ab "$RESULTS/ab/FetchMovingObstacle" --complete 6 | tail -1) || exit 1
-LEARNER=$(python - "$ab" <<'PY'
-import json, sys
-arms = json.loads(sys.argv[1])
-arm, s = next((a, s) for a, s in arms.items() if s["chosen"])
-if s["reached"] >= 5 and s["final_N0_gap"] is not None and s["final_N0_gap"] <= 0.05:
-    sys.exit(f"the first A/B's arm {arm} met both targets ({s}): no second A/B")
-print(arm)
-PY
-) || exit 1
+first=$(chosen first) || exit 1                        # "<arm> met" or "<arm> missed"
+read -r LEARNER TARGETS <<< "$first"
+[ "$TARGETS" = missed ] || { echo "the first A/B's arm $LEARNER met both targets: no second A/B"; exit 1; }
 echo "the first A/B chose $LEARNER and missed a target: $LEARNER against $LEARNER with replay=starved_uniform"
 mkdir -p runs/ab2
 

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The A/B's second step (docs/results.md, "A/B: DDPG against TD3"): the arm the FetchMovingObstacle A/B chose, on
-# FetchSlideObstacle (benchmark config, 300 cycles), seeds 101-103; each finished run's best checkpoint evaluated on
-# 300 held-out episodes of eval seed 20261223. It refuses to start before all 12 FetchMovingObstacle runs are
-# finished and evaluated.
+# The A/B's last step (docs/results.md, "A/B: DDPG against TD3"): the config the FetchMovingObstacle A/Bs chose (the
+# first A/B's arm, or the second's where the first's arm missed a target), on FetchSlideObstacle (benchmark config,
+# 300 cycles), seeds 101-103; each finished run's best checkpoint evaluated on 300 held-out episodes of eval seed
+# 20261223. It refuses to start before the A/Bs that decide the choice are finished and evaluated.
 #
 #   bash recipes/sweeps/ab_FetchSlideObstacle.sh       # starts, or resumes, every run; safe to re-run
 #   python recipes/benchmark.py ab results/ab/FetchSlideObstacle
@@ -15,15 +15,16 @@ source recipes/sweeps/_lib.sh
 EVAL_SEED=20261223
 EVAL_EPISODES=300
 
-ARM=$(ab_choice "$RESULTS/ab/FetchMovingObstacle") || exit 1
-echo "arm (the FetchMovingObstacle A/B's choice): $ARM"
+ARM=$(chosen arm) || exit 1
+OVERRIDES=$(chosen overrides) || exit 1
+echo "arm (the FetchMovingObstacle A/Bs' choice): $ARM ($OVERRIDES)"
 mkdir -p runs/ab
 
 run() {  # run <seed>
   local dir=runs/ab/FetchSlideObstacle/$ARM/seed$1
   archived_done "$dir" best && return 0
   may_start "$dir" || return 0
-  train_to_end "$dir" benchmark=FetchSlideObstacle learner="$ARM" seed="$1" || return 1
+  train_to_end "$dir" benchmark=FetchSlideObstacle $OVERRIDES seed="$1" || return 1
   evaluate_once "$dir" best $EVAL_SEED $EVAL_EPISODES
   archive runs/ab
 }

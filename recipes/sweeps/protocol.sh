@@ -7,8 +7,9 @@
 #   bash recipes/sweeps/protocol.sh            # starts, or resumes, every run; safe to re-run
 #   python recipes/benchmark.py summary        # the tables, from results/benchmark/
 #
-# The learner is the one the A/B chose (docs/results.md, "A/B"): read from `recipes/benchmark.py ab
-# results/ab/FetchMovingObstacle`, and the sweep refuses to start before all 12 A/B runs are finished and evaluated.
+# The learner (and the replay) are the ones the learner A/Bs chose (docs/results.md, "A/B"): `recipes/benchmark.py
+# choice results/ab/FetchMovingObstacle results/ab2/FetchMovingObstacle`; the sweep refuses to start before the A/Bs
+# that decide it are finished and evaluated.
 # LANES runs go side by side (default 2); each lane takes the next run of the queue that no lane holds. A run
 # that stops is resumed from its latest checkpoint by the next call (resume=true), never dropped; a finished run
 # and an existing evaluation are skipped. Every 30 minutes, and after each run, the logs and evaluations are
@@ -20,8 +21,8 @@ LANES=${LANES:-2}
 EVAL_SEED=20261224
 EVAL_EPISODES=300
 
-LEARNER=$(ab_choice "$RESULTS/ab/FetchMovingObstacle") || exit 1
-echo "learner (the A/B's choice): $LEARNER"
+OVERRIDES=$(chosen overrides) || exit 1
+echo "config (the learner A/Bs' choice): $OVERRIDES"
 
 # the queue: <run folder below runs/benchmark> <overrides...>; the headline first, then baselines and ablations
 QUEUE=()
@@ -50,7 +51,7 @@ lane() {
     item=$1; shift
     archived_done "runs/benchmark/$item" best latest && continue
     may_start "runs/benchmark/$item" || { rmdir "$CLAIMS/$i"; continue; }
-    train_to_end "runs/benchmark/$item" "$@" learner="$LEARNER" || continue
+    train_to_end "runs/benchmark/$item" "$@" $OVERRIDES || continue
     for tag in best latest; do
       evaluate_once "runs/benchmark/$item" $tag $EVAL_SEED $EVAL_EPISODES
     done

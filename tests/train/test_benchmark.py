@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 
@@ -273,3 +274,54 @@ def test_churn_counts_the_drops_after_the_first_test_at_the_level(recipe, tmp_pa
     c = bench.churn(run)
     assert c["first_at_level"] == 4 and c["tests_after"] == 4 and c["drops"] == 2
     assert c["late_swing"] == pytest.approx((0.7 + 0.4 + 0.2 + 0.3 + 0.4) / 5)
+
+
+def write_arm(arm, kinds, budget=4):
+    """Complete seeds (ran ``budget`` cycles, evaluated) of kinds ``good`` (at the line, final = best), ``gap`` (at
+    the line, then a test 0.55 lower: final gap 0.275) and ``never`` (never at the line)."""
+    tests = {"good": {2: t(0.85, 0.95, 0.95, 0.0), 4: t(0.85, 0.95, 0.95, 0.0)},
+             "gap": {2: t(0.85, 0.95, 0.95, 0.0), 4: t(0.3, 0.4, 0.4, 0.0)},
+             "never": {2: t(0.1, 0.1, 0.1, 0.0), 4: t(0.1, 0.1, 0.1, 0.0)}}
+    for seed, kind in enumerate(kinds, start=101):
+        run = arm / f"seed{seed}"
+        best = tests[kind][2]
+        write_run(run, tests=tests[kind], eval_best={f"success_N{n}": best[f"success_N{n}"] for n in (0, 2, 4)})
+        cfg = json.loads((run / "config.json").read_text())
+        (run / "config.json").write_text(json.dumps({**cfg, "max_cycles": budget}))
+
+
+def test_choice_takes_the_first_ab_when_it_meets_the_targets_else_the_second(recipe, tmp_path, capsys):
+    bench = recipe("benchmark")
+    first, second = tmp_path / "ab" / "T", tmp_path / "ab2" / "T"
+    write_arm(first / "ddpg", ["good"] * 6)
+    write_arm(first / "td3", ["good"] * 3 + ["never"] * 3)
+    out = bench.main(["choice", str(first), str(second)])
+    assert out["first"] == {"folder": str(first), "arm": "ddpg", "met_targets": True}
+    assert out["overrides"] == ["learner=ddpg"] and out["second"] is None
+    assert "chosen: learner=ddpg" in capsys.readouterr().out
+
+    shutil.rmtree(first / "ddpg")
+    write_arm(first / "ddpg", ["gap"] * 2 + ["good"] * 4)               # 6 at the line, gap 0.092 > 0.05
+    out = bench.main(["choice", str(first)])
+    assert out["first"]["arm"] == "ddpg" and not out["first"]["met_targets"] and out["overrides"] is None
+    assert "none yet" in capsys.readouterr().out
+
+    write_arm(second / "ddpg", ["good"] * 3 + ["never"] * 3)
+    write_arm(second / "ddpg_starved_uniform", ["good"] * 5)             # 5 seeds of 6: not complete
+    with pytest.raises(SystemExit, match="ab2/T is not complete"):
+        bench.main(["choice", str(first), str(second)])
+    shutil.rmtree(second / "ddpg_starved_uniform")
+    write_arm(second / "ddpg_starved_uniform", ["good"] * 6)
+    out = bench.main(["choice", str(first), str(second)])
+    assert out["second"] == {"folder": str(second), "arm": "ddpg_starved_uniform", "met_targets": True}
+    assert out["arm"] == "ddpg_starved_uniform" and out["overrides"] == ["learner=ddpg", "replay=starved_uniform"]
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == out
+
+    (second / "td3").mkdir()                                             # arms that are not the first's choice
+    with pytest.raises(SystemExit, match="should be ddpg and ddpg_starved_uniform"):
+        bench.main(["choice", str(first), str(second)])
+    incomplete = tmp_path / "ab3" / "T"                                 # the first A/B is needed complete
+    write_arm(incomplete / "ddpg", ["good"] * 5)
+    write_arm(incomplete / "td3", ["good"] * 6)
+    with pytest.raises(SystemExit, match="ab3/T is not complete"):
+        bench.main(["choice", str(incomplete)])

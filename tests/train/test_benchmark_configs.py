@@ -2,6 +2,8 @@
 parse_config reads the declared values; the YAML groups restate no dataclass default."""
 from __future__ import annotations
 
+import json
+import sys
 from dataclasses import asdict
 from pathlib import Path
 
@@ -160,10 +162,49 @@ def test_every_run_of_the_protocol_sweep_composes_and_parses():
             assert not cfg.method.state_extension and cfg.method.eta_final == -5.0
 
 
+@pytest.mark.parametrize("decision, first, arm, overrides", [
+    ({"first": {"arm": "td3", "met_targets": True}, "arm": "td3", "overrides": ["learner=td3"]},
+     "td3 met", "td3", "learner=td3"),
+    ({"first": {"arm": "ddpg", "met_targets": False}, "arm": "ddpg_starved_uniform",
+      "overrides": ["learner=ddpg", "replay=starved_uniform"]},
+     "ddpg missed", "ddpg_starved_uniform", "learner=ddpg replay=starved_uniform"),
+    ({"first": {"arm": "ddpg", "met_targets": False}, "arm": None, "overrides": None}, "ddpg missed", "-", "-"),
+])
+def test_the_sweeps_read_the_ab_choice(tmp_path, decision, first, arm, overrides):
+    """_lib.sh's chosen: what `benchmark.py choice` decided, as the sweeps use it (`-`: it refuses, no choice yet);
+    `first` asks without the second A/B's folder (ab2_FetchMovingObstacle.sh resumes while that A/B runs)."""
+    import os
+    import stat
+    import subprocess
+
+    fake = tmp_path / "bin" / "python"
+    fake.parent.mkdir()
+    (tmp_path / "decision.json").write_text(json.dumps(decision))
+    fake.write_text(f"""#!/usr/bin/env bash
+case "$1" in
+  recipes/benchmark.py) echo "$*" >> {tmp_path}/calls; echo table; cat {tmp_path}/decision.json ;;
+  *) exec {sys.executable} "$@" ;;
+esac
+""")
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    lib = CONF.parent / "sweeps" / "_lib.sh"
+    script = f"""set -u; cd {tmp_path}; source {lib}
+for f in first arm overrides; do v=$(chosen $f) || v=-; echo "$f=$v"; done"""
+    p = subprocess.run(["bash", "-c", script], capture_output=True, text=True,
+                       env={**os.environ, "PATH": f"{fake.parent}:{os.environ['PATH']}"}, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.splitlines() == [f"first={first}", f"arm={arm}", f"overrides={overrides}"]
+    calls = (tmp_path / "calls").read_text().splitlines()
+    assert calls[0] == "recipes/benchmark.py choice results/ab/FetchMovingObstacle"
+    assert calls[1:] == ["recipes/benchmark.py choice results/ab/FetchMovingObstacle results/ab2/FetchMovingObstacle"] * 2
+    if overrides == "-":
+        assert "no choice yet" in p.stderr
+
+
 def test_the_sweeps_shared_steps_resume_a_run_to_its_end_and_evaluate_once(tmp_path):
     """recipes/sweeps/_lib.sh with a stand-in ``python`` (first train call fails, second finishes): train_to_end
-    resumes the run, a finished run is not trained again, evaluate_once evaluates once; ab_choice refuses an
-    A/B that is not complete."""
+    resumes the run, a finished run is not trained again, evaluate_once evaluates once; chosen refuses A/Bs that
+    are not complete."""
     import os
     import stat
     import subprocess
@@ -184,7 +225,7 @@ esac
     script = f"""set -u; cd {tmp_path}; sleep() {{ :; }}; source {lib}
 train_to_end runs/x benchmark=FetchPush seed=1 && train_to_end runs/x benchmark=FetchPush seed=1
 evaluate_once runs/x best 7 300; evaluate_once runs/x best 7 300
-ab_choice results/ab/FetchMovingObstacle && echo chose || echo refused
+chosen overrides && echo chose || echo refused
 (exit 0) & a=$!; (exit 4) & b=$!; finish_lanes runs/x $a $b && echo lanes-ok || echo lanes-failed
 (exit 0) & a=$!; finish_lanes runs/x $a && echo lanes-ok || echo lanes-failed"""
     p = subprocess.run(["bash", "-c", script], capture_output=True, text=True,
