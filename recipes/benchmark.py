@@ -215,12 +215,16 @@ def met_targets(arm: dict) -> bool:
     return arm["reached"] >= TARGET_REACHED and arm["final_N0_gap"] is not None and arm["final_N0_gap"] <= TARGET_GAP
 
 
+def incomplete(arms: dict, seeds: int) -> str | None:
+    """Why an A/B's arms (:func:`ab`'s ``"arms"``) do not all have ``seeds`` complete seeds, or None if they do."""
+    short = {a: s["complete_seeds"] for a, s in arms.items() if s["complete_seeds"] < seeds}
+    return f"seeds finished and evaluated per arm {short}, {seeds} needed" if short else None
+
+
 def _complete_choice(folder: Path, seeds: int) -> tuple[str, dict]:
     arms = ab(folder)["arms"]
-    short = {a: s["complete_seeds"] for a, s in arms.items() if s["complete_seeds"] < seeds}
-    if short:
-        raise ValueError(f"the A/B of {folder} is not complete: seeds finished and evaluated per arm {short}, "
-                         f"{seeds} needed")
+    if why := incomplete(arms, seeds):
+        raise ValueError(f"the A/B of {folder} is not complete: {why}")
     arm = next(a for a, s in arms.items() if s["chosen"])
     return arm, arms[arm]
 
@@ -670,10 +674,8 @@ def main(argv: list[str] | None = None) -> dict:
     show(out)
     print(json.dumps(last(out)))
     if args.command == "ab":
-        short = {a: s["complete_seeds"] for a, s in out["arms"].items() if s["complete_seeds"] < (args.complete or 0)}
-        if short:
-            print(f"the A/B is not complete: seeds finished and evaluated per arm {short}, {args.complete} needed",
-                  file=sys.stderr)
+        if why := incomplete(out["arms"], args.complete or 0):
+            print(f"the A/B is not complete: {why}", file=sys.stderr)
             raise SystemExit(1)
     return out
 
