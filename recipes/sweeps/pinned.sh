@@ -6,8 +6,8 @@
 #   NEW_RUNS=1 bash recipes/sweeps/pinned.sh ...     # each lane starts at most one run from cycle 0 (_lib.sh)
 #
 # It makes (once) a detached git worktree of <commit> in runs/.pinned/<commit> (git-ignored), whose runs/ is
-# this checkout's runs/, and starts the sweep in the background, archiving into this checkout's results/ab and
-# results/benchmark (RESULTS). The sweep script (which runs, in what order, what is skipped as done) is this checkout's; what it
+# this checkout's runs/, and starts the sweep in the background, archiving into this checkout's results/ab, ab2 and
+# benchmark (RESULTS). The sweep script (which runs, in what order, what is skipped as done) is this checkout's; what it
 # runs (recipes/, bbhgg/, the configs) is the commit's: the sweep works in that worktree (CODE, see _lib.sh), with
 # its bbhgg first on PYTHONPATH (each start's commit is in the run's starts.jsonl).
 # Its output: runs/.pinned/<commit>.log.
@@ -22,11 +22,15 @@ if [ ! -d "$w" ]; then
   git worktree add --detach "$w" "$commit"
 fi
 [ -e "$w/runs" ] || ln -s ../.. "$w/runs"                        # runs/.pinned/<c>/runs -> runs
-r=runs/.pinned/$short.results      # the sweep's $RESULTS: this checkout's results/ab and results/benchmark, and
-mkdir -p "$r"                      # no explorations/ (the commit's archive_runs.py would rewrite its INDEX.md in
-for d in ab benchmark; do          # the commit's format)
+# The sweep's $RESULTS: links to this checkout's results/<d> for every runs/<d> a sweep archives (`archive runs/<d>`
+# writes $RESULTS/<d>; a folder missing here would be archived inside runs/, out of git), and no explorations/ (the
+# commit's archive_runs.py would rewrite its INDEX.md in the commit's format).
+ARCHIVED="ab ab2 benchmark"
+r=runs/.pinned/$short.results
+mkdir -p "$r"
+for d in $ARCHIVED; do
   mkdir -p "results/$d"
-  [ -e "$r/$d" ] || ln -s "../../../results/$d" "$r/$d"
+  [ -L "$r/$d" ] || { [ ! -e "$r/$d" ] || { echo "$r/$d is not a link to results/$d" >&2; exit 2; }; ln -s "../../../results/$d" "$r/$d"; }
 done
 export RESULTS="$(cd "$r" && pwd -P)"                           # the sweeps archive to $RESULTS when it is set
 [ -f "$script" ] || { echo "$script: no such sweep" >&2; exit 2; }

@@ -410,6 +410,20 @@ def test_the_sweeps_archiver_leaves_no_sleep_behind(tmp_path):
     assert not left
 
 
+def test_every_folder_a_sweep_archives_is_linked_by_pinned_sh():
+    """A sweep archives runs/<d> into $RESULTS/<d>; under recipes/sweeps/pinned.sh $RESULTS is a folder in runs/
+    whose <d> links to this checkout's results/<d> only for the names pinned.sh lists: any other <d> would be archived
+    inside runs/, out of git (the second A/B's archives were, until ab2 was listed)."""
+    import re
+
+    sweeps = CONF.parent / "sweeps"
+    linked = re.search(r'^ARCHIVED="([^"]*)"', (sweeps / "pinned.sh").read_text(), re.M).group(1).split()
+    archived = {m.group(1) for f in sweeps.glob("*.sh")
+                for m in re.finditer(r"^\s*(?:archive|archive_every|finish_lanes) runs/(\w+)", f.read_text(), re.M)}
+    assert archived == {"ab", "ab2", "benchmark"}
+    assert archived <= set(linked)
+
+
 def test_a_pinned_sweep_runs_this_checkouts_script_on_the_pinned_commits_code(tmp_path):
     """recipes/sweeps/pinned.sh: the sweep script is this checkout's (a driver fixed after the commit), what it runs
     is a worktree of the commit (its working directory and first on PYTHONPATH), runs/ and results/ are this
@@ -447,7 +461,8 @@ def test_a_pinned_sweep_runs_this_checkouts_script_on_the_pinned_commits_code(tm
     worktree = (repo / "runs" / ".pinned" / commit).resolve()
     assert cwd == str(worktree) and pythonpath.split(":")[0] == str(worktree)
     assert code == "pinned" and Path(results) == (repo / "runs" / ".pinned" / f"{commit}.results").resolve()
-    assert (Path(results) / "ab").resolve() == (repo / "results" / "ab").resolve()     # this checkout's archives,
+    for d in ("ab", "ab2", "benchmark"):                                              # this checkout's archives,
+        assert (Path(results) / d).resolve() == (repo / "results" / d).resolve()
     assert not (Path(results) / "explorations").exists()                               # and no INDEX.md to rewrite
     assert (worktree / "runs").resolve() == (repo / "runs").resolve()
     (repo / "recipes" / "sweeps" / "bare.sh").write_text("echo no lib\n")
