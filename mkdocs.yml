@@ -15,6 +15,7 @@ nav:
   - Transforms: transforms.md
   - Cluster: cluster.md
   - Results: results.md
+  - Development results: development.md
   - Trained agents: agents.md
   - Benchmarks: benchmarks.md
   - API:

@@ -5,7 +5,7 @@ the run it comes from. Across CPU types it does not: torch dispatches its CPU ke
 width (``torch.backends.cpu.get_cpu_capability()``, e.g. ``AVX2`` on this project's AMD EPYC draw), and the first
 update of FetchMovingObstacle seed 1 logged ``loss/loss_value`` 0.023910 on the Xeon (AVX-512) draw against
 0.023954 on the AMD EPYC draw, with the same code; the two runs' train success parts from cycle 3
-(docs/results.md). So every start (new, resumed, forked) appends what it ran on: the CPU model and the vector
+(docs/development.md). So every start (new, resumed, forked) appends what it ran on: the CPU model and the vector
 width torch uses, the cores, the package versions and the git commit of the code.
 
 Example:

@@ -4,7 +4,7 @@ uniform share of the energy-based episode draws.
 A schedule is built from a run's config (:meth:`PenaltySchedule.from_method`), answers what holds during a cycle,
 learns the events it depends on through ``observe`` (HGG's curriculum stop) and keeps those events in its
 ``state_dict``, so a resumed run continues the same schedule. The schedule is not in the paper (eq. 14 has one
-fixed eta); docs/results.md records why it exists.
+fixed eta); docs/development.md records why it exists.
 
 Examples:
     >>> from bbhgg.train.config import MethodConfig

@@ -1,5 +1,5 @@
 # @package _global_
-# The FetchPush sanity result of docs/results.md: HER on the paper's schedule (experiment paper), every per-cycle test.
+# The FetchPush sanity result of docs/development.md: HER on the paper's schedule (experiment paper), every per-cycle test.
 #   python recipes/train.py benchmark=FetchPush seed=<k>
 # Checkpoints: best = the best per-cycle test over the whole run; latest = every cycle (the paper draws no line
 # for FetchPush, so no "reached").

@@ -8,4 +8,4 @@ graph_obstacles: regions
 state_extension: true
 eta: -5.0          # the paper's ablation: -5 tests better than -3 (the authors' README used -3)
 eta_warmup_cycles: 30  # cycles with eta = -1 before the penalty switches on (not in the paper; 0: off):
-                       # without it the penalty stops the curriculum at the bar (docs/results.md)
+                       # without it the penalty stops the curriculum at the bar (docs/development.md)
