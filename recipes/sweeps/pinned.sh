@@ -30,7 +30,10 @@ r=runs/.pinned/$short.results
 mkdir -p "$r"
 for d in $ARCHIVED; do
   mkdir -p "results/$d"
-  [ -L "$r/$d" ] || { [ ! -e "$r/$d" ] || { echo "$r/$d is not a link to results/$d" >&2; exit 2; }; ln -s "../../../results/$d" "$r/$d"; }
+  if [ -e "$r/$d" ] && [ ! -L "$r/$d" ]; then   # archives already written there would stay out of git
+    echo "$r/$d is a folder, not a link to results/$d: move its contents into results/$d and remove it" >&2; exit 2
+  fi
+  [ -L "$r/$d" ] || ln -s "../../../results/$d" "$r/$d"
 done
 export RESULTS="$(cd "$r" && pwd -P)"                           # the sweeps archive to $RESULTS when it is set
 [ -f "$script" ] || { echo "$script: no such sweep" >&2; exit 2; }

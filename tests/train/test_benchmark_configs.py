@@ -465,6 +465,12 @@ def test_a_pinned_sweep_runs_this_checkouts_script_on_the_pinned_commits_code(tm
         assert (Path(results) / d).resolve() == (repo / "results" / d).resolve()
     assert not (Path(results) / "explorations").exists()                               # and no INDEX.md to rewrite
     assert (worktree / "runs").resolve() == (repo / "runs").resolve()
+    (Path(results) / "ab2").unlink()                                                   # a folder where a link
+    (Path(results) / "ab2").mkdir()                                                    # belongs is refused
+    p = subprocess.run(["bash", "recipes/sweeps/pinned.sh", commit, "recipes/sweeps/s.sh"], cwd=repo,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "not a link to results/ab2" in p.stderr
+    (Path(results) / "ab2").rmdir()
     (repo / "recipes" / "sweeps" / "bare.sh").write_text("echo no lib\n")
     p = subprocess.run(["bash", "recipes/sweeps/pinned.sh", commit, "recipes/sweeps/bare.sh"], cwd=repo,
                        capture_output=True, text=True, timeout=60, env={**os.environ})
