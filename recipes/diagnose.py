@@ -20,16 +20,21 @@ on ``episodes`` deterministic test episodes with the same seed (``recipes/compar
   ``newest`` episodes (the last cycle's by default), against those episodes' share of the buffer;
 * **how the networks move**: between consecutive checkpoints, the relative change ``|theta_b - theta_a| /
   |theta_a|`` of the actor, the critic(s) and their targets, and per checkpoint the live-target distance
-  ``|theta - theta'| / |theta|``.
+  ``|theta - theta'| / |theta|``;
+* **the target actor's test** (``target_test=true``): the same episodes played by the target actor (the Polyak
+  average of the actor the critic's targets use, ``SoftUpdate(tau)``) beside the live actor's, success at N = 0 /
+  2 / 4: whether the averaged policy holds where the live one swings (the late churn).
 
 Prints tables, then one JSON line::
 
-    python recipes/diagnose.py run_dir=runs/FetchMovingObstacle/bbox_hgg/seed31 [tags=[latest,best]] [episodes=100]
+    python recipes/diagnose.py run_dir=runs/FetchMovingObstacle/bbox_hgg/seed31 [tags=[latest,best]] [episodes=100] \
+        [target_test=true]
 
 The replay buffer is read without unpickling (the checkpoint format's JSON and safetensors files): :func:`read_replay`.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -44,7 +49,7 @@ import torch  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 from bbhgg.train.builder import restore_run  # noqa: E402
-from bbhgg.train.evaluate import deterministic_rollout, episode_outcomes  # noqa: E402
+from bbhgg.train.evaluate import deterministic_rollout, episode_metrics, episode_outcomes  # noqa: E402
 from bbhgg.train.run_logs import read_scalar  # noqa: E402
 
 CHECKPOINT = re.compile(r"^(latest|best|reached)-(\d+)$")
@@ -264,6 +269,37 @@ def target_lag(loss_state: dict) -> dict:
 
 
 # --- the recipe ----------------------------------------------------------------------------------------------
+def target_actor(agent) -> contextlib.AbstractContextManager:
+    """A context in which ``agent.policy`` acts with its loss's target actor (``target_actor_network_params``, the
+    Polyak average of the actor that DDPG's and TD3's targets use) instead of the live one; left, the live actor's
+    parameters are back.
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> from tensordict import TensorDict
+        >>> from bbhgg.modules import InputNormalizer, make_actor_critic
+        >>> from bbhgg.train.learner import LearnerConfig, make_learner
+        >>> n = InputNormalizer(["observation"], [4])
+        >>> policy, actor, critic = make_actor_critic(n, 2, hidden=8)
+        >>> loss = make_learner(LearnerConfig(), actor, critic, n).loss
+        >>> with torch.no_grad():
+        ...     _ = loss.target_actor_network_params.apply_(lambda p: p.add_(0.5))
+        >>> td = TensorDict({"observation": torch.ones(1, 4)}, [1])
+        >>> live = policy(td.clone())["action"]
+        >>> with target_actor(SimpleNamespace(loss=loss, actor=actor, policy=policy)):
+        ...     moved = not torch.equal(policy(td.clone())["action"], live)
+        >>> moved, torch.equal(policy(td.clone())["action"], live)
+        (True, True)
+    """
+    return agent.loss.target_actor_network_params.to_module(agent.actor)
+
+
+def success_figures(td) -> dict:
+    """Success (no collision criterion) and at N = 0 / 2 / 4 of a rollout ``[E, T]``."""
+    m = episode_metrics(td)
+    return {k: m[k] for k in ("success", "success_N0", "success_N2", "success_N4")}
+
+
 def kept_checkpoints(run_dir: Path) -> list[str]:
     """The checkpoint folders of a run (``latest-*``, ``best-*``, ``reached-*``), by cycle then name."""
     found = [(int(m.group(2)), p.name) for p in run_dir.iterdir() if p.is_dir() and (m := CHECKPOINT.match(p.name))]
@@ -272,7 +308,7 @@ def kept_checkpoints(run_dir: Path) -> list[str]:
 
 def diagnose(run_dir: Path, tags: list[str] | None = None, episodes: int = 100, seed: int = 20261213,
              batches: int = 20, newest: int | None = None, parked: float = 0.5, drop: float = 0.3,
-             still_m: float = 0.01) -> dict:
+             still_m: float = 0.01, target_test: bool = False) -> dict:
     from bbhgg.envs import get_task
 
     run_dir = Path(run_dir)
@@ -289,6 +325,12 @@ def diagnose(run_dir: Path, tags: list[str] | None = None, episodes: int = 100, 
         run.env.close()
         row = {"folder": run.folder.name, "cycle": state["counters"]["cycle"],
                "critic": critic_probe(agent, cfg, td, goal_centres), "target_lag": target_lag(state["loss"])}
+        if target_test:                                             # the same episodes, the target actor playing
+            again = restore_run(run_dir, tag, episodes, seed)
+            with torch.no_grad(), target_actor(again.agent):
+                td_target = deterministic_rollout(again.env, again.agent.policy)
+            again.env.close()
+            row["policies"] = {"live": success_figures(td), "target": success_figures(td_target)}
         if previous is not None:
             row["moved_since"] = {"from": previous[0], **network_moves(previous[1], state["loss"])}
         rb = read_replay(run.folder, cfg)
@@ -328,6 +370,14 @@ def print_report(out: dict) -> None:
                f"({_f(r['untouched_buffer'], 3)}) | {_f(r['newest_rows'], 3)} ({_f(r['newest_buffer'], 3)})")
         print(f"| {tag} | {rep} | {_f(m.get('actor'), 4)} | {_f(m.get('critic'), 4)} | {_f(m.get('target_actor'), 4)} | "
               f"{_f(m.get('target_critic'), 4)} | {_f(lag.get('actor'), 4)} / {_f(lag.get('critic'), 4)} |")
+    rows = [(tag, row["policies"]) for tag, row in out["checkpoints"].items() if "policies" in row]
+    if rows:
+        print("\n| checkpoint | live actor: success, N0 / N2 / N4 | target actor: success, N0 / N2 / N4 |")
+        print("|---|---|---|")
+        for tag, p in rows:
+            print(f"| {tag} | " + " | ".join(f"{_f(p[w]['success'])}, {_f(p[w]['success_N0'])} / "
+                                             f"{_f(p[w]['success_N2'])} / {_f(p[w]['success_N4'])}"
+                                             for w in ("live", "target")) + " |")
 
 
 @hydra.main(config_path="conf", config_name="diagnose", version_base="1.3")
@@ -336,7 +386,8 @@ def main(dcfg: DictConfig) -> dict:
     tags = OmegaConf.to_container(dcfg.tags) if dcfg.tags else None
     try:                                    # refused if made with other encoder or index files than these
         out = diagnose(Path(hydra.utils.to_absolute_path(dcfg.run_dir)), tags, int(dcfg.episodes), int(dcfg.seed),
-                       int(dcfg.batches), dcfg.newest, float(dcfg.parked), float(dcfg.drop), float(dcfg.still_m))
+                       int(dcfg.batches), dcfg.newest, float(dcfg.parked), float(dcfg.drop), float(dcfg.still_m),
+                       bool(dcfg.target_test))
     except ValueError as e:
         raise SystemExit(str(e)) from None
     out["run"] = str(dcfg.run_dir)          # as given (relative paths stay relative: the output may be committed)

@@ -11,6 +11,7 @@ newest: null         # the newest episodes counted as "newest" (null: one cycle'
 parked: 0.5          # a test is parked above this share of untouched episodes
 drop: 0.3            # a test is collapsing at least this far below the best test before it
 still_m: 0.01        # metres: a puck that moved less is untouched, a goal this close to the start is the start
+target_test: false  # also play the episodes with the target actor (the Polyak-averaged one), beside the live actor
 threads: 1
 hydra:
   run:

@@ -97,6 +97,33 @@ def test_read_replay_rebuilds_a_saved_buffer_without_unpickling(recipe, tmp_path
     assert diag.read_replay(tmp_path / "none", cfg) is None
 
 
+def test_target_actor_swaps_the_policy_s_parameters_and_gives_them_back(recipe):
+    from types import SimpleNamespace
+
+    from bbhgg.modules import InputNormalizer, make_actor_critic
+    from bbhgg.train.learner import LearnerConfig, make_learner
+
+    diag = recipe("diagnose")
+    for name in ("ddpg", "td3"):
+        n = InputNormalizer(["observation"], [4])
+        policy, actor, critic = make_actor_critic(n, 2, hidden=8)
+        loss = make_learner(LearnerConfig(name=name), actor, critic, n).loss
+        with torch.no_grad():
+            loss.target_actor_network_params.apply_(lambda p: p.mul_(-1.0))
+        td = TensorDict({"observation": torch.randn(5, 4)}, [5])
+        live = policy(td.clone())["action"]
+        agent = SimpleNamespace(loss=loss, actor=actor, policy=policy)
+        with torch.no_grad(), diag.target_actor(agent):
+            got = policy(td.clone())["action"]
+            # what the target parameters give, applied to the actor by hand
+            x = n(td.clone())[n.out_keys[0]]
+            with loss.target_actor_network_params.to_module(loss.actor_network):
+                want = loss.actor_network(TensorDict({n.out_keys[0]: x}, [5]))["action"]
+        assert torch.allclose(got, want) and not torch.allclose(got, live)
+        assert torch.equal(policy(td.clone())["action"], live)          # the live actor is back
+        assert all(torch.equal(a, b) for a, b in zip(actor.parameters(), loss.actor_network_params.values(True, True)))
+
+
 @pytest.mark.slow
 def test_diagnose_on_a_tiny_training_run(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "egl", "LP_NUM_THREADS": "0"}
@@ -105,7 +132,8 @@ def test_diagnose_on_a_tiny_training_run(tmp_path):
                     "episodes=4", "updates_per_episode=2", "warmup_steps=100", "eval_episodes=4", "batch_size=32",
                     "buffer_episodes=40", "hidden=32", "threads=1", "cycles=3", f"run_dir={run_dir}"],
                    cwd=ROOT, env=env, check=True, capture_output=True, timeout=900)
-    res = subprocess.run([sys.executable, "recipes/diagnose.py", f"run_dir={run_dir}", "episodes=4", "batches=3"],
+    res = subprocess.run([sys.executable, "recipes/diagnose.py", f"run_dir={run_dir}", "episodes=4", "batches=3",
+                          "target_test=true"],
                          cwd=ROOT, env=env, check=True, capture_output=True, text=True, timeout=900)
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["task"] == "FetchMovingObstacle" and out["logs"]["tests"] == 3
@@ -116,3 +144,6 @@ def test_diagnose_on_a_tiny_training_run(tmp_path):
     assert 0.0 <= last["replay"]["untouched_rows"] <= 1.0 and last["replay"]["episodes"] == 12
     assert last["moved_since"]["actor"] > 0 and set(last["target_lag"]) == {"actor", "critic"}
     assert "| checkpoint (cycle) | group |" in res.stdout
+    pol = last["policies"]
+    assert set(pol) == {"live", "target"} and all(0.0 <= pol[w]["success_N0"] <= pol[w]["success"] <= 1.0 for w in pol)
+    assert "| checkpoint | live actor: success, N0 / N2 / N4 | target actor" in res.stdout
