@@ -48,7 +48,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
-from bbhgg.train.builder import restore_run  # noqa: E402
+from bbhgg.train.builder import make_task_env, restore_run  # noqa: E402
 from bbhgg.train.evaluate import deterministic_rollout, episode_metrics, episode_outcomes  # noqa: E402
 from bbhgg.train.run_logs import read_scalar  # noqa: E402
 
@@ -325,11 +325,11 @@ def diagnose(run_dir: Path, tags: list[str] | None = None, episodes: int = 100, 
         run.env.close()
         row = {"folder": run.folder.name, "cycle": state["counters"]["cycle"],
                "critic": critic_probe(agent, cfg, td, goal_centres), "target_lag": target_lag(state["loss"])}
-        if target_test:                                             # the same episodes, the target actor playing
-            again = restore_run(run_dir, tag, episodes, seed)
-            with torch.no_grad(), target_actor(again.agent):
-                td_target = deterministic_rollout(again.env, again.agent.policy)
-            again.env.close()
+        if target_test:                     # the same episodes (a new env of the same seed), the target actor playing
+            env = make_task_env(cfg, episodes, seed)
+            with torch.no_grad(), target_actor(agent):
+                td_target = deterministic_rollout(env, agent.policy)
+            env.close()
             row["policies"] = {"live": success_figures(td), "target": success_figures(td_target)}
         if previous is not None:
             row["moved_since"] = {"from": previous[0], **network_moves(previous[1], state["loss"])}
