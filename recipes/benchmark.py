@@ -6,7 +6,7 @@ Subcommands (each prints markdown tables, then one JSON line last)::
     python recipes/benchmark.py ab --arm before=<folder> --arm after=<folder>   # arms from any folders of seed<k>/
     python recipes/benchmark.py summary [results/benchmark] [--eval-seed 20261224] [--episodes 300]
     python recipes/benchmark.py diagnosis <results folder of an A/B>   # the live diagnosis series of its runs
-    python recipes/benchmark.py choice results/ab/<Task> [results/ab2/<Task>]   # the config the A/Bs chose
+    python recipes/benchmark.py choice results/ab/<Task> [results/ab2/<Task> [results/ab3/<Task>]]   # the A/Bs' choice
 
 ``ab``: for every arm (a sub-folder, or a ``--arm NAME=FOLDER``) and seed (its ``seed<k>`` run folders), per seed:
 
@@ -21,6 +21,10 @@ Subcommands (each prints markdown tables, then one JSON line last)::
 * ``longest_parked``: the longest stretch of consecutive tests with ``test/outcome_untouched`` > 0.5 (the puck left
   alone in most episodes), in cycles: ``last - first + eval_every`` (each test stands for its ``eval_every``
   cycles), 0 if none; None where the run did not log the outcome.
+
+A run that tested an average of the actor beside it (``average_cycles`` > 0; ``recipes/conf/average``) also gives
+the arm ``<arm>_average``: the same seeds' figures from ``test_average/`` and ``eval-best_average.json`` (a paired
+arm: the same runs, the same test episodes, training unchanged).
 
 Per arm: ``seeds``, ``complete_seeds`` (seeds whose last test is at their budget and that have
 ``eval-best.json``; ``--complete N`` exits 1 unless every arm has N), ``reached`` (seeds with a reached cycle) and
@@ -69,9 +73,14 @@ consecutive tests over its last ``CHURN_TESTS`` (20) tests. The JSON line: ``{"r
 (:func:`met_targets`: at least ``TARGET_REACHED`` seeds at the line, a mean best - final gap at N = 0 of at most
 ``TARGET_GAP``), it is the choice. If not, the second A/B decides (its folder given, complete, or there is no
 choice yet): its arms are ``<learner>`` and ``<learner>_starved_uniform``, and the second adds
-``replay=starved_uniform``. The JSON line: ``{"first": {"folder": ..., "arm": a, "met_targets": bool}, "second":
-{...} or null, "arm": the deciding A/B's chosen arm or null, "overrides": ["learner=<a>", ...] or null}`` (null:
-the first missed a target and the second has not run).
+``replay=starved_uniform``. If the second's arm misses a target too, the third A/B (its folder given and complete)
+decides which actor of that config is tested, checkpointed and shipped: its runs, ``<arm>/seed<k>``, test the
+live actor and an average of it (``average=five_cycles``), so it has the paired arms ``<arm>`` and
+``<arm>_average``; the latter adds ``average=five_cycles`` and makes ``tested`` ``"average"``. The JSON line:
+``{"first": {"folder": ..., "arm": a, "met_targets": bool}, "second": {...} or null, "third": {...} or null,
+"arm": the config's arm (the first's or the second's) or null, "overrides": ["learner=<a>", ...] or null,
+"tested": "live" | "average" | null}`` (``overrides`` null: the first missed a target and the second has not run;
+``tested`` null: the actor is not chosen yet, the third A/B being needed and not finished).
 """
 from __future__ import annotations
 
@@ -122,25 +131,36 @@ def parked_stretch(untouched: dict[int, float], eval_every: int = 1, threshold: 
     return best
 
 
-def seed_figures(run: Path) -> dict:
-    """One run folder's A/B figures (see the module docstring)."""
+#: Per tested policy of a run: its per-cycle tests' log prefix and its best checkpoint's tag.
+POLICY_LOGS = {"live": ("test", "best"), "average": ("test_average", "best_average")}
+
+
+def averages(run: Path) -> bool:
+    """Did the run test an average of the actor beside it (``average_cycles`` > 0 in its ``config.json``)?"""
+    return float(json.loads((run / "config.json").read_text()).get("average_cycles", 0) or 0) > 0
+
+
+def seed_figures(run: Path, policy: str = "live") -> dict:
+    """One run folder's A/B figures (see the module docstring), of its live actor or (``policy="average"``) of
+    its average of the actor (logs ``test_average/``, evaluation ``eval-best_average.json``)."""
+    prefix, best_tag = POLICY_LOGS[policy]
     cfg = json.loads((run / "config.json").read_text())
     task = cfg["task"]["name"]
     line = reach_line(task, cfg.get("reach_line"))
-    per_n = {n: read_scalar(run, f"test/success_N{n}") for n in TOLERANCES}
-    test = read_scalar(run, "test/success")
-    out: dict = {"run": str(run), "task": task, "seed": cfg.get("seed"), "tests": len(test),
+    per_n = {n: read_scalar(run, f"{prefix}/success_N{n}") for n in TOLERANCES}
+    test = read_scalar(run, f"{prefix}/success")
+    ev = run / f"eval-{best_tag}.json"
+    out: dict = {"run": str(run), "task": task, "seed": cfg.get("seed"), "policy": policy, "tests": len(test),
                  "last_cycle": max(test) if test else None, "budget_cycles": _budget(cfg)}
     out["complete"] = (out["last_cycle"] is not None and out["budget_cycles"] is not None
-                       and out["last_cycle"] >= out["budget_cycles"] and (run / "eval-best.json").is_file())
+                       and out["last_cycle"] >= out["budget_cycles"] and ev.is_file())
     need = list(line) if line is not None else []
     logged = sorted(set.intersection(*(set(per_n[n]) for n in need))) if need else []
     out["line_logged"] = bool(logged)
     out["reached"] = next((c for c in logged if meets_line({f"success_N{n}": per_n[n][c] for n in need}, line)), None)
-    ev = run / "eval-best.json"
     if ev.exists():
         e = json.loads(ev.read_text())
-        out["best_source"] = f"eval-best ({e.get('checkpoint', '?')})"
+        out["best_source"] = f"eval-{best_tag} ({e.get('checkpoint', '?')})"
         best = {n: e.get(f"success_N{n}") for n in TOLERANCES}
     elif test:
         c = max(sorted(test), key=lambda k: test[k])
@@ -154,7 +174,7 @@ def seed_figures(run: Path) -> dict:
         out[f"final_N{n}"] = _mean(last)
     out["final_tests"] = min(FINAL_TESTS, len(per_n[0]))
     out["gap_N0"] = (out["best_N0"] - out["final_N0"]) if None not in (out["best_N0"], out["final_N0"]) else None
-    out["longest_parked"] = parked_stretch(read_scalar(run, "test/outcome_untouched"), int(cfg.get("eval_every", 1)))
+    out["longest_parked"] = parked_stretch(read_scalar(run, f"{prefix}/outcome_untouched"), int(cfg.get("eval_every", 1)))
     return out
 
 
@@ -172,6 +192,7 @@ def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> di
     dirs = ({p.name: p for p in sorted(p for p in Path(folder).iterdir() if p.is_dir())} if arms is None
             else {name: Path(p) for name, p in arms.items()})
     seeds: dict[str, list[dict]] = {}
+    folders = dict(dirs)                    # arm -> its folder (a paired arm: its runs' folder)
     for name, arm in dirs.items():
         if not arm.is_dir():
             raise ValueError(f"arm {name}: no folder {arm}")
@@ -179,6 +200,9 @@ def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> di
                        and (r / "log" / "scalars").is_dir()), key=_seed_key)
         if runs:
             seeds[name] = [seed_figures(r) for r in runs]
+            if paired := [r for r in runs if averages(r)]:    # the same runs' average of the actor: a paired arm
+                seeds[f"{name}_average"] = [seed_figures(r, "average") for r in paired]
+                folders[f"{name}_average"] = arm
     if not seeds:
         raise ValueError(f"no <arm>/seed<k>/ run folders (config.json + log/scalars/) in {folder if arms is None else ', '.join(map(str, dirs.values()))}")
     arms = {}
@@ -190,7 +214,7 @@ def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> di
         parked = [r["longest_parked"] for r in rows if r["longest_parked"] is not None]
         arms[arm] = {"chosen": False, "task": tasks[0], "seeds": len(rows),
                      "complete_seeds": sum(r["complete"] for r in rows),
-                     "lost_attempts": _lost_attempts(dirs[arm]),
+                     "lost_attempts": _lost_attempts(folders[arm]),
                      "reached": sum(r["reached"] is not None for r in rows),
                      "reached_cycles": sorted(r["reached"] for r in rows if r["reached"] is not None),
                      "final_N0_gap": None if not gaps else round(_mean(gaps), 4),
@@ -229,17 +253,22 @@ def _complete_choice(folder: Path, seeds: int) -> tuple[str, dict]:
     return arm, arms[arm]
 
 
-def choice(first: Path, second: Path | None = None, seeds: int = AB_SEEDS) -> dict:
+#: The third A/B's average of the actor (recipes/conf/average/<name>.yaml).
+AVERAGE = "five_cycles"
+
+
+def choice(first: Path, second: Path | None = None, third: Path | None = None, seeds: int = AB_SEEDS) -> dict:
     """The config the A/Bs chose (see the module docstring).
 
     Raises:
-        ValueError: an A/B that is needed and not complete, or a second A/B whose arms are not the first's.
+        ValueError: an A/B that is needed and not complete, or a second (third) A/B whose arms are not the ones
+            the first (second) A/B's choice calls for.
     """
     arm, summary = _complete_choice(first, seeds)
     out = {"first": {"folder": str(first), "arm": arm, "met_targets": met_targets(summary)}, "second": None,
-           "arm": None, "overrides": None}
+           "third": None, "arm": None, "overrides": None, "tested": None}
     if out["first"]["met_targets"]:
-        return {**out, "arm": arm, "overrides": [f"learner={arm}"]}
+        return {**out, "arm": arm, "overrides": [f"learner={arm}"], "tested": "live"}
     if second is None or not Path(second).is_dir():
         return out
     starved = f"{arm}_starved_uniform"
@@ -247,17 +276,31 @@ def choice(first: Path, second: Path | None = None, seeds: int = AB_SEEDS) -> di
     if arms != {arm, starved}:
         raise ValueError(f"the second A/B's arms should be {arm} and {starved}; {second} has {sorted(arms)}")
     arm2, summary2 = _complete_choice(second, seeds)
-    return {**out, "second": {"folder": str(second), "arm": arm2, "met_targets": met_targets(summary2)},
-            "arm": arm2, "overrides": [f"learner={arm}"] + (["replay=starved_uniform"] if arm2 == starved else [])}
+    out = {**out, "second": {"folder": str(second), "arm": arm2, "met_targets": met_targets(summary2)},
+           "arm": arm2, "overrides": [f"learner={arm}"] + (["replay=starved_uniform"] if arm2 == starved else [])}
+    if out["second"]["met_targets"]:
+        return {**out, "tested": "live"}
+    if third is None or not Path(third).is_dir():
+        return out                          # the config is chosen; which of its actors to test is not yet
+    arms = {p.name for p in Path(third).iterdir() if p.is_dir()}
+    if arms != {arm2}:
+        raise ValueError(f"the third A/B's runs should be in {third}/{arm2}; it has {sorted(arms)}")
+    arm3, summary3 = _complete_choice(third, seeds)
+    tested = "average" if arm3 == f"{arm2}_average" else "live"
+    return {**out, "third": {"folder": str(third), "arm": arm3, "met_targets": met_targets(summary3)},
+            "overrides": out["overrides"] + ([f"average={AVERAGE}"] if tested == "average" else []), "tested": tested}
 
 
 def print_choice(out: dict) -> None:
-    f, s = out["first"], out["second"]
-    print(f"first A/B ({f['folder']}): {f['arm']}, targets {'met' if f['met_targets'] else 'missed'}")
-    if s is not None:
-        print(f"second A/B ({s['folder']}): {s['arm']}, targets {'met' if s['met_targets'] else 'missed'}")
-    print("chosen: " + (" ".join(out["overrides"]) if out["overrides"] else
-                        "none yet (the first A/B's arm missed a target and the second A/B has not finished)"))
+    for which in ("first", "second", "third"):
+        if (a := out[which]) is not None:
+            print(f"{which} A/B ({a['folder']}): {a['arm']}, targets {'met' if a['met_targets'] else 'missed'}")
+    if not out["overrides"]:
+        print("chosen: none yet (the first A/B's arm missed a target and the second A/B has not finished)")
+        return
+    print("chosen: " + " ".join(out["overrides"]) + (
+        f", testing and shipping the {out['tested']} actor" if out["tested"] else
+        ", the actor to test and ship not yet (the second A/B's arm missed a target and the third has not finished)"))
 
 
 def _named_folders(pairs: list[str] | None) -> dict[str, Path] | None:
@@ -346,7 +389,8 @@ def _budget(cfg: dict) -> int | None:
 def summary_seed(run: Path, eval_seed: int, episodes: int) -> dict:
     """One run folder's protocol figures: budget, last cycle, the held-out best and final evaluations, and
     ``counted`` / ``reason`` (a seed counts when it ran its whole budget and both evaluations are on at least
-    ``episodes`` episodes of ``eval_seed``)."""
+    ``episodes`` episodes of ``eval_seed``). A run that kept an average of the actor (``average_cycles`` > 0: the
+    third A/B chose it) is reported by the average's: ``eval-best_average.json`` and ``eval-latest-average.json``."""
     cfg = json.loads((run / "config.json").read_text())
     test = read_scalar(run, "test/success")
     out = {"seed": cfg.get("seed"), "task": cfg["task"]["name"], "budget_cycles": _budget(cfg),
@@ -354,8 +398,9 @@ def summary_seed(run: Path, eval_seed: int, episodes: int) -> dict:
     reasons = []
     if out["budget_cycles"] is None or out["last_cycle"] is None or out["last_cycle"] < out["budget_cycles"]:
         reasons.append(f"ran {out['last_cycle'] or 0} of {out['budget_cycles']} cycles")
-    for tag in ("best", "latest"):
-        key = "final" if tag == "latest" else tag
+    out["actor"] = "average" if averages(run) else "live"     # a run that kept an average reports the average's
+    for key, tag in zip(("best", "final"), ("best_average", "latest-average") if out["actor"] == "average"
+                        else ("best", "latest")):
         f = run / f"eval-{tag}.json"
         if not f.is_file():
             out[key] = None
@@ -659,13 +704,14 @@ def main(argv: list[str] | None = None) -> dict:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p_choice.add_argument("first", type=Path)
     p_choice.add_argument("second", type=Path, nargs="?", default=None)
+    p_choice.add_argument("third", type=Path, nargs="?", default=None)
     args = ap.parse_args(argv)
     compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
         "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm)), print_ab, lambda out: out["arms"]),
         "summary": (lambda: summary(args.folder, args.eval_seed, args.episodes), print_summary,
                     lambda out: out["tasks"]),
         "diagnosis": (lambda: diagnosis(args.folder, args.from_cycle), print_diagnosis, lambda out: out),
-        "choice": (lambda: choice(args.first, args.second), print_choice, lambda out: out),
+        "choice": (lambda: choice(args.first, args.second, args.third), print_choice, lambda out: out),
     }[args.command]
     try:
         out = compute()

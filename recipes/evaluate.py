@@ -7,7 +7,9 @@ end (``outcomes``: clean and touched successes, and the failures split into unto
 halfway, overshot and missed; success per goal region), and where the contact steps of the touched episodes happen
 (``contacts``: ``bbhgg.train.contacts.contact_geometry``, from the simulator's boxes). Prints a table and, last,
 one JSON line (``success``, ``success_N0/2/4``, ``episodes``, ``eval_seed``, ``task``, ``source``); a run folder's
-evaluation is also written to ``<run_dir>/eval-<tag>.json``.
+evaluation is also written to ``<run_dir>/eval-<tag>.json``. ``actor``: ``tested`` (the actor the checkpoint's
+test measured: the average of the actor for ``tag=best_average``), ``live`` or ``average`` (a run that kept an
+average of the actor, ``average_cycles`` > 0; written to ``eval-<tag>-<actor>.json``).
 
     python recipes/evaluate.py run_dir=runs/FetchMovingObstacle/real/seed0 [tag=best] [episodes=100]
     python recipes/evaluate.py task=FetchMovingObstacle policy=shipped episodes=100 eval_seed=20261213
@@ -68,12 +70,14 @@ def _from_run(ecfg: DictConfig, episodes: int, seed: int) -> dict:
     if not run_dir.is_dir():
         raise SystemExit(f"no run folder {run_dir}")
     try:                                    # refused if made with other encoder or index files than these
-        run = restore_run(run_dir, str(ecfg.tag), episodes, seed)
+        run = restore_run(run_dir, str(ecfg.tag), episodes, seed, actor=str(ecfg.get("actor", "tested")))
     except (ValueError, CheckpointError) as e:
         raise SystemExit(f"cannot evaluate {run_dir}: " + _one_line(e)) from None
     cycle = run.state["counters"]["cycle"]
-    return {"cfg": run.cfg, "env": run.env, "policy": run.agent.policy, "run_dir": run_dir,
-            "checkpoint": run.folder.name, "cycle": cycle, "source": f"{run_dir} {run.folder.name} (cycle {cycle})"}
+    which = "" if run.actor == "live" else f", the {run.actor} actor"
+    return {"cfg": run.cfg, "env": run.env, "policy": run.agent.policy, "run_dir": run_dir, "actor": run.actor,
+            "checkpoint": run.folder.name, "cycle": cycle,
+            "source": f"{run_dir} {run.folder.name} (cycle {cycle}{which})"}
 
 
 def _from_export(ecfg: DictConfig, episodes: int, seed: int) -> dict:
@@ -129,6 +133,8 @@ def main(ecfg: DictConfig) -> dict:
             except ImportError:
                 raise SystemExit(f"video={video}: an .mp4 needs imageio and imageio-ffmpeg (pip install imageio "
                                  f"imageio-ffmpeg), which are not installed; give video=<file>.gif") from None
+    if ecfg.get("actor", "tested") not in ("tested", "live", "average"):
+        raise SystemExit(f"actor must be tested, live or average, got {ecfg.get('actor')!r}")
     if ecfg.get("policy") is not None and ecfg.get("run_dir") is not None:
         raise SystemExit("give either run_dir=<run folder> or policy=<export folder | shipped>, not both")
     if ecfg.get("policy") is not None:
@@ -168,10 +174,13 @@ def main(ecfg: DictConfig) -> dict:
     contacts = contact_geometry(td, task) if task.n_obstacles else None
     got["env"].close()                      # its renderer and simulations, as compare_checkpoints.py does
     out = {"task": cfg.task.name, "method": cfg.method.name, "seed": cfg.seed, "checkpoint": got["checkpoint"],
-           "cycle": got["cycle"], "episodes": episodes, "eval_seed": seed, **result,
+           "actor": got.get("actor", "live"), "cycle": got["cycle"], "episodes": episodes, "eval_seed": seed, **result,
            "outcomes": outcomes, "contacts": contacts}
     if run_dir is not None:
-        target = run_dir / f"eval-{ecfg.tag}.json"   # whole or not at all: written aside, then renamed over
+        # eval-<tag>.json (the actor its checkpoint tested), eval-<tag>-<actor>.json for another actor; whole or
+        # not at all: written aside, then renamed over
+        target = run_dir / (f"eval-{ecfg.tag}.json" if ecfg.get("actor", "tested") == "tested"
+                            else f"eval-{ecfg.tag}-{ecfg.actor}.json")
         tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
         tmp.write_text(json.dumps(out, indent=2))
         os.replace(tmp, target)

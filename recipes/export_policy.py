@@ -30,8 +30,9 @@ def main(ecfg: DictConfig) -> dict:
     out = Path(hydra.utils.to_absolute_path(str(ecfg.out)))
     command = "python recipes/export_policy.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     try:
-        folder = export_policy(run_dir, str(ecfg.tag), out, command=command, overwrite=ecfg.overwrite)
-    except PolicyError as e:
+        folder = export_policy(run_dir, str(ecfg.tag), out, command=command, overwrite=ecfg.overwrite,
+                               actor=str(ecfg.get("actor", "tested")))
+    except (PolicyError, ValueError) as e:
         raise SystemExit(str(e)) from None
     info = json.loads((folder / "policy.json").read_text())
     size = sum(p.stat().st_size for p in folder.iterdir())

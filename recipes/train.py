@@ -8,7 +8,9 @@ exploration, store the episodes, update the normaliser and the trajectory pool, 
 updates per episode with a soft target update after each group, then test ``eval_episodes`` deterministic
 episodes (every ``eval_every`` cycles; with ``eval_async`` in a worker, whose idle core the learner then takes).
 Logs: ``<run_dir>/log``; checkpoints ``latest``, ``best`` (the run's best test), ``reached`` (the first at the
-paper's line); rerunning the same command resumes after a kill.
+paper's line); with ``average_cycles`` > 0 an exponential average of the actor is tested too, on the same
+episodes (logs ``test_average/``, checkpoints ``best_average``, ``reached_average``; training unchanged);
+rerunning the same command resumes after a kill.
 """
 from __future__ import annotations
 
@@ -41,7 +43,7 @@ from bbhgg.train.resume import restore, rng_state, seed_everything  # noqa: E402
 from bbhgg.train.run_folder import RunFolder, RunFolderError  # noqa: E402
 from bbhgg.train.schedules import EnergyShare, PenaltyHolders, PenaltySchedule  # noqa: E402
 from bbhgg.train.update import update_normalizer  # noqa: E402
-from bbhgg.train.testing import RankedTests, make_tester, result_metrics, result_summary, tested_payload  # noqa: E402
+from bbhgg.train.testing import RankedTests, make_tester, result_summary, tested_payload  # noqa: E402
 from bbhgg.train.threads import IdleCoreThreads  # noqa: E402
 from bbhgg.transforms import HGGGoalTransform  # noqa: E402
 
@@ -84,6 +86,10 @@ def main(dcfg: DictConfig) -> float:
     loss, normalizer = agent.loss, agent.normalizer
     policy, sync_policy = make_acting_policy(agent.policy, device, cfg.collector_workers)
     learner = LEARNERS[cfg.learner.name](loss, cfg.learner)
+    # an average of the actor over about average_cycles cycles (one update per group), tested beside it
+    average = (learner.average_actor(agent.actor, max(1.0, cfg.average_cycles * cfg.episodes))
+               if cfg.average_cycles > 0 else None)
+    average_policy = make_acting_policy(average.policy(normalizer), device)[0] if average is not None else None
     explore = make_exploration(policy, env.action_spec_unbatched, cfg.explore_sigma, cfg.explore_eps)
     collector = make_collector(cfg, env, explore, RandomPolicy(env.action_spec), hgg_goals, on_step=threads.apply)
 
@@ -121,7 +127,8 @@ def main(dcfg: DictConfig) -> float:
         raise SystemExit(f"cannot write to {run_folder.path}: {e}") from None
 
     # --- training ---------------------------------------------------------------------------------------------
-    ranked = RankedTests(run_folder.path, reach_line(cfg.task.name), cfg.keep_best)   # best and reached
+    ranked = [RankedTests(run_folder.path, reach_line(cfg.task.name), cfg.keep_best, policy=p)   # best and reached
+              for p in ("live",) + (("average",) if average is not None else ())]       # (best_average, ...)
     t_start, cpu_start = time.perf_counter() - counters["wall_clock"], time.process_time() - counters["cpu_time"]
     while counters["cycle"] < cfg.total_cycles:
         t0, cycle = time.perf_counter(), counters["cycle"]
@@ -152,7 +159,8 @@ def main(dcfg: DictConfig) -> float:
         t2 = time.perf_counter()
         counters["cycle"] += 1
         test, arrived = tester.run(counters["cycle"], cfg.total_cycles, policy, payload=lambda: tested_payload(
-            cfg, digest, loss, counters, t_start, cpu_start))   # what a "best" checkpoint of a worker's test holds
+            cfg, digest, loss, counters, t_start, cpu_start, average),   # what a "best" checkpoint of a worker's test holds
+            average=average_policy)
         t_eval = time.perf_counter() - t2
         counters["wall_clock"] = time.perf_counter() - t_start              # after the last cycle's test
         counters["cpu_time"] = time.process_time() - cpu_start              # this process's CPU seconds
@@ -168,19 +176,20 @@ def main(dcfg: DictConfig) -> float:
             "time/collect": t_collect, "time/update": t_update, "time/eval": t_eval, "time/update_threads": update_threads,
             "time/wall_clock": counters["wall_clock"], "time/cpu": counters["cpu_time"],
             "counters/env_steps": float(counters["env_steps"]), "counters/updates": float(counters["updates"]),
-            **(result_metrics(test) if test is not None else {}),
             **({f"loss/{k}": float(stats[k]) for k in ("loss_actor", "loss_value", "q_pi", "target_value")}
                if stats is not None else {}),
         }
         for k, v in metrics.items():
             logger.log_scalar(k, v, step=counters["cycle"])
-        ranked.observe(arrived, counters, logger)    # a worker's test is logged at its own cycle, with its cost
+        for r in ranked:                     # each test is logged at its own cycle (a worker's with its cost)
+            r.observe(arrived, counters, logger)
         state = {"config": cfg.fingerprint(), "perception": digest, **learner.state_dict(), "counters": dict(counters),
                  "schedule": schedule.state_dict(), "sampler": sampler.state_dict(), "value_weight": sampler.value_weight,
                  "rng": rng_state(collector, tester), "test": test, "tests": tester.state_dict(),
                  "logs": run_folder.log_state()}   # every log file's length: a resume cuts the logs back to it
         try:                                 # an I/O error (a full disk): one line, the previous checkpoints kept
-            ranked.save(state)               # before "latest": a kill in between redoes this cycle and its test
+            for r in ranked:                 # before "latest": a kill in between redoes this cycle and its test
+                r.save(state)
             save_checkpoint(run_folder.path, counters["cycle"], state,   # with the replay buffer's new rows
                             extra_dirs=replay_dirs(rb, run_folder.path) if cfg.save_replay else None)
         except CheckpointError as e:

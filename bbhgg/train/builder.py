@@ -331,17 +331,31 @@ class RestoredRun:
     agent: Agent
     state: dict
     folder: Path
+    actor: str = "live"             # the actor agent.policy acts with: "live", or "average" (the actor's average)
 
 
-def restore_run(run_dir: str | Path, tag: str = "best", n_envs: int = 100, seed: int = 0) -> RestoredRun:
+#: Which actor :func:`restore_run` puts in the agent's policy.
+ACTORS = ("tested", "live", "average")
+
+
+def restore_run(run_dir: str | Path, tag: str = "best", n_envs: int = 100, seed: int = 0,
+                actor: str = "tested") -> RestoredRun:
     """A run folder's config and checkpoint ``tag`` as ``n_envs`` test envs (seeded ``seed``) and an agent with the
     checkpoint's weights: what the evaluation and diagnosis recipes start from.
 
+    ``actor``: ``"tested"`` (the default) the actor the checkpoint's test measured (the average of the actor for a
+    ``best_average`` / ``reached_average`` checkpoint, ``"tested": "average"``; else the live one), ``"live"`` the
+    live actor, ``"average"`` the run's average of the actor (a run with ``average_cycles`` > 0). The average goes
+    into ``agent.actor`` (so into the loss's actor too); the critic and the targets stay the checkpoint's.
+
     Raises:
-        CheckpointError: no readable checkpoint ``tag`` in ``run_dir``.
+        CheckpointError: no readable checkpoint ``tag`` in ``run_dir``; ``actor="average"`` and the checkpoint has
+            no average of the actor.
         ValueError: a missing, unreadable or invalid ``config.json`` (one line); the checkpoint was made with other
-            encoder or index files (:func:`check_perception_digest`).
+            encoder or index files (:func:`check_perception_digest`); an unknown ``actor``.
     """
+    if actor not in ACTORS:
+        raise ValueError(f"actor must be one of {', '.join(ACTORS)}, got {actor!r}")
     run_dir = Path(run_dir)
     try:
         text = (run_dir / "config.json").read_text()
@@ -363,4 +377,14 @@ def restore_run(run_dir: str | Path, tag: str = "best", n_envs: int = 100, seed:
     env = make_task_env(cfg, n_envs, seed)
     agent = make_agent(cfg, env)
     agent.loss.load_state_dict(state["loss"])
-    return RestoredRun(cfg, env, agent, state, folder)
+    use = state.get("tested", "live") if actor == "tested" else actor
+    if use == "average":
+        if not isinstance(state.get("actor_average"), dict) or "actor" not in state["actor_average"]:
+            raise CheckpointError(f"{folder} holds no average of the actor (its run kept none: average_cycles=0)")
+        try:
+            agent.actor.load_state_dict(state["actor_average"]["actor"])
+        except (RuntimeError, KeyError) as e:
+            raise CheckpointError(f"{folder}: the average of the actor does not fit the actor: {e}") from None
+    elif use != "live":
+        raise CheckpointError(f"{folder} says it tested the {use!r} actor, which this version does not know")
+    return RestoredRun(cfg, env, agent, state, folder, actor=use)

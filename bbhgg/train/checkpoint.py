@@ -39,7 +39,7 @@ _TAG = re.compile(r"^[A-Za-z][A-Za-z_]*$")
 _FOLDER = re.compile(r"^([A-Za-z][A-Za-z_]*)-(\d{6,})$")
 _PICKLE_SUFFIXES = (".pkl", ".pickle", ".pt", ".pth", ".bin", ".npy", ".npz", ".ckpt")
 #: Top-level state entries whose floating-point tensors must be finite (network weights, optimiser moments).
-FINITE_KEYS = ("loss", "opt_actor", "opt_critic")
+FINITE_KEYS = ("loss", "opt_actor", "opt_critic", "actor_average")
 
 
 class CheckpointError(RuntimeError):

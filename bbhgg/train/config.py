@@ -109,6 +109,8 @@ class ExperimentConfig:
     warmup_steps: int = 10_000
     explore_eps: float = 0.3
     explore_sigma: float = 0.2
+    average_cycles: float = 0.0       # > 0: also test (and checkpoint, best_average) an exponential average of the
+                                      # actor over about this many cycles (bbhgg.train.averaging; training unchanged)
     eval_episodes: int = 100
     eval_every: int = 1               # test every this many cycles (and after the last one)
     eval_async: bool = False          # run the tests in a worker process while the learner goes on (AsyncTester)
@@ -303,7 +305,7 @@ RANGES: dict[str, str | tuple[str, str]] = {
     "learner.policy_noise": "[0, inf)", "learner.noise_clip": "[0, inf)", "learner.critics": "(0, inf)",
     "action_l2": "[0, inf)", "hidden": "(0, inf)", "depth": "(0, inf)", "buffer_episodes": "(0, inf)",
     "her_ratio": "[0, 1]", "warmup_steps": "[0, inf)", "energy_uniform": "[0, 1]", "energy_uniform_below": "[0, inf)",
-    "explore_eps": "[0, 1]", "explore_sigma": "[0, inf)", "eval_episodes": "(0, inf)", "eval_every": "(0, inf)",
+    "explore_eps": "[0, 1]", "explore_sigma": "[0, inf)", "average_cycles": "[0, inf)", "eval_episodes": "(0, inf)", "eval_every": "(0, inf)",
     "threads": "(0, inf)", "collector_workers": "(0, inf)", "keep_best": "(0, inf)", "run_dir": "nonblank",
     "fork_from": "nonblank", "device": "nonblank",
     "task.name": "nonblank", "task.epochs": "(0, inf)",

@@ -10,6 +10,9 @@ updates); which algorithm runs is a config (:class:`LearnerConfig` ``name``), no
 * ``"td3"`` (:class:`TD3Learner`): :class:`~bbhgg.objectives.HERTD3Loss` (two critics, clipped double Q, target
   policy smoothing) with one actor step every ``policy_delay`` critic steps, and the same ``SoftUpdate(tau)``.
 
+Either may keep an exponential average of the actor (:meth:`Learner.average_actor`), updated with the targets and
+used only where a run tests, checkpoints or ships a policy.
+
 Both use the same networks, normaliser, target-Q clip and action L2 term, so HER, the energy sampler, HGG and the
 penalty schedule see no difference but the learner's. :meth:`Learner.state_dict` holds the loss, both optimisers
 and the counters (the TD3 actor delay resumes in phase) under the keys a run's checkpoint used before
@@ -45,6 +48,7 @@ from torchrl.objectives import LossModule, SoftUpdate
 
 from bbhgg.modules.normalizer import InputNormalizer
 from bbhgg.objectives import HERDDPGLoss, HERTD3Loss
+from bbhgg.train.averaging import ActorAverage
 from bbhgg.train.update import ddpg_update, make_optimizers
 
 __all__ = ["LearnerConfig", "Learner", "DDPGLearner", "TD3Learner", "LEARNERS", "register_learner", "make_learner"]
@@ -140,6 +144,8 @@ class Learner:
         self.opt_actor, self.opt_critic = self.make_optimizers(fused)
         self.target_updater = SoftUpdate(loss, tau=config.tau)
         self.updates = 0                         # update() calls so far (critic steps)
+        self.average: ActorAverage | None = None   # average_actor(): an average of the actor, for the tests
+        self._averaged: torch.nn.Module | None = None
 
     # -- to override ----------------------------------------------------------------------------------------
     @classmethod
@@ -158,8 +164,18 @@ class Learner:
 
     # -- shared ---------------------------------------------------------------------------------------------
     def target_update(self) -> None:
-        """One soft update of every target network towards its live network (``tau``)."""
+        """One soft update of every target network towards its live network (``tau``), and of the actor's
+        average (:meth:`average_actor`) if there is one."""
         self.target_updater.step()
+        if self.average is not None:
+            self.average.update(self._averaged)
+
+    def average_actor(self, actor: torch.nn.Module, horizon: float) -> ActorAverage:
+        """Keep an exponential average of ``actor`` (the live actor module this learner's loss trains) over about
+        ``horizon`` target updates (:class:`~bbhgg.train.averaging.ActorAverage`), updated at every
+        :meth:`target_update` and held in :meth:`state_dict`; the updates themselves are unchanged."""
+        self.average, self._averaged = ActorAverage(actor, horizon), actor
+        return self.average
 
     def train_cycle(self, sample, groups: int, per_group: int, before_group=None) -> TensorDictBase | None:
         """A cycle's learning (paper Sec. V-A): ``groups`` groups of ``per_group`` :meth:`update` steps, each on a
@@ -203,19 +219,26 @@ class Learner:
     def state_dict(self) -> dict[str, Any]:
         """``{"loss", "opt_actor", "opt_critic", "learner": {"name", "updates", ...}}``: a run checkpoint's
         learner part (the first three keys as checkpoints held them before learners existed)."""
-        return {"loss": self.loss.state_dict(), "opt_actor": self.opt_actor.state_dict(),
-                "opt_critic": self.opt_critic.state_dict(), "learner": self._counters()}
+        out = {"loss": self.loss.state_dict(), "opt_actor": self.opt_actor.state_dict(),
+               "opt_critic": self.opt_critic.state_dict(), "learner": self._counters()}
+        if self.average is not None:
+            out["actor_average"] = self.average.state_dict()
+        return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict`'s output. A state without ``"learner"`` (a checkpoint from before learners)
         is accepted as a DDPG one, its counter left at 0.
 
         Raises:
-            ValueError: the state is another learner's.
+            ValueError: the state is another learner's, or lacks the actor's average this learner keeps.
         """
         meta = state.get("learner", {"name": "ddpg"})
         if meta.get("name") != self.name:
             raise ValueError(f"this is a {meta.get('name')!r} learner's state; this learner is {self.name!r}")
+        if self.average is not None:
+            if "actor_average" not in state:
+                raise ValueError("this learner keeps an average of the actor; the state has none")
+            self.average.load_state_dict(state["actor_average"])
         self.loss.load_state_dict(state["loss"])
         self.opt_actor.load_state_dict(state["opt_actor"])
         self.opt_critic.load_state_dict(state["opt_critic"])

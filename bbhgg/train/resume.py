@@ -136,7 +136,9 @@ def restore(cfg, run_dir: str | Path, resuming: bool, digest, *, learner, sync_p
         check_perception_digest(state.get("perception"), digest, run_dir)
     except ValueError as e:
         raise SystemExit(str(e)) from None
-    learner.load_state_dict(state)          # the loss, both optimisers and the learner's counters
+    if not resuming and getattr(learner, "average", None) is not None and "actor_average" not in state:
+        state = {**state, "actor_average": learner.average.state_dict()}   # a fork's average starts at the fork
+    learner.load_state_dict(state)          # the loss, both optimisers, the learner's counters (and its average)
     sync_policy()                           # the acting policy: a copy on the CPU of a learner elsewhere
     sampler.load_state_dict(state["sampler"])
     sampler.value_weight = state["value_weight"]
@@ -144,6 +146,8 @@ def restore(cfg, run_dir: str | Path, resuming: bool, digest, *, learner, sync_p
     if not resuming:                        # a fork: its own best among its own tests, none of the source's queued
         counters["best_success"] = -1.0
         counters["reached_at"] = None
+        counters.pop("best_average_success", None)   # the average's ranking starts afresh too
+        counters.pop("reached_average_at", None)
         state["tests"] = None
     if cfg.method.hgg and not sampler.active and counters["hgg_stopped_at"] is None:   # a checkpoint from before
         counters["hgg_stopped_at"] = counters["cycle"] - 1                            # the counter: stopped by now

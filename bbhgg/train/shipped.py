@@ -123,7 +123,8 @@ def _provenance(info: dict, command: str | None) -> str:
              "A policy-only export (`bbhgg.train.shipped.export_policy`): the actor's and the input normaliser's "
              "weights, the run's config and the SHA-256 of the perception files it read; no critic, optimiser or "
              "replay buffer.", "",
-             f"- source run: `{s['run']}`", f"- checkpoint: `{s['checkpoint']}` (tag `{s['tag']}`, cycle {s['cycle']})",
+             f"- source run: `{s['run']}`", f"- checkpoint: `{s['checkpoint']}` (tag `{s['tag']}`, cycle {s['cycle']}"
+             + ("" if s.get("actor", "live") == "live" else f", the {s['actor']} actor") + ")",
              f"- learner: {info['config']['learner']['name']}, seed {info['config']['seed']}",
              f"- policy inputs: {', '.join(info['policy_keys'])}"]
     if info["perception"] is not None:
@@ -138,7 +139,7 @@ def _provenance(info: dict, command: str | None) -> str:
 
 
 def export_policy(run_dir: str | Path, tag: str, out_dir: str | Path, *, command: str | None = None,
-                  overwrite: bool = False) -> Path:
+                  overwrite: bool = False, actor: str = "tested") -> Path:
     """Write the policy of checkpoint ``tag`` of ``run_dir`` as a policy-only export in ``out_dir``.
 
     The checkpoint is restored as :func:`~bbhgg.train.builder.restore_run` does (one env, to size the networks;
@@ -153,6 +154,9 @@ def export_policy(run_dir: str | Path, tag: str, out_dir: str | Path, *, command
     Keyword Args:
         command (str, optional): the command that exported it, for ``PROVENANCE.md``.
         overwrite (bool): replace an existing export in ``out_dir``. Defaults to False.
+        actor (str): which actor (:func:`~bbhgg.train.builder.restore_run`): ``"tested"`` (the one the checkpoint's
+            test measured: the average of the actor for ``best_average``), ``"live"`` or ``"average"``; recorded as
+            ``source["actor"]``. Defaults to ``"tested"``.
 
     Returns:
         ``out_dir``.
@@ -188,7 +192,7 @@ def export_policy(run_dir: str | Path, tag: str, out_dir: str | Path, *, command
     if not run_dir.is_dir():
         raise PolicyError(f"no run folder {run_dir}")
     try:
-        run = restore_run(run_dir, tag, n_envs=1, seed=0)
+        run = restore_run(run_dir, tag, n_envs=1, seed=0, actor=actor)
     except (ValueError, CheckpointError, FileNotFoundError) as e:
         raise PolicyError(f"cannot export {run_dir}: " + "; ".join(
             line.strip() for line in str(e).splitlines() if line.strip())) from None
@@ -202,7 +206,7 @@ def export_policy(run_dir: str | Path, tag: str, out_dir: str | Path, *, command
         info = {"format": POLICY_FORMAT, "task": cfg.task.name, "method": cfg.method.name,
                 "policy_keys": policy_keys(cfg), "action_dim": int(run.env.action_spec.shape[-1]),
                 "perception": saved_digest,
-                "source": {"run": str(cfg.run_dir), "checkpoint": run.folder.name, "tag": tag,
+                "source": {"run": str(cfg.run_dir), "checkpoint": run.folder.name, "tag": tag, "actor": run.actor,
                            "cycle": int(state["counters"]["cycle"]),
                            "test": test.get("success") if isinstance(test, dict) else None},
                 "config": _acting_config(cfg)}

@@ -9,6 +9,7 @@ run_dir: null        # a run folder, or ...
 policy: null         # ... a policy export's folder (recipes/export_policy.py), or `shipped` with task=<Task>
 tag: best            # run_dir: best = the checkpoint with the highest training-test success; or latest, or a folder
                      # (best-000092: an earlier best, kept by train.py's keep_best)
+actor: tested        # run_dir: the actor its checkpoint tested (the average for best_average), or live | average
 episodes: 100
 tolerances: [0, 2, 4]
 eval_seed: null      # the test episodes' seed; null: 20261213 (test episodes differ from the training and the

@@ -7,6 +7,7 @@ defaults:
   - method: her
   - learner: ddpg
   - replay: null        # the energy-based prioritisation as in the paper, or replay/<option>.yaml
+  - average: null       # test the live actor only, or average/<option>.yaml: an average of the actor beside it
   - _self_
   - experiment: paper   # an experiment preset overrides the values above
   - benchmark: null     # one named config per result (benchmark/<Task>.yaml) overrides everything above

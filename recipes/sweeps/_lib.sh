@@ -7,14 +7,19 @@ RESULTS=${RESULTS:-results}
 export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1   # two runs share the cores: one learner thread each
 if [ -n "${CODE:-}" ]; then cd "$CODE" || exit 2; fi
 
-# chosen first|arm|overrides: the learner A/Bs' choice on FetchMovingObstacle (`recipes/benchmark.py choice`, docs/
-# results.md "A/B"). `first`: the first A/B's arm and whether it met its targets ("ddpg missed"); `arm`: the chosen
-# arm (the second A/B's where the first's arm missed a target); `overrides`: the chosen config's overrides
-# ("learner=ddpg replay=starved_uniform"). Fails unless every A/B it needs has 6 finished, evaluated seeds per arm.
+# chosen first|arm|overrides|targets|tested|final: the learner A/Bs' choice on FetchMovingObstacle (`recipes/benchmark.py
+# choice`, docs/results.md "A/B"). `first`: the first A/B's arm and whether it met its targets ("ddpg missed");
+# `arm`: the chosen config's arm (the second A/B's where the first's arm missed a target); `overrides`: that
+# config's overrides ("learner=ddpg replay=starved_uniform"); `targets`: whether that arm met its A/B's targets
+# ("met" or "missed"); these four never read the third A/B. `tested`: the
+# actor tested, checkpointed and shipped ("live", or "average" if the third A/B, needed where the second's arm missed
+# a target, chose it); `final`: the overrides with the third A/B's average ("... average=five_cycles") if it chose
+# it. Fails unless every A/B the field needs has 6 finished, evaluated seeds per arm.
 chosen() {
-  local out second=()
-  [ "$1" = first ] || second=("$RESULTS/ab2/FetchMovingObstacle")
-  out=$(python recipes/benchmark.py choice "$RESULTS/ab/FetchMovingObstacle" "${second[@]}") || return 1
+  local out args=("$RESULTS/ab/FetchMovingObstacle")
+  [ "$1" = first ] || args+=("$RESULTS/ab2/FetchMovingObstacle")
+  case $1 in tested|final) args+=("$RESULTS/ab3/FetchMovingObstacle") ;; esac
+  out=$(python recipes/benchmark.py choice "${args[@]}") || return 1
   python -c '
 import json, sys
 field, d = sys.argv[1], json.loads(sys.argv[2])
@@ -22,6 +27,12 @@ if field == "first":
     print(d["first"]["arm"], "met" if d["first"]["met_targets"] else "missed")
 elif d["overrides"] is None:
     sys.exit("no choice yet: the first A/B missed a target, and the second (ab2_FetchMovingObstacle.sh) has not run")
+elif field in ("tested", "final") and d["tested"] is None:
+    sys.exit("no actor chosen yet: the second A/B missed a target, and the third (ab3_FetchMovingObstacle.sh) has not run")
+elif field == "tested":
+    print(d["tested"])
+elif field == "targets":
+    print("met" if (d["second"] or d["first"])["met_targets"] else "missed")
 else:
     print(d["arm"] if field == "arm" else " ".join(d["overrides"]))' "$1" "${out##*$'\n'}"
 }
@@ -81,9 +92,12 @@ train_to_end() {
   [ -f "$dir/result.json" ] || { echo "$dir did not finish; the next call resumes it"; return 1; }
 }
 
-# evaluate_once <run_dir> <tag> <eval seed> <episodes>: recipes/evaluate.py, unless eval-<tag>.json exists
+# evaluate_once <run_dir> <tag> <eval seed> <episodes> [actor]: recipes/evaluate.py, unless its file exists
+# (eval-<tag>.json, or with an actor other than the one the checkpoint tested eval-<tag>-<actor>.json)
 evaluate_once() {
-  [ -f "$1/eval-$2.json" ] || python recipes/evaluate.py run_dir="$1" tag="$2" seed="$3" episodes="$4"
+  local actor=${5:-tested} file=$1/eval-$2.json
+  [ "$actor" = tested ] || file=$1/eval-$2-$actor.json
+  [ -f "$file" ] || python recipes/evaluate.py run_dir="$1" tag="$2" seed="$3" episodes="$4" actor="$actor"
 }
 
 # archive <runs subfolder>: its runs' logs and evaluations to $RESULTS (recipes/archive_runs.py)

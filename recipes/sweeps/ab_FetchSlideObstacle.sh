@@ -2,7 +2,10 @@
 # The A/B's last step (docs/results.md, "A/B: DDPG against TD3"): the config the FetchMovingObstacle A/Bs chose (the
 # first A/B's arm, or the second's where the first's arm missed a target), on FetchSlideObstacle (benchmark config,
 # 300 cycles), seeds 101-103; each finished run's best checkpoint evaluated on 300 held-out episodes of eval seed
-# 20261223. It refuses to start before the A/Bs that decide the choice are finished and evaluated.
+# 20261223. The runs also test an average of the actor (average=five_cycles, which leaves training unchanged) and
+# evaluate its best checkpoint (best_average), so that whichever actor the third A/B chooses has its figures
+# (docs/results.md, "The third candidate"). It refuses to start before the A/Bs that decide the config are finished
+# and evaluated.
 #
 #   bash recipes/sweeps/ab_FetchSlideObstacle.sh       # starts, or resumes, every run; safe to re-run
 #   python recipes/benchmark.py ab results/ab/FetchSlideObstacle
@@ -22,10 +25,11 @@ mkdir -p runs/ab
 
 run() {  # run <seed>
   local dir=runs/ab/FetchSlideObstacle/$ARM/seed$1
-  archived_done "$dir" best && return 0
+  archived_done "$dir" best best_average && return 0
   may_start "$dir" || return 0
-  train_to_end "$dir" benchmark=FetchSlideObstacle $OVERRIDES seed="$1" || return 1
+  train_to_end "$dir" benchmark=FetchSlideObstacle $OVERRIDES average=five_cycles seed="$1" || return 1
   evaluate_once "$dir" best $EVAL_SEED $EVAL_EPISODES
+  evaluate_once "$dir" best_average $EVAL_SEED $EVAL_EPISODES
   archive runs/ab
 }
 

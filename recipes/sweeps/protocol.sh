@@ -7,9 +7,11 @@
 #   bash recipes/sweeps/protocol.sh            # starts, or resumes, every run; safe to re-run
 #   python recipes/benchmark.py summary        # the tables, from results/benchmark/
 #
-# The learner (and the replay) are the ones the learner A/Bs chose (docs/results.md, "A/B"): `recipes/benchmark.py
-# choice results/ab/FetchMovingObstacle results/ab2/FetchMovingObstacle`; the sweep refuses to start before the A/Bs
-# that decide it are finished and evaluated.
+# The learner (and the replay, and the actor tested and shipped) are the ones the learner A/Bs chose (docs/results.md,
+# "A/B"): `recipes/benchmark.py choice results/ab/FetchMovingObstacle results/ab2/FetchMovingObstacle
+# results/ab3/FetchMovingObstacle`; the sweep refuses to start before the A/Bs that decide it are finished and
+# evaluated. If the third A/B chose the average of the actor, the runs keep it (average=five_cycles) and the best and
+# final checkpoints evaluated are the average's: best_average, and latest with actor=average.
 # LANES runs go side by side (default 2); each lane takes the next run of the queue that no lane holds. A run
 # that stops is resumed from its latest checkpoint by the next call (resume=true), never dropped; a finished run
 # and an existing evaluation are skipped. Every 30 minutes, and after each run, the logs and evaluations are
@@ -21,8 +23,11 @@ LANES=${LANES:-2}
 EVAL_SEED=20261224
 EVAL_EPISODES=300
 
-OVERRIDES=$(chosen overrides) || exit 1
-echo "config (the learner A/Bs' choice): $OVERRIDES"
+OVERRIDES=$(chosen final) || exit 1
+TESTED=$(chosen tested) || exit 1
+echo "config (the learner A/Bs' choice): $OVERRIDES; the $TESTED actor tested and shipped"
+if [ "$TESTED" = average ]; then BEST=best_average FINAL_ACTOR=average DONE="best_average latest-average"
+else BEST=best FINAL_ACTOR=tested DONE="best latest"; fi
 
 # the queue: <run folder below runs/benchmark> <overrides...>; the headline first, then baselines and ablations
 QUEUE=()
@@ -49,12 +54,11 @@ lane() {
     mkdir "$CLAIMS/$i" 2>/dev/null || continue          # another lane holds it
     set -- ${QUEUE[$i]}
     item=$1; shift
-    archived_done "runs/benchmark/$item" best latest && continue
+    archived_done "runs/benchmark/$item" $DONE && continue
     may_start "runs/benchmark/$item" || { rmdir "$CLAIMS/$i"; continue; }
     train_to_end "runs/benchmark/$item" "$@" $OVERRIDES || continue
-    for tag in best latest; do
-      evaluate_once "runs/benchmark/$item" $tag $EVAL_SEED $EVAL_EPISODES
-    done
+    evaluate_once "runs/benchmark/$item" $BEST $EVAL_SEED $EVAL_EPISODES
+    evaluate_once "runs/benchmark/$item" latest $EVAL_SEED $EVAL_EPISODES $FINAL_ACTOR
     archive runs/benchmark
   done
 }

@@ -325,3 +325,74 @@ def test_choice_takes_the_first_ab_when_it_meets_the_targets_else_the_second(rec
     write_arm(incomplete / "td3", ["good"] * 6)
     with pytest.raises(SystemExit, match="ab3/T is not complete"):
         bench.main(["choice", str(incomplete)])
+
+
+def _average_logs(run, tests, eval_best):
+    """Add an average of the actor's tests (test_average/) and its best evaluation to a run written by write_run."""
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "average_cycles": 5}))
+    d = run / "log" / "scalars" / "test_average"
+    d.mkdir(parents=True)
+    for name in ("success_N0", "success_N2", "success_N4", "success"):
+        src = name if name != "success" else "success_N4"
+        d.joinpath(f"{name}.csv").write_text("".join(f"{c},{v[src]}\n" for c, v in sorted(tests.items())))
+    (run / "eval-best_average.json").write_text(json.dumps({"checkpoint": "best_average-000004", **eval_best}))
+
+
+def test_a_run_that_tests_the_average_gives_a_paired_arm(recipe, tmp_path):
+    bench = recipe("benchmark")
+    arm = tmp_path / "ab3" / "ddpg"
+    write_run(arm / "seed1", tests={2: t(0.9, 0.95, 0.95, 0.0), 4: t(0.3, 0.4, 0.4, 0.0)},
+              eval_best={"success_N0": 0.9, "success_N2": 0.95, "success_N4": 0.95})
+    _average_logs(arm / "seed1", {2: t(0.5, 0.6, 0.6), 4: t(0.85, 0.95, 0.95)},
+                  {"success_N0": 0.8, "success_N2": 0.93, "success_N4": 0.94})
+    write_run(arm / "seed2", tests={2: t(0.1, 0.1, 0.1)})       # a run without the average: no paired row
+    out = bench.ab(tmp_path / "ab3")
+    assert list(out["arms"]) == ["ddpg", "ddpg_average"]
+    live, avg = out["seeds"]["ddpg"][0], out["seeds"]["ddpg_average"][0]
+    assert (live["policy"], avg["policy"]) == ("live", "average") and len(out["seeds"]["ddpg_average"]) == 1
+    assert live["reached"] == 2 and avg["reached"] == 4
+    assert avg["best_source"] == "eval-best_average (best_average-000004)" and avg["best_N0"] == 0.8
+    assert avg["final_N0"] == pytest.approx((0.5 + 0.85) / 2) and avg["longest_parked"] is None
+    assert live["final_N0"] == pytest.approx(0.6)
+
+
+def test_choice_asks_the_third_ab_for_the_actor_when_the_second_s_arm_misses(recipe, tmp_path, capsys):
+    bench = recipe("benchmark")
+    first, second, third = (tmp_path / d / "T" for d in ("ab", "ab2", "ab3"))
+    write_arm(first / "ddpg", ["gap"] * 2 + ["good"] * 4)
+    write_arm(first / "td3", ["never"] * 6)
+    write_arm(second / "ddpg", ["gap"] * 2 + ["good"] * 4)
+    write_arm(second / "ddpg_starved_uniform", ["gap"] * 3 + ["good"] * 3)
+    out = bench.main(["choice", str(first), str(second)])
+    assert out["arm"] == "ddpg" and out["overrides"] == ["learner=ddpg"] and out["tested"] is None
+    assert "the actor to test and ship not yet" in capsys.readouterr().out
+    write_arm(third / "ddpg", ["gap"] * 6)                    # live: 6 at the line with a gap
+    for run in sorted((third / "ddpg").iterdir()):           # the average: 6 at the line, no gap
+        _average_logs(run, {c: t(0.9, 0.95, 0.96, 0.0) for c in (2, 4)},
+                      {"success_N0": 0.9, "success_N2": 0.95, "success_N4": 0.96})
+    out = bench.main(["choice", str(first), str(second), str(third)])
+    assert out["third"] == {"folder": str(third), "arm": "ddpg_average", "met_targets": True}
+    assert out["overrides"] == ["learner=ddpg", "average=five_cycles"] and out["tested"] == "average"
+    assert "testing and shipping the average actor" in capsys.readouterr().out
+    (third / "td3").mkdir()
+    with pytest.raises(SystemExit, match="third A/B's runs should be in"):
+        bench.main(["choice", str(first), str(second), str(third)])
+    out = bench.main(["choice", str(first), str(second)])              # unchanged without the third
+    assert out["third"] is None and out["tested"] is None
+
+
+def test_summary_reports_a_run_that_kept_the_average_by_the_average_s_evaluations(recipe, tmp_path):
+    bench = recipe("benchmark")
+    run = tmp_path / "benchmark" / "FetchMovingObstacle" / "bbox_hgg" / "seed201"
+    write_protocol_run(run, "FetchMovingObstacle", (0.1, 0.1, 0.1), (0.1, 0.1, 0.1), last=152, budget=152)
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "average_cycles": 5}))
+    row = bench.summary_seed(run, 20261224, 300)
+    assert row["actor"] == "average" and not row["counted"]
+    assert "no eval-best_average.json" in row["reason"] and "no eval-latest-average.json" in row["reason"]
+    for tag, fig in (("best_average", 0.9), ("latest-average", 0.8)):
+        (run / f"eval-{tag}.json").write_text(json.dumps({"checkpoint": "x", "episodes": 300, "eval_seed": 20261224,
+                                                          **{f"success_N{n}": fig for n in (0, 2, 4)}}))
+    row = bench.summary_seed(run, 20261224, 300)
+    assert row["counted"] and row["best"]["N0"] == 0.9 and row["final"]["N0"] == 0.8

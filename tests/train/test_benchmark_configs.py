@@ -135,6 +135,18 @@ def test_the_replay_option_sets_the_energy_share_and_its_rules_hold():
         parse_config(_compose("energy_uniform=1.5"))
 
 
+def test_the_average_option_keeps_an_average_of_the_actor_and_restates_no_default():
+    cfg = parse_config(_compose("benchmark=FetchMovingObstacle", "average=five_cycles"))
+    assert cfg.average_cycles == 5.0 and parse_config(_compose("benchmark=FetchMovingObstacle")).average_cycles == 0.0
+    assert cfg.fingerprint() != parse_config(_compose("benchmark=FetchMovingObstacle")).fingerprint()
+    defaults = asdict(ExperimentConfig())
+    for path in (CONF / "average").glob("*.yaml"):
+        values = yaml.safe_load(path.read_text())
+        assert values and set(values) <= set(defaults) and not {k: v for k, v in values.items() if defaults[k] == v}
+    with pytest.raises(ValueError, match="average_cycles"):
+        parse_config(_compose("average_cycles=-1"))
+
+
 def _sweep_queue(script: Path) -> list[list[str]]:
     """The queue a sweep script builds (its ``QUEUE=()`` ... block, run by bash): one override list per run."""
     import subprocess
@@ -152,7 +164,8 @@ def test_every_run_of_the_protocol_sweep_composes_and_parses():
     queue = _sweep_queue(CONF.parent / "sweeps" / "protocol.sh")
     assert len(queue) == 50 and len({q[0] for q in queue}) == 50
     for folder, *overrides in queue:
-        cfg = parse_config(_compose(*overrides, "learner=td3", f"run_dir=runs/benchmark/{folder}"))
+        cfg = parse_config(_compose(*overrides, "learner=td3", "replay=starved_uniform", "average=five_cycles",
+                                    f"run_dir=runs/benchmark/{folder}"))
         task, method, seed = folder.split("/")
         assert cfg.task.name == task and seed == f"seed{cfg.seed}" and cfg.seed >= 201
         assert cfg.method.name == method.split("_no_state")[0].split("_eta")[0]
@@ -162,17 +175,31 @@ def test_every_run_of_the_protocol_sweep_composes_and_parses():
             assert not cfg.method.state_extension and cfg.method.eta_final == -5.0
 
 
-@pytest.mark.parametrize("decision, first, arm, overrides", [
-    ({"first": {"arm": "td3", "met_targets": True}, "arm": "td3", "overrides": ["learner=td3"]},
-     "td3 met", "td3", "learner=td3"),
-    ({"first": {"arm": "ddpg", "met_targets": False}, "arm": "ddpg_starved_uniform",
-      "overrides": ["learner=ddpg", "replay=starved_uniform"]},
-     "ddpg missed", "ddpg_starved_uniform", "learner=ddpg replay=starved_uniform"),
-    ({"first": {"arm": "ddpg", "met_targets": False}, "arm": None, "overrides": None}, "ddpg missed", "-", "-"),
+_MISSED = {"arm": "ddpg", "met_targets": False}
+
+
+@pytest.mark.parametrize("decision, expected", [
+    ({"first": {"arm": "td3", "met_targets": True}, "second": None, "arm": "td3", "overrides": ["learner=td3"],
+      "tested": "live"},
+     ["td3 met", "td3", "learner=td3", "met", "live", "learner=td3"]),
+    ({"first": _MISSED, "second": {"arm": "ddpg_starved_uniform", "met_targets": True}, "arm": "ddpg_starved_uniform",
+      "overrides": ["learner=ddpg", "replay=starved_uniform"], "tested": "live"},
+     ["ddpg missed", "ddpg_starved_uniform", "learner=ddpg replay=starved_uniform", "met", "live",
+      "learner=ddpg replay=starved_uniform"]),
+    ({"first": _MISSED, "second": _MISSED, "arm": "ddpg", "overrides": ["learner=ddpg"], "tested": None},
+     ["ddpg missed", "ddpg", "learner=ddpg", "missed", "-", "-"]),
+    ({"first": _MISSED, "second": _MISSED, "arm": "ddpg", "overrides": ["learner=ddpg", "average=five_cycles"],
+      "tested": "average"},
+     ["ddpg missed", "ddpg", "learner=ddpg average=five_cycles", "missed", "average",
+      "learner=ddpg average=five_cycles"]),
+    ({"first": _MISSED, "second": None, "arm": None, "overrides": None, "tested": None},
+     ["ddpg missed", "-", "-", "-", "-", "-"]),
 ])
-def test_the_sweeps_read_the_ab_choice(tmp_path, decision, first, arm, overrides):
+def test_the_sweeps_read_the_ab_choice(tmp_path, decision, expected):
     """_lib.sh's chosen: what `benchmark.py choice` decided, as the sweeps use it (`-`: it refuses, no choice yet);
-    `first` asks without the second A/B's folder (ab2_FetchMovingObstacle.sh resumes while that A/B runs)."""
+    `first` asks without the second A/B's folder (ab2_FetchMovingObstacle.sh resumes while that A/B runs), `arm`,
+    `overrides` and `targets` without the third's (ab3_FetchMovingObstacle.sh resumes while it runs), `tested` and
+    `final` with it (the protocol needs them)."""
     import os
     import stat
     import subprocess
@@ -189,16 +216,22 @@ esac
     fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
     lib = CONF.parent / "sweeps" / "_lib.sh"
     script = f"""set -u; cd {tmp_path}; source {lib}
-for f in first arm overrides; do v=$(chosen $f) || v=-; echo "$f=$v"; done"""
+for f in {" ".join(FIELDS)}; do v=$(chosen $f) || v=-; echo "$f=$v"; done"""
     p = subprocess.run(["bash", "-c", script], capture_output=True, text=True,
                        env={**os.environ, "PATH": f"{fake.parent}:{os.environ['PATH']}"}, timeout=60)
     assert p.returncode == 0, p.stderr
-    assert p.stdout.splitlines() == [f"first={first}", f"arm={arm}", f"overrides={overrides}"]
+    assert p.stdout.splitlines() == [f"{f}={v}" for f, v in zip(FIELDS, expected)]
     calls = (tmp_path / "calls").read_text().splitlines()
-    assert calls[0] == "recipes/benchmark.py choice results/ab/FetchMovingObstacle"
-    assert calls[1:] == ["recipes/benchmark.py choice results/ab/FetchMovingObstacle results/ab2/FetchMovingObstacle"] * 2
-    if overrides == "-":
+    ab = "recipes/benchmark.py choice results/ab/FetchMovingObstacle"
+    assert calls == [ab] + [f"{ab} results/ab2/FetchMovingObstacle"] * 3 + [
+        f"{ab} results/ab2/FetchMovingObstacle results/ab3/FetchMovingObstacle"] * 2
+    if expected[1] == "-":
         assert "no choice yet" in p.stderr
+    elif expected[4] == "-":
+        assert "no actor chosen yet" in p.stderr
+
+
+FIELDS = ("first", "arm", "overrides", "targets", "tested", "final")
 
 
 def test_the_sweeps_shared_steps_resume_a_run_to_its_end_and_evaluate_once(tmp_path):
@@ -420,7 +453,7 @@ def test_every_folder_a_sweep_archives_is_linked_by_pinned_sh():
     linked = re.search(r'^ARCHIVED="([^"]*)"', (sweeps / "pinned.sh").read_text(), re.M).group(1).split()
     archived = {m.group(1) for f in sweeps.glob("*.sh")
                 for m in re.finditer(r"^\s*(?:archive|archive_every|finish_lanes) runs/(\w+)", f.read_text(), re.M)}
-    assert archived == {"ab", "ab2", "benchmark"}
+    assert archived == {"ab", "ab2", "ab3", "benchmark"}
     assert archived <= set(linked)
 
 

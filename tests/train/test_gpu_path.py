@@ -136,15 +136,16 @@ def test_policy_on_cuda_acts_like_on_the_cpu():
 @pytest.mark.cuda
 @pytest.mark.slow
 def test_two_cycles_of_training_on_cuda(tmp_path):
-    """A tiny bbox_hgg run (pixels, the encoder) with ``device=cuda``: it trains, tests and checkpoints."""
+    """A tiny bbox_hgg run (pixels, the encoder) with ``device=cuda``: it trains, tests (the live actor and its
+    average, in process) and checkpoints."""
     run = tmp_path / "run"
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
     cmd = [sys.executable, str(ROOT / "recipes" / "train.py"), "experiment=small", "task=FetchMovingObstacle",
            "method=bbox_hgg", "method.graph_grid=30", "method.regions_episodes=2", "method.regions_steps=5",
            "cycles=2", "episodes=4", "updates_per_episode=2", "warmup_steps=100", "eval_episodes=4", "batch_size=32",
-           "buffer_episodes=20", "hidden=32", "threads=1", "device=cuda", f"run_dir={run}"]
+           "buffer_episodes=20", "hidden=32", "threads=1", "device=cuda", "average=five_cycles", f"run_dir={run}"]
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=480)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     result = json.loads((run / "result.json").read_text())
     assert result["cycle"] == 2 and result["updates"] > 0
-    assert (run / "latest").exists()
+    assert (run / "latest").exists() and (run / "best_average").exists()

@@ -247,3 +247,59 @@ def test_train_cycle_is_groups_of_updates_with_a_target_update_after_each():
     expected = torch.stack(outs).mean()
     assert all(torch.equal(stats[k], expected[k]) for k in ("loss_actor", "loss_value", "q_pi", "target_value"))
     assert a.train_cycle(lambda: pytest.fail("no sample"), 0, 3) is None
+
+
+@pytest.mark.parametrize("name", ["ddpg", "td3"])
+def test_an_average_of_the_actor_follows_the_target_updates_and_changes_no_update(name):
+    """average_actor: the updates are bit-identical with and without it; the average is the EMA of the actor after
+    each target update (decay 1 - 1 / horizon, the first update a copy); it survives a state-dict round trip."""
+    def make():
+        norm, actor, critic = nets()
+        return make_learner(LearnerConfig(name=name), actor, critic, norm, q_min=-50.0), actor
+    (plain, _), (averaged, actor) = make(), make()
+    avg = averaged.average_actor(actor, horizon=4)
+    expected = None
+    for group in range(3):
+        for k in range(2):
+            b = batch(seed=10 * group + k)
+            torch.manual_seed(k)                       # TD3's target smoothing noise: the same draws for both
+            o1 = plain.update(b.clone())
+            torch.manual_seed(k)
+            o2 = averaged.update(b.clone())
+            assert all(torch.equal(o1[k].nan_to_num(), o2[k].nan_to_num()) for k in o1.keys())
+        plain.target_update()
+        averaged.target_update()
+        live = [p.detach().clone() for p in actor.parameters()]
+        expected = live if expected is None else [e + (w - e) / 4 for e, w in zip(expected, live)]
+        assert all(torch.allclose(a, e, atol=1e-6) for a, e in zip(avg.actor.parameters(), expected))
+    assert_identical(plain.loss.state_dict(), averaged.loss.state_dict())
+    trained = list(averaged.loss.actor_network_params.values(True, True))   # the module averaged is the live actor
+    assert len(trained) == len(live) and all(torch.equal(t, w) for t, w in zip(trained, live))
+    assert not torch.equal(live[0], nets()[1].module.net[0].weight)       # and it did learn
+    state = averaged.state_dict()
+    assert state["actor_average"]["updates"] == 3 and state["actor_average"]["horizon"] == 4.0
+    (fresh, actor2) = make()
+    fresh.average_actor(actor2, horizon=4)
+    fresh.load_state_dict(state)
+    assert_identical(fresh.state_dict(), state)
+    with pytest.raises(ValueError, match="keeps an average of the actor; the state has none"):
+        fresh.load_state_dict(plain.state_dict())
+    with pytest.raises(ValueError, match="horizon is 5.0 updates"):
+        other, actor3 = make()
+        other.average_actor(actor3, horizon=5)
+        other.load_state_dict(state)
+    assert "actor_average" not in plain.state_dict()
+
+
+def test_the_average_s_horizon_is_checked():
+    from bbhgg.train.averaging import ActorAverage
+
+    _, actor, _ = nets()
+    with pytest.raises(ValueError, match="horizon must be a number of updates >= 1"):
+        ActorAverage(actor, 0.5)
+    avg = ActorAverage(actor, 1)                  # horizon 1: the last actor
+    with torch.no_grad():
+        next(actor.parameters()).add_(1.0)
+    avg.update(actor)
+    avg.update(actor)
+    assert torch.equal(next(avg.actor.parameters()), next(actor.parameters())) and avg.decay == 0.0

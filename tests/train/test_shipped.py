@@ -69,7 +69,7 @@ def test_export_is_small_pickle_free_and_described(exported):
     info = json.loads((out / "policy.json").read_text())
     assert info["task"] == "FetchMovingObstacle" and info["method"] == "real"
     assert info["policy_keys"] == ["observation", "desired_goal", "obstacle_features"]
-    assert info["source"] == {"run": "runs/stand-in", "checkpoint": "best-000003", "tag": "best", "cycle": 3,
+    assert info["source"] == {"run": "runs/stand-in", "checkpoint": "best-000003", "tag": "best", "actor": "live", "cycle": 3,
                               "test": None}
     assert info["perception"] is None and "run_dir" not in info["config"]
     weights = json.loads((out / "weights.json").read_text())
@@ -357,3 +357,45 @@ def test_the_readme_agent_command_crosses_and_records(tmp_path):
     from PIL import Image
     with Image.open(gif) as im:
         assert im.n_frames >= 50 and im.size == (128, 64)
+
+
+def test_restore_run_and_export_take_the_actor_the_checkpoint_tested(tmp_path):
+    """A best_average checkpoint ("tested": "average") restores and exports the average of the actor; actor=live
+    and actor=average choose; a checkpoint without an average refuses actor=average in one line."""
+    from bbhgg.train.averaging import ActorAverage
+    from bbhgg.train.checkpoint import CheckpointError, load_checkpoint
+
+    run = stand_in_run(tmp_path / "run")
+    state, _ = load_checkpoint(run, "best")
+    live = restore_run(run, "best", n_envs=1, seed=0)
+    assert live.actor == "live"
+    avg = ActorAverage(live.agent.actor, horizon=2)
+    avg.update(live.agent.actor)
+    with torch.no_grad():
+        for p in avg.actor.parameters():
+            p.mul_(0.5)
+    save_checkpoint(run, 3, {**state, "actor_average": avg.state_dict(), "tested": "average"}, tag="best_average")
+    probe = live.env.reset()
+    want_live = live.agent.policy(probe.clone())["action"]
+    want_avg = avg.policy(live.agent.normalizer)(probe.clone())["action"]
+    assert not torch.equal(want_live, want_avg)
+    for tag, actor, expected, which in [("best_average", "tested", want_avg, "average"),
+                                        ("best_average", "live", want_live, "live"),
+                                        ("best_average", "average", want_avg, "average"),
+                                        ("best", "tested", want_live, "live")]:
+        r = restore_run(run, tag, n_envs=1, seed=0, actor=actor)
+        assert r.actor == which and torch.equal(r.agent.policy(probe.clone())["action"], expected), (tag, actor)
+        r.env.close()
+    with pytest.raises(CheckpointError, match="holds no average of the actor"):
+        restore_run(run, "best", n_envs=1, seed=0, actor="average")
+    with pytest.raises(ValueError, match="actor must be one of tested, live, average"):
+        restore_run(run, "best", n_envs=1, seed=0, actor="target")
+    out = export_policy(run, "best_average", tmp_path / "export")
+    info = json.loads((out / "policy.json").read_text())
+    assert info["source"]["actor"] == "average" and info["source"]["tag"] == "best_average"
+    assert "the average actor" in (out / "PROVENANCE.md").read_text()
+    shipped = load_policy(out)
+    env = shipped.make_env(1, 0)
+    assert torch.equal(shipped.make_policy(env)(probe.clone())["action"], want_avg)
+    env.close()
+    live.env.close()

@@ -134,3 +134,94 @@ def test_busy_flags():
         busy = True
 
     assert WorkerTester(Running(), every=2, seed=0).busy is True
+
+
+# --- the average of the actor, tested beside the live one --------------------------------------------------------
+class _SeededEnv:
+    """A stand-in test env whose episodes are its generator's next draws: the same state, the same episodes."""
+
+    def __init__(self):
+        self.base_env, self.state = self, 0
+
+    def rng_state(self):
+        return {"s": self.state}
+
+    def set_rng_state(self, state):
+        self.state = state["s"]
+
+
+def test_in_process_tests_the_average_on_the_same_episodes_and_leaves_the_generator_as_the_live_test_did(monkeypatch):
+    def fake_evaluate(env, policy, goal_centres):
+        env.state += 1                                   # a test draws its episodes
+        return {**_result(0.5 if policy == "live" else 0.7), "episodes_from": env.state}
+
+    monkeypatch.setattr(testing, "evaluate", fake_evaluate)
+    env = _SeededEnv()
+    t = InProcessTester(env, None, every=1)
+    test, arrived = t.run(1, 3, "live", payload=lambda: None, average="avg")
+    assert test["success"] == 0.5 and arrived[0] == (1, test, None)
+    step, avg, payload = arrived[1]
+    assert (step, avg["success"], avg["policy"], payload) == (1, 0.7, "average", None)
+    assert avg["episodes_from"] == test["episodes_from"] == 1     # the same episodes
+    assert env.state == 1                                          # the live test's sequence goes on unchanged
+    assert t.run(2, 3, "live", payload=lambda: None)[1][0][1]["episodes_from"] == 2
+
+
+def test_worker_tester_queues_the_average_after_the_live_test_and_tags_it():
+    fake = FakeAsync()
+    t = WorkerTester(fake, every=1, seed=0)
+    _, arrived = t.run(1, 2, "live", lambda: {"p": 1}, average="avg")
+    assert arrived == [(1, _result(0.1), {"p": 1})]                  # FakeAsync hands back one per call
+    queued = fake.state_dict()["pending"]
+    assert queued == [(1, _result(0.1), {testing._AVERAGE: {"p": 1}})]   # what a resume queues again
+    _, arrived = t.run(2, 2, "live", lambda: {"p": 2}, average="avg")    # the last cycle: everything
+    assert [(s, r.get("policy", "live"), p) for s, r, p in arrived] == [
+        (1, "average", {"p": 1}), (2, "live", {"p": 2}), (2, "average", {"p": 2})]
+
+
+def test_the_average_s_ranking_has_its_own_logs_tags_and_counters(tmp_path, capsys):
+    class Logger:
+        def __init__(self):
+            self.rows = []
+
+        def log_scalar(self, k, v, step):
+            self.rows.append((k, step))
+
+    live = RankedTests(tmp_path, {0: (0.5, ">=")}, keep_best=2)
+    avg = RankedTests(tmp_path, {0: (0.5, ">=")}, keep_best=2, policy="average")
+    counters = {"best_success": -1.0, "reached_at": None, "cycle": 2}
+    arrived = [(2, _result(0.4), {"loss": {"w": torch.ones(1)}, "counters": {"cycle": 2}}),
+               (2, {**_result(0.6), "policy": "average"},
+                {"loss": {"w": torch.ones(1)}, "actor_average": {"w": torch.full((1,), 2.0)}, "counters": {"cycle": 2}})]
+    logger = Logger()
+    for r in (live, avg):
+        r.observe(arrived, counters, logger)
+    assert counters == {"best_success": 0.4, "reached_at": None, "cycle": 2, "best_average_success": 0.6,
+                        "reached_average_at": 2}
+    assert "the test of the average actor of cycle 2 meets" in capsys.readouterr().out
+    logged = {k for k, _ in logger.rows}
+    assert {"test/success", "time/test_wall", "test_average/success", "test_average/success_N4",
+            "time/test_average_wall", "time/test_average_cpu"} <= logged
+    assert not any(k.startswith("test_average/") for k, _ in logger.rows[:len(logger.rows) // 2])
+    for r in (live, avg):
+        r.save({"loss": {"w": torch.zeros(1)}, "counters": counters, "rng": {}, "tests": None})
+    assert (tmp_path / "best").exists() and (tmp_path / "best_average").exists()
+    assert (tmp_path / "reached_average").exists() and not (tmp_path / "reached").exists()
+    best, _ = load_checkpoint(tmp_path, "best_average")
+    assert best["tested"] == "average" and best["counters"]["best_average_success"] == 0.6
+    assert torch.equal(best["actor_average"]["w"], torch.full((1,), 2.0))
+    assert "tested" not in load_checkpoint(tmp_path, "best")[0]
+    with pytest.raises(ValueError, match="policy must be one of"):
+        RankedTests(tmp_path, None, 1, policy="target")
+
+
+def test_in_process_tests_are_logged_by_the_ranking_without_a_cost():
+    rows = []
+
+    class Logger:
+        def log_scalar(self, k, v, step):
+            rows.append((k, v, step))
+
+    RankedTests("unused", None, 1).observe([(3, _result(0.25), None)], {"best_success": -1.0, "reached_at": None},
+                                           Logger())
+    assert ("test/success", 0.25, 3) in rows and not any(k.startswith("time/") for k, _, _ in rows)

@@ -243,3 +243,39 @@ def test_the_energy_share_waits_for_starvation_and_survives_a_resume(tmp_path):
     assert "resumed from" in p.stdout and json.loads((run / "result.json").read_text())["energy_starved_at"] == 0
     rows = [r.split(",") for r in (run / "log/scalars/train/energy_uniform.csv").read_text().split()]
     assert [float(v) for _, v in rows] == [0.0, 0.5, 0.5, 0.5]
+
+
+def _series(run, key):
+    path = run / "log" / "scalars" / f"{key}.csv"
+    return [(int(c), float(v)) for c, v in (r.split(",") for r in path.read_text().split())]
+
+
+@pytest.mark.parametrize("eval_async", [False, True])
+def test_average_tests_the_actor_s_average_beside_it_and_trains_exactly_the_same(tmp_path, eval_async):
+    """average=five_cycles: the live actor's tests, losses and checkpoints are those of the same run without it
+    (here resumed halfway, too); the average's tests are logged under test_average/ at the same cycles, on the same
+    episodes, with its own best_average checkpoint, which recipes/evaluate.py restores as the average."""
+    common = ["method=hgg", "task.epochs=2", f"eval_async={str(eval_async).lower()}"]
+    plain, averaged = tmp_path / "plain", tmp_path / "averaged"
+    train(plain, *common)
+    train(averaged, *common, "average=five_cycles", "max_cycles=2")
+    p = train(averaged, *common, "average=five_cycles")
+    assert "resumed from" in p.stdout
+    for key in ("test/success", "test/success_N0", "test/final_distance", "loss/loss_actor", "loss/q_pi",
+                "train/success"):
+        assert _series(plain, key) == _series(averaged, key), key
+    live, avg = _series(averaged, "test/success"), _series(averaged, "test_average/success")
+    assert [c for c, _ in avg] == [c for c, _ in live] == [1, 2, 3, 4]
+    state, _ = load_checkpoint(averaged, "latest")
+    assert state["actor_average"]["updates"] == 4 * 4 and state["actor_average"]["horizon"] == 5 * 4
+    assert state["counters"]["best_average_success"] == max(v for _, v in avg)
+    best, folder = load_checkpoint(averaged, "best_average")
+    assert best["tested"] == "average" and "actor_average" in best
+    assert best["test"]["success"] == max(v for _, v in avg)
+    assert not (plain / "best_average").exists() and "actor_average" not in load_checkpoint(plain, "latest")[0]
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    p = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), f"run_dir={averaged}",
+                        "tag=best_average", "episodes=3"], capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    out = json.loads((averaged / "eval-best_average.json").read_text())
+    assert out["actor"] == "average" and out["checkpoint"] == folder.name
