@@ -249,7 +249,9 @@ echo "$*" >> {tmp_path}/calls
 case "$1" in
   recipes/train.py) d=${{@: -1}}; d=${{d#run_dir=}}; mkdir -p "$d"
      if [ -f "$d/started" ]; then touch "$d/result.json"; else touch "$d/started"; exit 3; fi ;;
-  recipes/evaluate.py) for a in "$@"; do case "$a" in run_dir=*) touch "${{a#run_dir=}}/eval-best.json";; esac; done ;;
+  recipes/evaluate.py) for a in "$@"; do case "$a" in run_dir=*) d=${{a#run_dir=}};; tag=*) t=${{a#tag=}};;
+       actor=*) c=${{a#actor=}};; esac; done
+     if [ "$c" = tested ]; then touch "$d/eval-$t.json"; else touch "$d/eval-$t-$c.json"; fi ;;
   recipes/benchmark.py) exit 1 ;;
 esac
 """)
@@ -258,6 +260,7 @@ esac
     script = f"""set -u; cd {tmp_path}; sleep() {{ :; }}; source {lib}
 train_to_end runs/x benchmark=FetchPush seed=1 && train_to_end runs/x benchmark=FetchPush seed=1
 evaluate_once runs/x best 7 300; evaluate_once runs/x best 7 300
+evaluate_once runs/x latest 7 300 average; evaluate_once runs/x latest 7 300 average; ls runs/x | grep eval- | tr '\n' ' '
 chosen overrides && echo chose || echo refused
 (exit 0) & a=$!; (exit 4) & b=$!; finish_lanes runs/x $a $b && echo lanes-ok || echo lanes-failed
 (exit 0) & a=$!; finish_lanes runs/x $a && echo lanes-ok || echo lanes-failed"""
@@ -266,9 +269,11 @@ chosen overrides && echo chose || echo refused
     assert p.returncode == 0, p.stderr
     calls = (tmp_path / "calls").read_text().splitlines()
     assert [c.split()[0] for c in calls] == ["recipes/train.py", "recipes/train.py", "recipes/evaluate.py",
-                                            "recipes/benchmark.py", "recipes/archive_runs.py",
+                                            "recipes/evaluate.py", "recipes/benchmark.py", "recipes/archive_runs.py",
                                             "recipes/archive_runs.py"]
     assert calls[0].endswith("run_dir=runs/x") and "seed=7" in calls[2] and "episodes=300" in calls[2]
+    assert calls[2].endswith("actor=tested") and "tag=latest" in calls[3] and calls[3].endswith("actor=average")
+    assert "eval-best.json eval-latest-average.json" in p.stdout
     assert "resuming (attempt 1)" in p.stdout and p.stdout.split()[-3:] == ["refused", "lanes-failed", "lanes-ok"]
 
 
