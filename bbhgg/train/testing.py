@@ -25,8 +25,8 @@ from bbhgg.train.collect import Generator
 from bbhgg.train.evaluate import evaluate
 from bbhgg.train.paper import meets_line
 
-__all__ = ["POLICIES", "InProcessTester", "WorkerTester", "make_tester", "RankedTests", "result_metrics", "result_summary", "tested_state",
-           "tested_payload"]
+__all__ = ["POLICIES", "InProcessTester", "WorkerTester", "make_tester", "RankedTests", "result_metrics", "result_summary",
+           "tested_state", "tested_payload"]
 
 Arrived = list[tuple[int, dict, Any]]
 #: The policies a run may test: the live actor, and the average of the actor (``average_cycles`` > 0).
