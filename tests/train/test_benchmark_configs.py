@@ -119,14 +119,18 @@ def test_a_recipe_that_reads_a_run_folder_writes_nothing_of_hydras_into_it(path)
     assert {"override hydra/job_logging": "stdout"} in values.get("defaults", []), path.name
 
 
+@pytest.mark.parametrize("path", sorted(p for g in ("replay", "average") for p in (CONF / g).glob("*.yaml")))
+def test_a_global_option_yaml_sets_top_level_fields_and_restates_no_default(path):
+    """replay/ and average/ options (``@package _global_``): fields of ExperimentConfig, none at its default."""
+    defaults = asdict(ExperimentConfig())
+    values = yaml.safe_load(path.read_text())
+    assert values and set(values) <= set(defaults) and not {k: v for k, v in values.items() if defaults[k] == v}
+
+
 def test_the_replay_option_sets_the_energy_share_and_its_rules_hold():
     cfg = parse_config(_compose("benchmark=FetchMovingObstacle", "replay=starved_uniform"))
     assert (cfg.energy, cfg.energy_uniform, cfg.energy_uniform_below) == (True, 0.2, 0.25)
     assert parse_config(_compose("benchmark=FetchMovingObstacle")).energy_uniform == 0.0      # the paper's EBP
-    defaults = asdict(ExperimentConfig())
-    for path in (CONF / "replay").glob("*.yaml"):
-        values = yaml.safe_load(path.read_text())
-        assert values and set(values) <= set(defaults) and not {k: v for k, v in values.items() if defaults[k] == v}
     with pytest.raises(ValueError, match="energy_uniform_below needs energy_uniform > 0"):
         parse_config(_compose("energy_uniform_below=0.25"))
     with pytest.raises(ValueError, match="it needs energy=true"):
@@ -135,14 +139,10 @@ def test_the_replay_option_sets_the_energy_share_and_its_rules_hold():
         parse_config(_compose("energy_uniform=1.5"))
 
 
-def test_the_average_option_keeps_an_average_of_the_actor_and_restates_no_default():
+def test_the_average_option_keeps_an_average_of_the_actor():
     cfg = parse_config(_compose("benchmark=FetchMovingObstacle", "average=five_cycles"))
     assert cfg.average_cycles == 5.0 and parse_config(_compose("benchmark=FetchMovingObstacle")).average_cycles == 0.0
     assert cfg.fingerprint() != parse_config(_compose("benchmark=FetchMovingObstacle")).fingerprint()
-    defaults = asdict(ExperimentConfig())
-    for path in (CONF / "average").glob("*.yaml"):
-        values = yaml.safe_load(path.read_text())
-        assert values and set(values) <= set(defaults) and not {k: v for k, v in values.items() if defaults[k] == v}
     with pytest.raises(ValueError, match="average_cycles"):
         parse_config(_compose("average_cycles=-1"))
 
