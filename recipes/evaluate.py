@@ -36,7 +36,7 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from bbhgg.envs import get_task, task_names  # noqa: E402
 from bbhgg.train.contacts import contact_geometry, keep_simulator_boxes  # noqa: E402
 from bbhgg.train.evaluate import deterministic_rollout, episode_metrics, episode_outcomes  # noqa: E402
-from bbhgg.train.builder import restore_run  # noqa: E402
+from bbhgg.train.builder import ACTORS, restore_run  # noqa: E402
 from bbhgg.train.checkpoint import CheckpointError  # noqa: E402
 
 DEFAULT_SEED = 20261213      # the test episodes differ from the training and the training-test ones
@@ -133,8 +133,9 @@ def main(ecfg: DictConfig) -> dict:
             except ImportError:
                 raise SystemExit(f"video={video}: an .mp4 needs imageio and imageio-ffmpeg (pip install imageio "
                                  f"imageio-ffmpeg), which are not installed; give video=<file>.gif") from None
-    if ecfg.get("actor", "tested") not in ("tested", "live", "average"):
-        raise SystemExit(f"actor must be tested, live or average, got {ecfg.get('actor')!r}")
+    actor = ecfg.get("actor", "tested")
+    if actor not in ACTORS:
+        raise SystemExit(f"actor must be one of {', '.join(ACTORS)}, got {actor!r}")
     if ecfg.get("policy") is not None and ecfg.get("run_dir") is not None:
         raise SystemExit("give either run_dir=<run folder> or policy=<export folder | shipped>, not both")
     if ecfg.get("policy") is not None:
@@ -179,8 +180,7 @@ def main(ecfg: DictConfig) -> dict:
     if run_dir is not None:
         # eval-<tag>.json (the actor its checkpoint tested), eval-<tag>-<actor>.json for another actor; whole or
         # not at all: written aside, then renamed over
-        target = run_dir / (f"eval-{ecfg.tag}.json" if ecfg.get("actor", "tested") == "tested"
-                            else f"eval-{ecfg.tag}-{ecfg.actor}.json")
+        target = run_dir / (f"eval-{ecfg.tag}.json" if actor == "tested" else f"eval-{ecfg.tag}-{actor}.json")
         tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
         tmp.write_text(json.dumps(out, indent=2))
         os.replace(tmp, target)

@@ -18,10 +18,10 @@ Examples:
     >>> n = InputNormalizer(["observation"], [4])
     >>> policy, actor, _ = make_actor_critic(n, 2, hidden=8)
     >>> avg = ActorAverage(actor, horizon=4)
-    >>> avg.update(actor)                     # the first update copies the actor
+    >>> avg.update()                          # the first update copies the actor
     >>> with torch.no_grad():
     ...     _ = [p.add_(1.0) for p in actor.parameters()]
-    >>> avg.update(actor)                     # then each moves a quarter of the way
+    >>> avg.update()                          # then each moves a quarter of the way
     >>> w, a = next(avg.actor.parameters()), next(actor.parameters())
     >>> bool(torch.allclose(w, a - 0.75)), avg.updates
     (True, 2)
@@ -41,7 +41,8 @@ class ActorAverage:
     """An exponential moving average of an actor's parameters.
 
     Args:
-        actor: the live actor (a module; its parameters are averaged, its buffers taken as they are).
+        actor: the live actor (a module; its parameters are averaged, its buffers taken as they are); the average
+            follows this module.
         horizon (float): the average's horizon in updates (``decay = 1 - 1 / horizon``); at least 1 (1: the last
             actor).
 
@@ -54,6 +55,7 @@ class ActorAverage:
             raise ValueError(f"the average's horizon must be a number of updates >= 1, got {horizon}")
         self.horizon = float(horizon)
         self.decay = 1.0 - 1.0 / self.horizon
+        self.source = actor
         self.model = AveragedModel(actor, multi_avg_fn=get_ema_multi_avg_fn(self.decay), use_buffers=False)
 
     @property
@@ -67,9 +69,9 @@ class ActorAverage:
         return int(self.model.n_averaged)
 
     @torch.no_grad()
-    def update(self, actor: torch.nn.Module) -> None:
-        """Move the average towards ``actor``'s parameters (the first update copies them)."""
-        self.model.update_parameters(actor)
+    def update(self) -> None:
+        """Move the average towards the live actor's parameters (the first update copies them)."""
+        self.model.update_parameters(self.source)
 
     def policy(self, normalizer: torch.nn.Module) -> TensorDictSequential:
         """The acting policy of the average: ``normalizer -> averaged actor``, the structure (and state-dict keys)

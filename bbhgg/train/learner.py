@@ -145,7 +145,6 @@ class Learner:
         self.target_updater = SoftUpdate(loss, tau=config.tau)
         self.updates = 0                         # update() calls so far (critic steps)
         self.average: ActorAverage | None = None   # average_actor(): an average of the actor, for the tests
-        self._averaged: torch.nn.Module | None = None
 
     # -- to override ----------------------------------------------------------------------------------------
     @classmethod
@@ -168,13 +167,13 @@ class Learner:
         average (:meth:`average_actor`) if there is one."""
         self.target_updater.step()
         if self.average is not None:
-            self.average.update(self._averaged)
+            self.average.update()
 
     def average_actor(self, actor: torch.nn.Module, horizon: float) -> ActorAverage:
         """Keep an exponential average of ``actor`` (the live actor module this learner's loss trains) over about
         ``horizon`` target updates (:class:`~bbhgg.train.averaging.ActorAverage`), updated at every
         :meth:`target_update` and held in :meth:`state_dict`; the updates themselves are unchanged."""
-        self.average, self._averaged = ActorAverage(actor, horizon), actor
+        self.average = ActorAverage(actor, horizon)
         return self.average
 
     def train_cycle(self, sample, groups: int, per_group: int, before_group=None) -> TensorDictBase | None:

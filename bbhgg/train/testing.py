@@ -244,18 +244,17 @@ class RankedTests:
         self.best_key, self.reached_key = f"best{infix}_success", f"reached{infix}_at"
         self.best = self.reached = None
 
-    def observe(self, arrived: Arrived, counters: dict, logger=None, log_in_process: bool = True) -> None:
+    def observe(self, arrived: Arrived, counters: dict, logger=None) -> None:
         """Rank the tests of ``arrived`` of this ranking's policy and log them (with ``logger``) at their own
         step; a worker's test (its ``payload`` not None) with its cost (``time/test_wall``, ``time/test_cpu``; the
-        average's ``time/test_average_wall``, ...). ``log_in_process=False`` leaves a test between cycles (payload
-        None) unlogged."""
+        average's ``time/test_average_wall``, ...)."""
         self.best = self.reached = None
         counters.setdefault(self.best_key, -1.0)
         counters.setdefault(self.reached_key, None)
         for step, result, payload in arrived:
             if _policy(result) != self.policy:
                 continue
-            if logger is not None and (payload is not None or log_in_process):
+            if logger is not None:
                 cost = self.prefix.replace("test", "time/test")
                 logged = {**result_metrics(result, self.prefix),
                           **({f"{cost}_wall": result["seconds"], f"{cost}_cpu": result["cpu_seconds"]}

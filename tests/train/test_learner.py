@@ -300,6 +300,6 @@ def test_the_average_s_horizon_is_checked():
     avg = ActorAverage(actor, 1)                  # horizon 1: the last actor
     with torch.no_grad():
         next(actor.parameters()).add_(1.0)
-    avg.update(actor)
-    avg.update(actor)
+    avg.update()
+    avg.update()
     assert torch.equal(next(avg.actor.parameters()), next(actor.parameters())) and avg.decay == 0.0

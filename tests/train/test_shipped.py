@@ -370,7 +370,7 @@ def test_restore_run_and_export_take_the_actor_the_checkpoint_tested(tmp_path):
     live = restore_run(run, "best", n_envs=1, seed=0)
     assert live.actor == "live"
     avg = ActorAverage(live.agent.actor, horizon=2)
-    avg.update(live.agent.actor)
+    avg.update()
     with torch.no_grad():
         for p in avg.actor.parameters():
             p.mul_(0.5)
