@@ -23,7 +23,7 @@ Examples:
     ...     _ = [p.add_(1.0) for p in actor.parameters()]
     >>> avg.update()                          # then each moves a quarter of the way
     >>> w, a = next(avg.actor.parameters()), next(actor.parameters())
-    >>> bool(torch.allclose(w, a - 0.75)), avg.updates
+    >>> bool(torch.allclose(w, a - 0.75, atol=1e-6)), avg.updates    # float32 rounding: within a few ulp of 1
     (True, 2)
 """
 from __future__ import annotations

@@ -34,6 +34,21 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+# Ports Ray's head binds by default whatever --port says (dashboard, client server, dashboard agent's HTTP): ray
+# start refuses a worker-port block that holds one ("... trying to use a port number 52365 that is used by other
+# components").
+RAY_FIXED_PORTS = (8265, 10001, 52365)
+WORKER_PORTS = 200
+
+
+def _head_port() -> int:
+    """A free port for the head whose worker block (the next ``WORKER_PORTS`` ports) holds none of Ray's fixed ones."""
+    while True:
+        port = _free_port()
+        if not any(port <= p <= port + WORKER_PORTS for p in RAY_FIXED_PORTS) and port + WORKER_PORTS < 65536:
+            return port
+
+
 def _cluster_pids(temp_dir: str) -> list[int]:
     """Processes whose command line names this cluster's temporary folder (Ray's own processes name it)."""
     pids = []
@@ -96,12 +111,13 @@ def ray_cluster():
     temp_dir = tempfile.mkdtemp(prefix="ray")           # short: Ray's Unix sockets live under it (108-byte limit)
     work = Path(temp_dir) / "work"
     work.mkdir()
-    port = _free_port()
+    port = _head_port()
     address = f"127.0.0.1:{port}"
     ray = shutil.which("ray", path=os.path.dirname(sys.executable)) or shutil.which("ray")
     cmd = [ray, "start", "--head", "--block", f"--port={port}", "--node-ip-address=127.0.0.1", "--num-cpus=2",
            "--num-gpus=0", "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={temp_dir}",
-           "--object-store-memory=100000000", f"--min-worker-port={port + 1}", f"--max-worker-port={port + 200}"]
+           "--object-store-memory=100000000", f"--min-worker-port={port + 1}",
+           f"--max-worker-port={port + WORKER_PORTS}"]
     log = open(Path(temp_dir) / "ray-start.log", "w")
     head = subprocess.Popen(cmd, cwd=work, env=ray_env(), stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
