@@ -332,6 +332,7 @@ class HindsightReplayBuffer(HERReplayBuffer):
                 key = (key,) if isinstance(key, str) else key
                 keys.append({"key": "/".join(key), "dtype": str(value.dtype).replace("torch.", ""),
                              "shape": list(value.shape[1:])})
+            keys.sort(key=lambda k: k["key"])   # the same file for the same contents, whatever the storage's order
         meta = {"format": _REPLAY_FORMAT, "horizon": self.horizon, "capacity_rows": int(self._storage.max_size),
                 "capacity_episodes": self.capacity_episodes, "write_count": written, "len": n,
                 "whole_episodes": self._whole_episodes,

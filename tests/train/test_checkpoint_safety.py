@@ -297,6 +297,21 @@ def test_replay_continues_alike_after_load(tmp_path):
     assert (rb2.sample() == a).all()
 
 
+def test_replay_manifest_is_the_same_file_whatever_the_storage_s_key_order(tmp_path):
+    eps = _episodes(2)
+    keys = list(eps.keys(include_nested=True, leaves_only=True))
+    reordered = TensorDict({}, eps.batch_size)
+    for k in reversed(keys):                         # the same contents, the keys inserted the other way round
+        reordered[k] = eps[k]
+    files = []
+    for i, batch in enumerate((eps, reordered)):
+        rb = _buffer()
+        rb.extend_episodes(batch)
+        rb.save_to(tmp_path / str(i))
+        files.append((tmp_path / str(i) / "replay.json").read_bytes())
+    assert files[0] == files[1]
+
+
 def test_replay_checkpoint_writes_only_the_new_chunk(tmp_path):
     rb = _buffer(capacity=6)
     sizes = []
