@@ -152,7 +152,10 @@ def restore(cfg, run_dir: str | Path, resuming: bool, digest, *, learner, sync_p
     if cfg.method.hgg and not sampler.active and counters["hgg_stopped_at"] is None:   # a checkpoint from before
         counters["hgg_stopped_at"] = counters["cycle"] - 1                            # the counter: stopped by now
     set_rng_state(state["rng"], collector, tester, frames=counters["env_steps"])
-    tester.load_state_dict(state.get("tests"))   # the tests still queued at the checkpoint, again
+    try:                                    # the tests still queued at the checkpoint, again
+        tester.load_state_dict(state.get("tests"))
+    except ValueError as e:
+        raise SystemExit(f"cannot resume from {folder}: {e}") from None
     if (folder / "replay").exists():        # no pickle; load_checkpoint checked every file against the manifest
         try:
             rb.load_from(folder / "replay", verify=False)

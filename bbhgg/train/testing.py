@@ -140,7 +140,13 @@ class InProcessTester(_Schedule):
         return None
 
     def load_state_dict(self, state) -> None:
-        """Nothing queued between cycles."""
+        """Nothing queued between cycles; a worker's checkpoint that still holds queued tests is refused
+        (``ValueError``), so that no test is lost when a run resumes with ``eval_async=false``."""
+        pending = (state or {}).get("pending") or []
+        if pending:
+            steps = ", ".join(str(step) for step, *_ in pending)
+            raise ValueError(f"it holds {len(pending)} test(s) queued for a test worker (cycle {steps}), which an "
+                             f"in-process tester cannot run: resume with eval_async=true")
 
     def close(self) -> None:
         """Nothing to release."""

@@ -105,6 +105,29 @@ def test_refusals(tmp_path):
         restore(_cfg(), tmp_path / "empty", True, None, **_pieces())
 
 
+def test_a_worker_s_queued_tests_are_not_dropped_by_an_in_process_resume(tmp_path):
+    """A run checkpointed with a test still queued in its worker, resumed with eval_async=false: refused, naming
+    the remedy, instead of losing that test (and the best checkpoint it may give)."""
+    from bbhgg.train.testing import InProcessTester
+
+    class Env:
+        def __init__(self):
+            self.base_env, self.g = self, Generator(np.random.default_rng(0))
+
+        def rng_state(self):
+            return self.g.rng_state()
+
+        def set_rng_state(self, s):
+            self.g.set_rng_state(s)
+
+    cfg, written = _cfg(), _pieces()
+    state = _write(tmp_path, cfg, written, cycle=4)
+    save_checkpoint(tmp_path, 5, {**state, "tests": {"seed": 1, "pending": [(4, {"w": torch.ones(2)}, None)]}})
+    with pytest.raises(SystemExit, match=r"cannot resume from .*latest-000005: it holds 1 test\(s\) queued .*"
+                                         r"\(cycle 4\).*eval_async=true"):
+        restore(cfg, tmp_path, True, None, **{**_pieces(), "tester": InProcessTester(Env(), None, every=2)})
+
+
 def test_older_checkpoints_generator_list():
     c, t = Collector(0), FakeTester(np.random.default_rng(1))
     old = {"torch": torch.get_rng_state(), "numpy": np.random.get_state()[1].tolist(), "python": random.getstate()[1],
