@@ -144,7 +144,7 @@ class InProcessTester(_Schedule):
         (``ValueError``), so that no test is lost when a run resumes with ``eval_async=false``."""
         pending = (state or {}).get("pending") or []
         if pending:
-            steps = ", ".join(str(step) for step, *_ in pending)
+            steps = ", ".join(str(step) for step in sorted({step for step, *_ in pending}))   # live and average
             raise ValueError(f"it holds {len(pending)} test(s) queued for a test worker (cycle {steps}), which an "
                              f"in-process tester cannot run: resume with eval_async=true")
 

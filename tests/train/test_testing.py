@@ -140,8 +140,8 @@ def test_in_process_tester_refuses_the_tests_a_worker_left_queued():
     t = InProcessTester(None, None, every=2)
     t.load_state_dict(None)                                      # an in-process run's checkpoint
     t.load_state_dict({"seed": 3, "pending": []})                # a worker's, nothing queued
-    with pytest.raises(ValueError, match=r"2 test\(s\) queued for a test worker \(cycle 4, 4\).*eval_async=true"):
-        t.load_state_dict({"seed": 3, "pending": [(4, {}, None), (4, {}, {"average_of": None})]})
+    with pytest.raises(ValueError, match=r"3 test\(s\) queued for a test worker \(cycle 4, 6\).*eval_async=true"):
+        t.load_state_dict({"seed": 3, "pending": [(4, {}, None), (4, {}, {"average_of": None}), (6, {}, None)]})
 
 
 # --- the average of the actor, tested beside the live one --------------------------------------------------------
