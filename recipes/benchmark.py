@@ -7,6 +7,7 @@ Subcommands (each prints markdown tables, then one JSON line last)::
     python recipes/benchmark.py summary [results/benchmark] [--eval-seed 20261224] [--episodes 300]
     python recipes/benchmark.py diagnosis <results folder of an A/B>   # the live diagnosis series of its runs
     python recipes/benchmark.py choice results/ab/<Task> [results/ab2/<Task> [results/ab3/<Task>]]   # the A/Bs' choice
+    python recipes/benchmark.py ship [results/benchmark] [--method bbox_hgg]   # the seed each task ships
 
 ``ab``: for every arm (a sub-folder, or a ``--arm NAME=FOLDER``) and seed (its ``seed<k>`` run folders), per seed:
 
@@ -81,14 +82,26 @@ live actor and an average of it (``average=five_cycles``), so it has the paired 
 "arm": the config's arm (the first's or the second's) or null, "overrides": ["learner=<a>", ...] or null,
 "tested": "live" | "average" | null}`` (``overrides`` null: the first missed a target and the second has not run;
 ``tested`` null: the actor is not chosen yet, the third A/B being needed and not finished).
+
+``ship``: the protocol's shipping rule (docs/results.md, "Protocol"), from the same run folders as ``summary``: per
+task, among the ``--method`` runs that ran their whole budget, the seed whose best checkpoint has the highest
+per-cycle test success (the run's highest ``test/success``, the first of equal ones: the checkpoint its ``best`` tag
+holds; ``test_average/success`` and ``best_average`` for a run that kept an average of the actor), a tie going to
+the lower seed. It reads only the training-time tests, never a held-out evaluation. It prints every candidate and
+the export command of the chosen one (``recipes/export_policy.py``, with the run folder of the run's
+``config.json``). The JSON line: ``{"<task>": {"seed": k or null, "run_dir": ..., "tag": "best" | "best_average",
+"cycle": c, "test": x, "export": "python recipes/export_policy.py ...", "candidates": {"<seed>": {"cycle": c,
+"test": x, "complete": bool}}, "all_complete": bool}}`` (``seed`` null, with a ``reason``, where no run is
+complete; ``all_complete`` false: some run has not finished, so the pick is provisional and may change).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import shlex
 import sys
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from bbhgg.train.config import ExperimentConfig, budget_cycles
 from bbhgg.train.paper import PAPER_BBOX_HGG, meets_line, reach_line
@@ -196,8 +209,7 @@ def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> di
     for name, arm in dirs.items():
         if not arm.is_dir():
             raise ValueError(f"arm {name}: no folder {arm}")
-        runs = sorted((r for r in arm.iterdir() if r.name.startswith("seed") and (r / "config.json").is_file()
-                       and (r / "log" / "scalars").is_dir()), key=_seed_key)
+        runs = run_folders(arm)
         if runs:
             seeds[name] = [seed_figures(r) for r in runs]
             if paired := [r for r in runs if averages(r)]:    # the same runs' average of the actor: a paired arm
@@ -380,6 +392,12 @@ def t_interval(values: list[float], level: float = 0.95) -> tuple[float | None, 
     return mean, sd, [mean - half, mean + half]
 
 
+def run_folders(folder: Path) -> list[Path]:
+    """The ``seed<k>`` run folders (``config.json`` and ``log/scalars/``) directly below ``folder``, by seed."""
+    return sorted((r for r in folder.iterdir() if r.name.startswith("seed") and (r / "config.json").is_file()
+                   and (r / "log" / "scalars").is_dir()), key=_seed_key)
+
+
 def _budget(cfg: dict) -> int | None:
     """A saved config's budget in cycles (None where it says neither ``task.epochs`` nor ``max_cycles``)."""
     return budget_cycles(cfg.get("task", {}).get("epochs"), cfg.get("cycles", ExperimentConfig.cycles),
@@ -435,8 +453,7 @@ def summary(folder: Path, eval_seed: int = PROTOCOL_EVAL_SEED, episodes: int = P
     rows_of: dict = {}
     for task_dir in sorted(p for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []:
         for method_dir in sorted(p for p in task_dir.iterdir() if p.is_dir()):
-            runs = sorted((r for r in method_dir.iterdir() if r.name.startswith("seed")
-                           and (r / "config.json").is_file() and (r / "log" / "scalars").is_dir()), key=_seed_key)
+            runs = run_folders(method_dir)
             if not runs:
                 continue
             rows = [summary_seed(r, eval_seed, episodes) for r in runs]
@@ -465,6 +482,72 @@ def summary(folder: Path, eval_seed: int = PROTOCOL_EVAL_SEED, episodes: int = P
     if not tasks:
         raise ValueError(f"no <task>/<method>/seed<k>/ run folders (config.json + log/scalars/) in {folder}")
     return {"tasks": tasks, "seeds": rows_of}
+
+
+def _safe_run_dir(value) -> str | None:
+    """A run folder named by an (untrusted) ``config.json``: a relative path without ``..``, else None."""
+    if not isinstance(value, str) or not value:
+        return None
+    path = PurePosixPath(value)
+    return None if path.is_absolute() or ".." in path.parts or "\\" in value else str(path)
+
+
+def ship_candidate(run: Path) -> dict:
+    """One run folder's candidacy for its task's shipped agent: the tested actor's tag (``best``, or
+    ``best_average`` where the run kept an average of the actor), the first cycle of its highest per-cycle test
+    success and that success, and ``complete`` (it ran its whole budget)."""
+    cfg = json.loads((run / "config.json").read_text())
+    prefix, tag = POLICY_LOGS["average" if averages(run) else "live"]
+    test = read_scalar(run, f"{prefix}/success")
+    budget = _budget(cfg)
+    cycle = max(sorted(test), key=lambda c: test[c]) if test else None     # max keeps the first of equal ones
+    return {"seed": cfg.get("seed"), "task": cfg["task"]["name"], "tag": tag, "cycle": cycle,
+            "test": None if cycle is None else round(float(test[cycle]), 4), "run_dir": _safe_run_dir(cfg.get("run_dir")),
+            "complete": bool(test) and budget is not None and max(test) >= budget}
+
+
+def ship(folder: Path, method: str = "bbox_hgg") -> dict:
+    """The shipping rule on ``folder`` (``<task>/<method>/seed<k>/``): ``{task: choice}`` (see the module docstring).
+
+    Raises:
+        ValueError: no ``<task>/<method>/seed<k>/`` run folders, or a task folder holding another task's runs.
+    """
+    folder, out = Path(folder), {}
+    for method_dir in sorted(folder.glob(f"*/{method}")) if folder.is_dir() else []:
+        rows = [ship_candidate(r) for r in run_folders(method_dir)]
+        if not rows:
+            continue
+        task = method_dir.parent.name
+        if {r["task"] for r in rows} != {task}:
+            raise ValueError(f"{method_dir} holds runs of {sorted({r['task'] for r in rows})}, not {task}")
+        done = [r for r in rows if r["complete"] and r["test"] is not None]
+        fig: dict = {"candidates": {str(r["seed"]): {k: r[k] for k in ("cycle", "test", "complete")} for r in rows},
+                     "all_complete": len(done) == len(rows)}
+        if not done:
+            out[task] = {"seed": None, "reason": f"no {method} run of {task} ran its whole budget", **fig}
+            continue
+        best = min(done, key=lambda r: (-r["test"], r["seed"]))                  # a tie goes to the lower seed
+        run_dir = best["run_dir"] or f"<the run folder of {method_dir.name}/seed{best['seed']}>"
+        export = (f"python recipes/export_policy.py run_dir={shlex.quote(run_dir)} tag={best['tag']} "
+                  f"out=bbhgg/agents/{task}")
+        out[task] = {k: best[k] for k in ("seed", "run_dir", "tag", "cycle", "test")} | {"export": export, **fig}
+    if not out:
+        raise ValueError(f"no <task>/{method}/seed<k>/ run folders (config.json + log/scalars/) in {folder}")
+    return out
+
+
+def print_ship(out: dict) -> None:
+    for task, fig in out.items():
+        print(f"### {task}\n\n| seed | best per-cycle test | at cycle | whole budget | shipped |\n|---|---|---|---|---|")
+        for seed, c in fig["candidates"].items():
+            print(f"| {seed} | {_cell(c['test'])} | {_cell(c['cycle'])} | {'yes' if c['complete'] else 'no'} "
+                  f"| {'yes' if str(fig['seed']) == seed else ''} |")
+        if fig["seed"] is None:
+            print(f"\n{fig['reason']}\n")
+            continue
+        unfinished = sum(not c["complete"] for c in fig["candidates"].values())
+        print(f"\n{fig['export']}\n" + ("" if fig["all_complete"] else
+              f"provisional: {unfinished} of {len(fig['candidates'])} runs have not finished their budget\n"))
 
 
 def _paper_cell(task: str) -> str:
@@ -705,6 +788,10 @@ def main(argv: list[str] | None = None) -> dict:
     p_choice.add_argument("first", type=Path)
     p_choice.add_argument("second", type=Path, nargs="?", default=None)
     p_choice.add_argument("third", type=Path, nargs="?", default=None)
+    p_ship = sub.add_parser("ship", help="the seed and checkpoint each task ships: <folder>/<task>/<method>/seed<k>/",
+                            description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p_ship.add_argument("folder", type=Path, nargs="?", default=Path("results/benchmark"))
+    p_ship.add_argument("--method", default="bbox_hgg", help="the method whose runs ship (default: bbox_hgg)")
     args = ap.parse_args(argv)
     compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
         "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm)), print_ab, lambda out: out["arms"]),
@@ -712,6 +799,7 @@ def main(argv: list[str] | None = None) -> dict:
                     lambda out: out["tasks"]),
         "diagnosis": (lambda: diagnosis(args.folder, args.from_cycle), print_diagnosis, lambda out: out),
         "choice": (lambda: choice(args.first, args.second, args.third), print_choice, lambda out: out),
+        "ship": (lambda: ship(args.folder, args.method), print_ship, lambda out: out),
     }[args.command]
     try:
         out = compute()

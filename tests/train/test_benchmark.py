@@ -396,3 +396,49 @@ def test_summary_reports_a_run_that_kept_the_average_by_the_average_s_evaluation
                                                           **{f"success_N{n}": fig for n in (0, 2, 4)}}))
     row = bench.summary_seed(run, 20261224, 300)
     assert row["counted"] and row["best"]["N0"] == 0.9 and row["final"]["N0"] == 0.8
+
+
+# --- ship: the protocol's shipping rule ------------------------------------------------------------------------
+def test_ship_takes_the_highest_best_test_of_the_whole_runs_a_tie_to_the_lower_seed(recipe, tmp_path, capsys):
+    bench = recipe("benchmark")
+    root = tmp_path / "benchmark"
+    b = root / "FetchMovingObstacle" / "bbox_hgg"
+
+    def run(seed, tests, last_budget=6, run_dir=None):
+        r = b / f"seed{seed}"
+        write_run(r, tests={c: {"success_N4": v} for c, v in tests.items()})
+        cfg = json.loads((r / "config.json").read_text())
+        cfg |= {"max_cycles": last_budget, "run_dir": run_dir or f"runs/benchmark/FetchMovingObstacle/bbox_hgg/seed{seed}"}
+        (r / "config.json").write_text(json.dumps(cfg))
+        return r
+
+    run(203, {2: 0.5, 4: 0.9, 6: 0.9})                  # 0.9 at cycle 4 (the first of equal ones)
+    run(202, {2: 0.9, 4: 0.6, 6: 0.2})                  # ties with 203 at 0.9: the lower seed ships
+    run(204, {2: 1.0, 4: 0.3})                          # higher, but unfinished (4 of 6 cycles): not a candidate
+    run(205, {2: 0.1, 4: 0.2, 6: 0.3}, run_dir="/abs/../x")   # a run folder that is not a safe relative path
+    write_run(root / "FetchMovingObstacle" / "hgg" / "seed201", tests={2: {"success_N4": 1.0}})   # another method
+    (root / "FetchMovingObstacle" / "bbox_hgg" / "seed202" / "eval-best.json").write_text(
+        json.dumps({"success_N0": 0.0, "success_N2": 0.0, "success_N4": 0.0}))   # held-out figures are never read
+    out = bench.main(["ship", str(root)])
+    printed = capsys.readouterr().out
+    assert "provisional: 1 of 4 runs have not finished their budget" in printed
+    last = json.loads(printed.strip().splitlines()[-1])
+    f = last["FetchMovingObstacle"]
+    assert last == out and (f["seed"], f["cycle"], f["test"], f["tag"]) == (202, 2, 0.9, "best")
+    assert f["export"] == ("python recipes/export_policy.py run_dir=runs/benchmark/FetchMovingObstacle/bbox_hgg/seed202 "
+                           "tag=best out=bbhgg/agents/FetchMovingObstacle")
+    assert f["candidates"]["203"] == {"cycle": 4, "test": 0.9, "complete": True}
+    assert f["candidates"]["204"]["complete"] is False and f["all_complete"] is False   # the pick is provisional
+    assert bench.ship_candidate(b / "seed205")["run_dir"] is None
+    # a run that kept the average ships the average's best checkpoint, ranked on the average's tests
+    _average_logs(b / "seed205", {2: t(1.0, 1.0, 1.0), 4: t(0.2, 0.2, 0.2), 6: t(0.2, 0.2, 0.2)},
+                  {"success_N0": 0.0, "success_N2": 0.0, "success_N4": 0.0})
+    f = bench.ship(root)["FetchMovingObstacle"]
+    assert (f["seed"], f["tag"], f["cycle"], f["test"]) == (205, "best_average", 2, 1.0)
+    assert "run_dir='<the run folder of bbox_hgg/seed205>' tag=best_average" in f["export"]
+    shutil.rmtree(b / "seed204")                             # every run finished: the pick is final
+    assert bench.ship(root)["FetchMovingObstacle"]["all_complete"] is True
+    out = bench.ship(root, method="hgg")["FetchMovingObstacle"]   # its one run has no budget: none is complete
+    assert out["seed"] is None and "ran its whole budget" in out["reason"]
+    with pytest.raises(SystemExit, match="no <task>/bbox_hgg/seed<k>/"):
+        bench.main(["ship", str(tmp_path / "empty")])
