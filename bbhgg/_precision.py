@@ -10,15 +10,23 @@ The decision reads torch's own view of the CPU: the vector width ATen dispatches
 the feature flags ``torch.cpu.get_capabilities()`` reports (cpuinfo's, the same as ``/proc/cpuinfo``'s
 ``avx512_bf16`` / ``amx_bf16`` on Linux; ``/proc/cpuinfo`` is read where torch has no such mapping). The
 environment variable ``BBHGG_FAST_DTYPE`` (``bfloat16`` or ``float32``) overrides the choice.
+
+:func:`resolve_precision` turns a config's ``precision`` (``"float32"``, ``"bfloat16"`` or ``"auto"``) into the
+dtype a computation runs in, and :func:`autocast` gives the matching context (torch's autocast for bfloat16,
+nothing at all for float32, so a float32 computation is exactly the one written without it).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 
 import torch
 
-__all__ = ["cpu_features", "fast_dtype", "native_bf16"]
+__all__ = ["PRECISIONS", "autocast", "cpu_features", "fast_dtype", "native_bf16", "resolve_precision"]
+
+#: A config's ``precision`` values (:func:`resolve_precision`).
+PRECISIONS = ("float32", "bfloat16", "auto")
 
 _X86_BF16 = ("avx512_bf16", "amx_bf16")
 _ARM_BF16 = ("bf16", "sve_bf16")
@@ -84,3 +92,48 @@ def fast_dtype() -> torch.dtype:
             return torch.float32
         raise ValueError(f"{_OVERRIDE}={forced!r}: expected 'bfloat16' or 'float32'")
     return torch.bfloat16 if native_bf16() else torch.float32
+
+
+def resolve_precision(precision: str, device: torch.device | str = "cpu") -> torch.dtype:
+    """The dtype of a computation whose config says ``precision``, on ``device``.
+
+    ``"float32"`` and ``"bfloat16"`` are taken as they are; ``"auto"`` is :func:`fast_dtype` on the CPU (bfloat16
+    only where the CPU computes it natively) and float32 on any other device.
+
+    Raises:
+        ValueError: ``precision`` is none of :data:`PRECISIONS`.
+
+    Examples:
+        >>> resolve_precision("float32"), resolve_precision("bfloat16", "cuda")
+        (torch.float32, torch.bfloat16)
+        >>> resolve_precision("auto", "cuda")
+        torch.float32
+        >>> resolve_precision("fp16")
+        Traceback (most recent call last):
+        ...
+        ValueError: precision must be one of float32, bfloat16, auto; got 'fp16'
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}; got {precision!r}")
+    if precision == "auto":
+        return fast_dtype() if torch.device(device).type == "cpu" else torch.float32
+    return torch.bfloat16 if precision == "bfloat16" else torch.float32
+
+
+def autocast(dtype: torch.dtype, device: torch.device | str = "cpu"):
+    """The context a computation of ``dtype`` runs in: torch's autocast to bfloat16 on ``device``'s type, or, for
+    float32, a context that does nothing (the computation is the plain float32 one, bit for bit).
+
+    Examples:
+        >>> with autocast(torch.bfloat16):
+        ...     (torch.ones(2, 2) @ torch.ones(2, 2)).dtype
+        torch.bfloat16
+        >>> with autocast(torch.float32):
+        ...     (torch.ones(2, 2) @ torch.ones(2, 2)).dtype
+        torch.float32
+    """
+    if dtype == torch.float32:
+        return contextlib.nullcontext()
+    if dtype != torch.bfloat16:
+        raise ValueError(f"autocast: float32 or bfloat16, not {dtype}")
+    return torch.autocast(torch.device(device).type, dtype=torch.bfloat16)

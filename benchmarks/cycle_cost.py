@@ -15,10 +15,13 @@ with ``eval_async`` the time spent handing the test to its worker or waiting for
 Seconds per cycle = the logged ``time/wall_clock`` at the last cycle less that at the warm-up cycle, over
 ``--cycles``. The run's last cycle also waits for its final test (``AsyncTester.wait_all``), at both revisions
 alike; with few cycles that wait weighs on both figures. Last line: one JSON object with both and ``cycle_time_ratio_vs_ref`` (head / ref, median runs).
+``--head <override>`` (repeatable) adds an override at HEAD only, for a knob the ref does not have (``--head
+learner.precision=auto``: the learner's forward in bfloat16 where the CPU computes it natively).
 Without ``--ref``, HEAD alone (``ref_seconds_per_cycle`` and the ratio null): ``benchmarks/gpu_check.sh`` times a
 ``device=cuda`` cycle so.
 
     MUJOCO_GL=egl LP_NUM_THREADS=0 python benchmarks/cycle_cost.py --ref 2916dcd [--cycles 3] [--repeats 1] \\
+        [--head learner.precision=auto] \\
         [-- task=FetchMovingObstacle method=bbox_hgg q_min=-50 threads=1 eval_every=2 eval_async=true]
 """
 from __future__ import annotations
@@ -83,6 +86,8 @@ def main() -> None:
                                                "alone (no ratio; e.g. benchmarks/gpu_check.sh)")
     p.add_argument("--cycles", type=int, default=3, help="timed cycles per run, after one warm-up cycle")
     p.add_argument("--repeats", type=int, default=1, help="ref/head pairs, interleaved")
+    p.add_argument("--head", action="append", default=[], metavar="OVERRIDE",
+                   help="an override at HEAD only (a knob the ref lacks), e.g. learner.precision=auto; repeatable")
     p.add_argument("overrides", nargs="*", help=f"train.py overrides (default: {' '.join(DEFAULT)})")
     args = p.parse_args()
     overrides = args.overrides or DEFAULT
@@ -96,7 +101,7 @@ def main() -> None:
     try:
         for _ in range(args.repeats):
             for tag, tree in trees:
-                r = run_once(tree, overrides, args.cycles, tmp, tag)
+                r = run_once(tree, overrides + (args.head if tag == "head" else []), args.cycles, tmp, tag)
                 runs[tag].append(r)
                 print(f"{tag:4s} {r['seconds_per_cycle']:7.2f} s per cycle | " + " ".join(
                     f"{k} {r['stages'][k]:.2f}" for k in STAGES), flush=True)
@@ -110,7 +115,8 @@ def main() -> None:
     print(f"{'stage':12s} " + " ".join(f"{k + ' s':>8s}" for k in runs))
     for s in STAGES:
         print(f"{s:12s} " + " ".join(f"{stages[k][s]:8.2f}" for k in runs))
-    emit({"benchmark": "cycle_cost", "ref": args.ref, "overrides": overrides, "cycles": args.cycles,
+    emit({"benchmark": "cycle_cost", "ref": args.ref, "overrides": overrides, "head_overrides": args.head,
+          "cycles": args.cycles,
           "repeats": args.repeats, "ref_seconds_per_cycle": med.get("ref"), "head_seconds_per_cycle": med["head"],
           "stages": stages, "cycle_time_ratio_vs_ref": med["head"] / med["ref"] if "ref" in med else None,
           "machine": machine()})

@@ -19,7 +19,12 @@ observation 25 + goal 3, action 4.
 * ``bbhgg_energy``: ``bbhgg`` with the energy-based prioritisation the training recipe uses by default
   (``energy=True``): more work than the plain loops' uniform draw, so not in the headline;
 * ``bbhgg_update_only`` / ``plain_fast_update_only``: the update alone on one fixed sampled batch (no replay
-  draw), to split the gap between the learner's maths and the replay buffer's draw.
+  draw), to split the gap between the learner's maths and the replay buffer's draw;
+* ``bbhgg_bf16`` / ``bbhgg_bf16_update_only``: ``bbhgg`` / ``bbhgg_update_only`` with the learner's
+  ``precision=bfloat16`` (the forward under bfloat16 autocast, output layers, parameters and Adam in float32; a
+  copy of the networks): ``bf16_update_speedup`` = ``bbhgg_bf16`` / ``bbhgg`` updates per second, and
+  ``bf16_native`` whether this CPU computes bf16 natively (where it does not, bf16 is emulated and slower: the
+  learner's ``precision=auto`` then keeps float32).
 
 The same work per update in the headline pair: the plain loops draw uniformly over the stored transitions, so
 ``bbhgg`` uses the buffer's uniform sampler (``energy=False``); every variant runs on one torch thread
@@ -62,6 +67,7 @@ from torch.utils._python_dispatch import TorchDispatchMode  # noqa: E402
 from torch.utils.flop_counter import flop_registry  # noqa: E402
 from torchrl.objectives import SoftUpdate  # noqa: E402
 
+from bbhgg._precision import native_bf16  # noqa: E402
 from bbhgg.modules import InputNormalizer, make_actor_critic  # noqa: E402
 from bbhgg.objectives import HERDDPGLoss  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer, goal_reward  # noqa: E402
@@ -197,6 +203,11 @@ def main() -> None:
             up.step()
 
     fixed = rb.sample()
+    loss16 = copy.deepcopy(loss)                    # the same networks, trained apart in bf16 (timing only)
+    opt_a16, opt_c16 = make_optimizers(loss16)
+
+    def bbhgg_bf16(batch=None):
+        ddpg_update(loss16, rb.sample() if batch is None else batch, opt_a16, opt_c16, dtype=torch.bfloat16)
 
     def bbhgg_update_only():
         ddpg_update(loss, fixed, opt_a, opt_c)
@@ -258,7 +269,8 @@ def main() -> None:
     variants = {"bbhgg": bbhgg_update, "plain": plain.update, "plain_fused_adam": plain_fused.update,
                 "plain_fast": plain_fast.update, "torchrl_stock": stock_update,
                 "bbhgg_energy": lambda: bbhgg_update(rb_energy), "bbhgg_update_only": bbhgg_update_only,
-                "plain_fast_update_only": plain_fixed.update, "hidden_gemm": hidden_gemm, "large_gemm": large_gemm}
+                "plain_fast_update_only": plain_fixed.update, "hidden_gemm": hidden_gemm, "large_gemm": large_gemm,
+                "bbhgg_bf16": bbhgg_bf16, "bbhgg_bf16_update_only": lambda: bbhgg_bf16(fixed)}
     for fn in variants.values():  # warm up
         for _ in range(10):
             fn()
@@ -292,6 +304,8 @@ def main() -> None:
           "stock_ratio_vs_plain_torch": ups["torchrl_stock"] / ups["plain"],
           "update_flops": update_flops, "update_gflops": update_gflops, "gemm_gflops": gemm_gflops,
           "gemm_gflops_large": gemm_gflops_large, "update_share_of_gemm": update_gflops / gemm_gflops,
+          "bf16_native": native_bf16(), "bf16_update_speedup": ups["bbhgg_bf16"] / ups["bbhgg"],
+          "bf16_update_only_speedup": ups["bbhgg_bf16_update_only"] / ups["bbhgg_update_only"],
           "machine": machine()})
 
 

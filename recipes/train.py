@@ -27,6 +27,7 @@ import torch  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 from torchrl.envs.utils import RandomPolicy  # noqa: E402
 
+from bbhgg._precision import resolve_precision  # noqa: E402
 from bbhgg.hgg import HGGSampler, TrajectoryPool  # noqa: E402
 from bbhgg.replay import HindsightReplayBuffer  # noqa: E402
 from bbhgg.train import CheckpointError, parse_config, save_checkpoint  # noqa: E402
@@ -76,7 +77,8 @@ def main(dcfg: DictConfig) -> float:
     hgg_goals = HGGGoalTransform(sampler, enabled=method.hgg)
     env = make_task_env(cfg, cfg.episodes, cfg.seed, extra=[hgg_goals], device=device)
     tester = make_tester(cfg, device)        # between cycles, or (eval_async) in a worker while the next cycle trains
-    threads = IdleCoreThreads(cfg.threads, tester)   # cfg.threads beside a running test, every core else
+    threads = IdleCoreThreads(cfg.threads, tester,   # cfg.threads beside a running test, every core else
+                              dtype=resolve_precision(cfg.learner.precision, device))
     task, horizon = env.base_env.task, env.base_env.horizon
     sampler.distance_threshold = task.distance_threshold
 

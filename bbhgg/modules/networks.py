@@ -1,4 +1,11 @@
-"""Actor and critic of goal-conditioned DDPG: 3 x 256 ReLU MLPs on the normalised input (docs/design.md, "Learner")."""
+"""Actor and critic of goal-conditioned DDPG: 3 x 256 ReLU MLPs on the normalised input (docs/design.md, "Learner").
+
+Under bfloat16 autocast (a learner whose ``precision`` is bfloat16, :mod:`bbhgg._precision`) the hidden layers run
+in bfloat16 and the output layer in float32 on the hidden features cast back: an action or a Q-value rounded to
+bfloat16's 8 bits would be off by up to 0.06 at Q = -10, a large share of the one-step differences the critic
+learns, while the hidden features' rounding averages out in the output layer's sum. Without autocast the forward
+is the plain float32 one, bit for bit.
+"""
 from __future__ import annotations
 
 import torch
@@ -23,6 +30,15 @@ def _mlp(inp: int, out: int, hidden: int, depth: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def _forward(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``net(x)``; under autocast, the last layer in float32 (see the module docstring)."""
+    h = net[:-1](x)
+    if torch.is_autocast_enabled(h.device.type):
+        with torch.autocast(h.device.type, enabled=False):
+            return net[-1](h.float())
+    return net[-1](h)
+
+
 class GoalActor(nn.Module):
     """``tanh(MLP(x))`` on the normalised input ``x``; the output is the action in [-1, 1]."""
 
@@ -31,7 +47,7 @@ class GoalActor(nn.Module):
         self.net = _mlp(in_features, action_dim, hidden, depth)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(x))
+        return torch.tanh(_forward(self.net, x))
 
 
 class GoalCritic(nn.Module):
@@ -42,7 +58,7 @@ class GoalCritic(nn.Module):
         self.net = _mlp(in_features + action_dim, 1, hidden, depth)
 
     def forward(self, x: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([x, action], -1))
+        return _forward(self.net, torch.cat([x, action], -1))
 
 
 def make_actor_critic(normalizer: InputNormalizer, action_dim: int, *, hidden: int = 256, depth: int = 3):

@@ -158,11 +158,15 @@ class HERTD3Loss(TD3Loss):
         params = (self.qvalue_network_params if params is None else params)["module"]
         if self._steps is not None:                  # GoalCritic: one batched matmul per layer
             h = torch.cat([x, action], -1).expand(params.batch_size[0], *x.shape[:-1], -1)
-            for kind, name in self._steps:
+            for i, (kind, name) in enumerate(self._steps):
                 if kind == "relu":
                     h = torch.relu(h)
+                    continue
+                w, b = params[tuple(name.split("."))]["weight"], params[tuple(name.split("."))]["bias"]
+                if i == len(self._steps) - 1 and torch.is_autocast_enabled(h.device.type):
+                    with torch.autocast(h.device.type, enabled=False):   # the output layer in fp32, as GoalCritic's
+                        h = torch.baddbmm(b.unsqueeze(1), h.float(), w.transpose(1, 2))
                 else:
-                    w, b = params[tuple(name.split("."))]["weight"], params[tuple(name.split("."))]["bias"]
                     h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2))
             return h
         flat = dict(params.flatten_keys(".").items())

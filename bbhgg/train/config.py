@@ -303,6 +303,7 @@ RANGES: dict[str, str | tuple[str, str]] = {
     "learner.name": "nonblank", "learner.lr_actor": "(0, inf)", "learner.lr_critic": "(0, inf)",
     "learner.tau": ("(0, 1]", "the soft target update's weight"), "learner.policy_delay": "(0, inf)",
     "learner.policy_noise": "[0, inf)", "learner.noise_clip": "[0, inf)", "learner.critics": "(0, inf)",
+    "learner.precision": "nonblank",
     "action_l2": "[0, inf)", "hidden": "(0, inf)", "depth": "(0, inf)", "buffer_episodes": "(0, inf)",
     "her_ratio": "[0, 1]", "warmup_steps": "[0, inf)", "energy_uniform": "[0, 1]", "energy_uniform_below": "[0, inf)",
     "explore_eps": "[0, 1]", "explore_sigma": "[0, inf)", "average_cycles": "[0, inf)", "eval_episodes": "(0, inf)", "eval_every": "(0, inf)",

@@ -10,6 +10,11 @@ updates); which algorithm runs is a config (:class:`LearnerConfig` ``name``), no
 * ``"td3"`` (:class:`TD3Learner`): :class:`~bbhgg.objectives.HERTD3Loss` (two critics, clipped double Q, target
   policy smoothing) with one actor step every ``policy_delay`` critic steps, and the same ``SoftUpdate(tau)``.
 
+Either runs its forward passes in the config's ``precision`` (:class:`LearnerConfig`): float32 (the default, the
+paper's), or bfloat16 autocast, whose matrix products run about 3.5x faster on a CPU with native bf16 (the hidden
+layers in bfloat16, the output layers, parameters, gradients and Adam in float32); ``"auto"`` takes bfloat16 only
+on such a CPU (:func:`bbhgg._precision.resolve_precision`).
+
 Either may keep an exponential average of the actor (:meth:`Learner.average_actor`), updated with the targets and
 used only where a run tests, checkpoints or ships a policy.
 
@@ -46,6 +51,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.objectives import LossModule, SoftUpdate
 
+from bbhgg._precision import PRECISIONS, autocast, resolve_precision
 from bbhgg.modules.normalizer import InputNormalizer
 from bbhgg.objectives import HERDDPGLoss, HERTD3Loss
 from bbhgg.train.averaging import ActorAverage
@@ -66,6 +72,10 @@ class LearnerConfig:
         policy_noise: TD3: std of the target smoothing noise, in units of the action half-range (0.2).
         noise_clip: TD3: clip of that noise, in the same units (0.5).
         critics: TD3: number of critics whose min makes the target (2: clipped double Q).
+        precision: the updates' forward passes: ``"float32"`` (the paper's), ``"bfloat16"`` (autocast: the
+            hidden layers' products in bfloat16, see :mod:`bbhgg.modules.networks`), or ``"auto"`` (bfloat16 where
+            the CPU computes it natively, float32 elsewhere and on a GPU). A start records what ``"auto"`` gave
+            (``fast_dtype`` in the run's ``starts.jsonl``).
 
     Raises:
         ValueError: an unknown name or a value out of range.
@@ -87,6 +97,7 @@ class LearnerConfig:
     policy_noise: float = 0.2
     noise_clip: float = 0.5
     critics: int = 2
+    precision: str = "float32"
 
     def __post_init__(self) -> None:
         if self.name not in LEARNERS:
@@ -103,6 +114,8 @@ class LearnerConfig:
             raise ValueError(f"policy_noise and noise_clip must be >= 0, got {self.policy_noise}, {self.noise_clip}")
         if int(self.critics) != self.critics or self.critics < 1:
             raise ValueError(f"critics must be an integer >= 1, got {self.critics}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -143,6 +156,8 @@ class Learner:
         self.loss, self.config = loss, config
         self.opt_actor, self.opt_critic = self.make_optimizers(fused)
         self.target_updater = SoftUpdate(loss, tau=config.tau)
+        self.device = next(iter(loss.parameters())).device
+        self.dtype = resolve_precision(config.precision, self.device)   # the forward passes' precision
         self.updates = 0                         # update() calls so far (critic steps)
         self.average: ActorAverage | None = None   # average_actor(): an average of the actor, for the tests
 
@@ -267,7 +282,7 @@ class DDPGLearner(Learner):
         return make_optimizers(self.loss, self.config.lr_actor, self.config.lr_critic, fused=fused)
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
-        out = ddpg_update(self.loss, batch, self.opt_actor, self.opt_critic)
+        out = ddpg_update(self.loss, batch, self.opt_actor, self.opt_critic, dtype=self.dtype)
         self.updates += 1
         return out
 
@@ -309,7 +324,8 @@ class TD3Learner(Learner):
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         step_actor = (self.updates + 1) % self.config.policy_delay == 0
-        out = self.loss(batch, actor=step_actor)
+        with autocast(self.dtype, self.device):
+            out = self.loss(batch, actor=step_actor)
         self.opt_critic.zero_grad(set_to_none=True)
         total = out["loss_qvalue"]
         if step_actor:

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import torch
 
+from bbhgg._precision import fast_dtype
+
 __all__ = ["machine_record", "record_start", "read_starts", "machine_label", "STARTS_FILE"]
 
 STARTS_FILE = "starts.jsonl"
@@ -64,7 +66,8 @@ def _version(pkg: str) -> str | None:
 
 
 def machine_record() -> dict:
-    """This process's machine and software: CPU model, torch's CPU capability, cores, versions, git commit.
+    """This process's machine and software: CPU model, torch's CPU capability and the precision ``"auto"`` gives on
+    it (``fast_dtype``: ``"bfloat16"`` or ``"float32"``), cores, versions, git commit.
 
     ``git_commit`` / ``git_dirty`` are None where the package is not in a git checkout (an installed wheel);
     ``git_dirty`` is True when tracked files differ from the commit.
@@ -75,6 +78,7 @@ def machine_record() -> dict:
         "time": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "cpu": _cpu_model(),
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "fast_dtype": str(fast_dtype()).removeprefix("torch."),   # what precision "auto" gives here (bbhgg._precision)
         "cores": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
         "python": platform.python_version(),

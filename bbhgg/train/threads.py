@@ -5,8 +5,9 @@ runs the learner keeps ``threads``; while it idles the learner takes every core 
 convolutions and the updates' matrix products run about 1.5-1.8x faster on two cores than on one). That is done
 only where the results do not depend on the thread count: :func:`thread_count_invariant` checks, once per process,
 that the kernels the learner uses (linear layers forward and backward at the update's batch, the encoder's plain and
-grouped convolutions) give bit-identical outputs on 1 and ``n`` threads on this CPU; else the thread count stays
-fixed, so a run never depends on when its tests finish.
+grouped convolutions) give bit-identical outputs on 1 and ``n`` threads on this CPU, in the learner's precision
+(its linear layers also under bfloat16 autocast for a bfloat16 learner); else the thread count stays fixed, so a
+run never depends on when its tests finish.
 
 The free cores are also the host's and the worker's: a core that other processes keep busy (another run, a test
 suite) or that the running test takes is not used, even below ``threads`` (where the kernels are thread-count
@@ -23,6 +24,8 @@ import os
 import time
 
 import torch
+
+from bbhgg._precision import autocast
 
 __all__ = ["IdleCoreThreads", "HostLoad", "thread_count_invariant", "available_cores"]
 
@@ -42,12 +45,13 @@ def available_cores() -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def thread_count_invariant(threads: int) -> bool:
-    """Do 1 and ``threads`` torch threads give bit-identical results for the learner's kernels on this CPU?
+def thread_count_invariant(threads: int, dtype: torch.dtype = torch.float32) -> bool:
+    """Do 1 and ``threads`` torch threads give bit-identical results for the learner's kernels on this CPU, with
+    its linear layers in ``dtype`` (float32, or bfloat16 autocast)?
 
     Examples:
-        >>> thread_count_invariant(1)
-        True
+        >>> thread_count_invariant(1), thread_count_invariant(1, torch.bfloat16)
+        (True, True)
     """
     if threads <= 1:
         return True
@@ -59,8 +63,9 @@ def thread_count_invariant(threads: int) -> bool:
 
     def run() -> list[torch.Tensor]:
         a, b = w1.clone().requires_grad_(), w2.clone().requires_grad_()
-        y = torch.nn.functional.linear(torch.relu(torch.nn.functional.linear(x, a)), b)
-        y.square().mean().backward()
+        with autocast(dtype):
+            y = torch.nn.functional.linear(torch.relu(torch.nn.functional.linear(x, a)), b)
+        y.float().square().mean().backward()
         with torch.no_grad():   # the encoder's convs on a whole batch and on one of its chunks (conv_chunk)
             f = torch.relu(torch.nn.functional.conv2d(img, c1, stride=2))
             f4 = torch.nn.functional.conv2d(f[:4], c2, stride=2, groups=5)
@@ -177,6 +182,8 @@ class IdleCoreThreads:
         cores (int, optional): the threads while the tester idles. Defaults to the process's cores.
         load: anything whose ``others()`` gives the cores busy outside this process tree, or None where unknown
             (then only the first two rules apply). Defaults to a :class:`HostLoad`.
+        dtype: the learner's precision (:attr:`bbhgg.train.learner.Learner.dtype`), for
+            :func:`thread_count_invariant`. Defaults to float32.
 
     Examples:
         >>> from types import SimpleNamespace
@@ -186,11 +193,12 @@ class IdleCoreThreads:
         (1, 1)
     """
 
-    def __init__(self, threads: int, tester, cores: int | None = None, load=None) -> None:
+    def __init__(self, threads: int, tester, cores: int | None = None, load=None,
+                 dtype: torch.dtype = torch.float32) -> None:
         self.threads, self.tester = int(threads), tester
         self.cores = available_cores() if cores is None else int(cores)
         top = max(self.threads, self.cores)
-        self.adaptive = thread_count_invariant(top)
+        self.adaptive = thread_count_invariant(top, dtype)
         self.idle = top if self.adaptive else self.threads
         self.load = (HostLoad() if self.adaptive and top > 1 else None) if load is None else load
 

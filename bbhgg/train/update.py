@@ -4,6 +4,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
+from bbhgg._precision import autocast
 from bbhgg.objectives import HERDDPGLoss
 
 __all__ = ["ddpg_update", "make_optimizers", "sync_module", "update_normalizer"]
@@ -57,13 +58,19 @@ def make_optimizers(loss: HERDDPGLoss, lr_actor: float = 1e-3, lr_critic: float 
 
 
 def ddpg_update(loss: HERDDPGLoss, batch: TensorDictBase, opt_actor: torch.optim.Optimizer,
-                opt_critic: torch.optim.Optimizer) -> TensorDictBase:
+                opt_critic: torch.optim.Optimizer, *, dtype: torch.dtype = torch.float32) -> TensorDictBase:
     """Critic and actor Adam steps on one batch (one backward: the actor loss gives the critic no gradient).
+
+    Args:
+        dtype: the forward's precision: ``torch.float32`` (the plain update), or ``torch.bfloat16`` (the forward
+            under bfloat16 autocast, :func:`bbhgg._precision.autocast`: the hidden layers' products in bfloat16,
+            the parameters, their gradients and the optimiser's state in float32).
 
     Returns:
         The detached loss outputs.
     """
-    out = loss(batch)
+    with autocast(dtype, batch.device if batch.device is not None else "cpu"):
+        out = loss(batch)
     opt_actor.zero_grad(set_to_none=True)
     opt_critic.zero_grad(set_to_none=True)
     (out["loss_actor"] + out["loss_value"]).backward()

@@ -54,7 +54,7 @@ def test_fingerprints_of_run_folders_from_before_the_knob_removal():
     cfg = parse_config({"method": {"name": "real", "hgg": True, "eta": -5.0}})
     old = cfg.fingerprint()
     old.update(old.pop("learner"))
-    del old["name"], old["policy_delay"], old["policy_noise"], old["noise_clip"], old["critics"]
+    del old["name"], old["policy_delay"], old["policy_noise"], old["noise_clip"], old["critics"], old["precision"]
     old.update({"energy_uniform": 0.0, "energy_uniform_at_full_eta": False, "energy_uniform_below": 0.0,
                 "best_at_final_eta": False})
     old["method"] = {**old["method"], "hgg_value_weight": None}

@@ -189,6 +189,68 @@ def test_learner_config_validation_and_learning_rates():
     learner.set_learning_rates(lr_actor=1e-4)
     assert learner.opt_actor.param_groups[0]["lr"] == 1e-4 and learner.opt_critic.param_groups[0]["lr"] == 1e-3
     assert LearnerConfig(name="td3").to_dict()["policy_noise"] == 0.2
+    with pytest.raises(ValueError, match="precision must be one of float32, bfloat16, auto"):
+        LearnerConfig(precision="float16")
+    assert LearnerConfig().precision == "float32" and make_learner(LearnerConfig(), *nets()[1:], nets()[0]).dtype \
+        == torch.float32
+
+
+# --- precision: bfloat16 autocast in the updates' forward passes ---------------------------------------------
+def test_the_networks_float32_forward_is_the_plain_sequential_and_their_output_layer_stays_float32_under_autocast():
+    norm, actor, critic = nets(hidden=64)
+    x = norm.normalize(batch())
+    a = actor.module(x)
+    assert torch.equal(a, torch.tanh(actor.module.net(x)))                    # bit for bit the plain forward
+    q = critic.module(x, a)
+    assert torch.equal(q, critic.module.net(torch.cat([x, a], -1)))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        a16, q16 = actor.module(x), critic.module(x, a)
+        hidden = actor.module.net[:-1](x)
+    assert hidden.dtype == torch.bfloat16                                     # the hidden layers ran in bf16
+    assert a16.dtype == q16.dtype == torch.float32                            # the output layers in fp32
+    assert not torch.equal(q16, q) and torch.allclose(q16, q, atol=0.05, rtol=0.02)
+
+
+@pytest.mark.parametrize("name", ["ddpg", "td3"])
+def test_a_bfloat16_learner_updates_float32_parameters_close_to_the_float32_learner(name):
+    """bfloat16: the forward under autocast (outputs and losses fp32), parameters, gradients and Adam's state
+    stay fp32; the steps are close to the fp32 learner's, and not the same (the products did run in bf16)."""
+    def make(precision):
+        norm, actor, critic = nets(hidden=64)
+        return make_learner(LearnerConfig(name=name, precision=precision), actor, critic, norm, q_min=-50.0)
+    f32, bf16 = make("float32"), make("bfloat16")
+    assert bf16.dtype == torch.bfloat16 and f32.dtype == torch.float32
+    for k in range(4):
+        b = batch(seed=k)
+        torch.manual_seed(k)                    # TD3's smoothing noise: the same draws for both
+        o32 = f32.update(b.clone())
+        torch.manual_seed(k)
+        o16 = bf16.update(b.clone())
+        for key in ("loss_value", "target_value", "pred_value"):
+            assert o16[key].dtype == torch.float32 and torch.isfinite(o16[key]).all(), key
+            assert torch.allclose(o16[key], o32[key], rtol=0.05, atol=0.02), (key, o16[key], o32[key])
+    s32, s16 = flat(f32.state_dict()), flat(bf16.state_dict())
+    moved = [k for k, v in s16.items() if isinstance(v, torch.Tensor) and v.is_floating_point()]
+    assert moved and all(s16[k].dtype == s32[k].dtype for k in moved)       # no state changed its dtype
+    assert all(s16[k].dtype == torch.float32 for k in moved if "param" in k or "/state/" in k)
+    assert any(not torch.equal(s16[k], s32[k]) for k in moved)
+    # Adam's first steps are about lr per weight whatever the gradient's size, so compare where the weights went:
+    # the bf16 learner's steps point the way the fp32 learner's do
+    start = flat(make("float32").state_dict())
+    live = [k for k in moved if "param" in k and "target" not in k]
+    d16, d32 = (torch.cat([(s[k] - start[k]).flatten() for k in live]) for s in (s16, s32))
+    assert torch.nn.functional.cosine_similarity(d16, d32, dim=0) > 0.9
+    assert 0.8 < d16.norm() / d32.norm() < 1.25
+
+
+def test_auto_precision_follows_the_cpu_and_its_override(monkeypatch):
+    from bbhgg._precision import resolve_precision
+
+    monkeypatch.setenv("BBHGG_FAST_DTYPE", "bfloat16")
+    assert make_learner(LearnerConfig(precision="auto"), *nets()[1:], nets()[0]).dtype == torch.bfloat16
+    assert resolve_precision("auto", "cuda") == torch.float32                 # a GPU keeps float32
+    monkeypatch.setenv("BBHGG_FAST_DTYPE", "float32")
+    assert make_learner(LearnerConfig(precision="auto"), *nets()[1:], nets()[0]).dtype == torch.float32
 
 
 def bandit_batch(n, g):
@@ -203,16 +265,16 @@ def bandit_batch(n, g):
                                 "done": torch.ones(n, 1, dtype=torch.bool)}}, [n])
 
 
-@pytest.mark.parametrize("name", ["td3", "ddpg"])
-def test_learns_a_one_step_continuous_bandit(name):
+@pytest.mark.parametrize("name,precision", [("td3", "float32"), ("ddpg", "float32"), ("ddpg", "bfloat16")])
+def test_learns_a_one_step_continuous_bandit(name, precision):
     """The actor must learn to put its action on the goal from random-action data (seconds)."""
     torch.manual_seed(0)
     g = torch.Generator().manual_seed(0)
     norm = InputNormalizer(["observation", "desired_goal"], [1, 2])
     norm.update(bandit_batch(4096, g))
     _, actor, critic = make_actor_critic(norm, 2, hidden=64, depth=2)
-    learner = make_learner(LearnerConfig(name=name, tau=0.05), actor, critic, norm, gamma=0.9, action_l2=0.0,
-                           q_min=-1.0)
+    learner = make_learner(LearnerConfig(name=name, tau=0.05, precision=precision), actor, critic, norm, gamma=0.9,
+                           action_l2=0.0, q_min=-1.0)
     test = bandit_batch(512, torch.Generator().manual_seed(1))
 
     def error():

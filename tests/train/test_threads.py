@@ -18,7 +18,7 @@ def keep_threads():
 
 
 def test_threads_follow_the_test_worker(monkeypatch):
-    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: True)
+    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n, dtype=None: True)
     tester = Tester()
     plan = IdleCoreThreads(1, tester, cores=2)
     assert plan.apply() == 2 and torch.get_num_threads() == 2
@@ -27,12 +27,12 @@ def test_threads_follow_the_test_worker(monkeypatch):
 
 
 def test_threads_stay_fixed_where_the_kernels_depend_on_the_thread_count(monkeypatch):
-    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: False)
+    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n, dtype=None: False)
     assert IdleCoreThreads(1, Tester(), cores=2).apply() == 1
 
 
 def test_more_configured_threads_than_cores_are_kept_while_the_load_is_unknown(monkeypatch):
-    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: True)
+    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n, dtype=None: True)
     assert IdleCoreThreads(3, Tester(), cores=2, load=Load(None)).apply() == 3
 
 
@@ -40,7 +40,9 @@ def test_the_invariance_check_restores_the_thread_count():
     before = torch.get_num_threads()
     thread_count_invariant.cache_clear()
     assert isinstance(thread_count_invariant(max(2, available_cores())), bool)
+    assert isinstance(thread_count_invariant(max(2, available_cores()), torch.bfloat16), bool)  # a bf16 learner's
     assert torch.get_num_threads() == before and thread_count_invariant(1)
+    assert not torch.is_autocast_enabled("cpu")                  # the bf16 check's autocast ends with it
 
 
 def test_the_thread_budget_of_a_scheduler_caps_the_cores(monkeypatch):
@@ -65,7 +67,7 @@ class Load:
 def test_the_cores_other_processes_keep_busy_are_not_taken(monkeypatch, others, expected):
     """Torch threads sharing a core with another process wait for it at every parallel region (1.2-1.6 s per DDPG
     update on two threads beside two other runs, against 50 ms on one): the idle core is taken only if it is idle."""
-    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: True)
+    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n, dtype=None: True)
     load = Load(others)
     plan = IdleCoreThreads(1, Tester(), cores=2, load=load)
     assert plan.apply() == expected and torch.get_num_threads() == expected and load.calls == 1
@@ -82,7 +84,7 @@ def test_the_cores_other_processes_keep_busy_are_not_taken(monkeypatch, others, 
     (1, 4, False, 1.2, 3),
 ])
 def test_threads_are_the_free_cores_within_the_configured_bounds(monkeypatch, threads, cores, busy, others, expected):
-    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: True)
+    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n, dtype=None: True)
     tester, load = Tester(), Load(others)
     tester.busy = busy
     assert IdleCoreThreads(threads, tester, cores=cores, load=load).apply() == expected
@@ -90,7 +92,7 @@ def test_threads_are_the_free_cores_within_the_configured_bounds(monkeypatch, th
 
 
 def test_without_thread_count_invariance_the_configured_threads_stay_whatever_the_load(monkeypatch):
-    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n: False)
+    monkeypatch.setattr(threads_mod, "thread_count_invariant", lambda n, dtype=None: False)
     tester, load = Tester(), Load(5.0)
     plan = IdleCoreThreads(2, tester, cores=4, load=load)
     assert plan.apply() == 2 and load.calls == 0

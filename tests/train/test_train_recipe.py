@@ -279,3 +279,17 @@ def test_average_tests_the_actor_s_average_beside_it_and_trains_exactly_the_same
     assert p.returncode == 0, p.stderr[-2000:]
     out = json.loads((averaged / "eval-best_average.json").read_text())
     assert out["actor"] == "average" and out["checkpoint"] == folder.name
+
+
+def test_a_bfloat16_learner_trains_and_its_starts_record_what_auto_gives(tmp_path):
+    """learner.precision=bfloat16: the recipe trains with it and saves it in config.json; every start records
+    what precision "auto" gives on its machine (starts.jsonl's fast_dtype); a bad value is refused with one line."""
+    run = tmp_path / "run"
+    train(run, "method=her", "learner.precision=bfloat16", "max_cycles=1")
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["learner"]["precision"] == "bfloat16"
+    assert [s["fast_dtype"] for s in read_starts(run)] in (["bfloat16"], ["float32"])
+    losses = (run / "log/scalars/loss/loss_value.csv").read_text().split()
+    assert losses and all(float(r.split(",")[1]) == float(r.split(",")[1]) for r in losses)   # logged, not NaN
+    p = train(tmp_path / "bad", "method=her", "learner.precision=float16", check=False)
+    assert p.returncode == 2 and "precision" in p.stderr
