@@ -8,6 +8,7 @@ Subcommands (each prints markdown tables, then one JSON line last)::
     python recipes/benchmark.py diagnosis <results folder of an A/B>   # the live diagnosis series of its runs
     python recipes/benchmark.py choice results/ab/<Task> [results/ab2/<Task> [results/ab3/<Task>]]   # the A/Bs' choice
     python recipes/benchmark.py ship [results/benchmark] [--method bbox_hgg]   # the seed each task ships
+    python recipes/benchmark.py same_learning --before <folder> [--before ...] --after <folder> [--seeds 3]
 
 ``ab``: for every arm (a sub-folder, or a ``--arm NAME=FOLDER``) and seed (its ``seed<k>`` run folders), per seed:
 
@@ -93,6 +94,15 @@ the export command of the chosen one (``recipes/export_policy.py``, with the run
 "cycle": c, "test": x, "export": "python recipes/export_policy.py ...", "candidates": {"<seed>": {"cycle": c,
 "test": x, "complete": bool}}, "all_complete": bool}}`` (``seed`` null, with a ``reason``, where no run is
 complete; ``all_complete`` false: some run has not finished, so the pick is provisional and may change).
+
+``same_learning``: does a change that should not change learning (the learner's precision, say) learn as before?
+``--before`` folders of ``seed<k>`` runs of the config before it (pooled), ``--after`` the folder of the changed
+config's runs. It passes when the after runs have ``--seeds`` complete seeds (their budget run and ``eval-best.json``
+written), every one of them reaches the line (``ab``'s ``reached``), and their mean first-reach cycle is at most the
+before seeds' mean plus two standard errors of a mean of that many seeds (``mean + 2 sd / sqrt(n)``, over the before
+seeds that reached it). The JSON line: ``{"before": {"seeds", "reached", "reached_cycles", "mean", "sd"}, "after":
+{"seeds", "complete_seeds", "reached", "reached_cycles", "mean", "best_N0", "final_N0"}, "threshold": t, "passed":
+bool or null}`` (``passed`` null, with a ``reason``, while the after runs are not complete).
 """
 from __future__ import annotations
 
@@ -536,6 +546,58 @@ def ship(folder: Path, method: str = "bbox_hgg") -> dict:
     return out
 
 
+def _learning(rows: list[dict]) -> dict:
+    cycles = sorted(r["reached"] for r in rows if r["reached"] is not None)
+    mean = _mean(cycles)
+    sd = math.sqrt(sum((c - mean) ** 2 for c in cycles) / (len(cycles) - 1)) if len(cycles) > 1 else None
+    return {"seeds": len(rows), "complete_seeds": sum(r["complete"] for r in rows), "reached": len(cycles),
+            "reached_cycles": cycles, "mean": None if mean is None else round(mean, 2),
+            "sd": None if sd is None else round(sd, 2)}
+
+
+def same_learning(before: list[Path], after: Path, seeds: int = 3) -> dict:
+    """The ``same_learning`` check (see the module docstring): ``{"before", "after", "threshold", "passed"}``.
+
+    Raises:
+        ValueError: a folder without ``seed<k>`` runs, runs of more than one task, or fewer than two before seeds
+            that reached the line (no spread to compare with).
+    """
+    groups = {"before": [r for f in before for r in run_folders(Path(f))], "after": run_folders(Path(after))}
+    for name, runs in groups.items():
+        if not runs:
+            raise ValueError(f"no seed<k>/ run folders (config.json + log/scalars/) in the {name} folder(s)")
+    rows = {name: [seed_figures(r) for r in runs] for name, runs in groups.items()}
+    tasks = sorted({r["task"] for v in rows.values() for r in v})
+    if len(tasks) != 1:
+        raise ValueError(f"the runs are of more than one task: {tasks}")
+    b, a = _learning(rows["before"]), _learning(rows["after"])
+    a["seeds_list"] = [r["seed"] for r in rows["after"]]
+    for k in ("best_N0", "final_N0"):               # the after seeds' means, for the record beside the rule
+        a[k] = _mean([r[k] for r in rows["after"] if r[k] is not None])
+    if b["sd"] is None:
+        raise ValueError("fewer than two before seeds reached the line: no spread to compare with")
+    threshold = round(b["mean"] + 2 * b["sd"] / math.sqrt(seeds), 2)
+    out = {"task": tasks[0], "before": b, "after": a, "threshold": threshold, "seeds_needed": seeds}
+    if a["complete_seeds"] < seeds:
+        return {**out, "passed": None, "reason": f"{a['complete_seeds']} of the {seeds} after seeds are complete"}
+    done = [r for r in rows["after"] if r["complete"]]
+    reached = [r["reached"] for r in done]
+    passed = None not in reached and _mean(reached) <= threshold
+    return {**out, "passed": passed, "reason": "every seed reached the line, within the threshold" if passed else
+            "a seed never reached the line" if None in reached else
+            f"their mean first-reach cycle {_mean(reached):.1f} is above {threshold}"}
+
+
+def print_same_learning(out: dict) -> None:
+    print(f"### {out['task']}: the same learning?\n\n| runs | seeds | reached | at cycles | mean | sd |\n|---|---|---|---|---|---|")
+    for name in ("before", "after"):
+        g = out[name]
+        print(f"| {name} | {g['seeds']} | {g['reached']} | {', '.join(map(str, g['reached_cycles']))} | "
+              f"{_cell(g['mean'], 1)} | {_cell(g['sd'], 1)} |")
+    print(f"\nthreshold (before mean + 2 sd / sqrt({out['seeds_needed']})): {out['threshold']}; "
+          f"passed: {out['passed']} ({out['reason']})\n")
+
+
 def print_ship(out: dict) -> None:
     for task, fig in out.items():
         print(f"### {task}\n\n| seed | best per-cycle test | at cycle | whole budget | shipped |\n|---|---|---|---|---|")
@@ -792,6 +854,12 @@ def main(argv: list[str] | None = None) -> dict:
                             description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p_ship.add_argument("folder", type=Path, nargs="?", default=Path("results/benchmark"))
     p_ship.add_argument("--method", default="bbox_hgg", help="the method whose runs ship (default: bbox_hgg)")
+    p_same = sub.add_parser("same_learning", help="does a changed config learn as before? --before ... --after ...",
+                            description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p_same.add_argument("--before", type=Path, action="append", required=True,
+                        help="a folder of seed<k> runs of the config before the change (repeat it: pooled)")
+    p_same.add_argument("--after", type=Path, required=True, help="the folder of seed<k> runs of the changed config")
+    p_same.add_argument("--seeds", type=int, default=3, help="the after seeds the check needs (default 3)")
     args = ap.parse_args(argv)
     compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
         "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm)), print_ab, lambda out: out["arms"]),
@@ -800,6 +868,8 @@ def main(argv: list[str] | None = None) -> dict:
         "diagnosis": (lambda: diagnosis(args.folder, args.from_cycle), print_diagnosis, lambda out: out),
         "choice": (lambda: choice(args.first, args.second, args.third), print_choice, lambda out: out),
         "ship": (lambda: ship(args.folder, args.method), print_ship, lambda out: out),
+        "same_learning": (lambda: same_learning(args.before, args.after, args.seeds), print_same_learning,
+                          lambda out: out),
     }[args.command]
     try:
         out = compute()

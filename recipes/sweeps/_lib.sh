@@ -37,6 +37,21 @@ else:
     print(d["arm"] if field == "arm" else " ".join(d["overrides"]))' "$1" "${out##*$'\n'}"
 }
 
+# precision_overrides: the learner precision of the protocol's runs (docs/results.md, "Learning check: the learner
+# in bfloat16"): "learner.precision=auto" if the check passed, nothing if it failed; fails while it has not finished
+precision_overrides() {
+  local out
+  out=$(python recipes/benchmark.py same_learning --before "$RESULTS/ab/FetchMovingObstacle/ddpg" \
+        --before "$RESULTS/ab2/FetchMovingObstacle/ddpg" --before "$RESULTS/ab3/FetchMovingObstacle/ddpg" \
+        --after "$RESULTS/precision/FetchMovingObstacle/ddpg_bf16" --seeds 3) || return 1
+  python -c '
+import json, sys
+d = json.loads(sys.argv[1])
+if d["passed"] is None:
+    sys.exit("the bf16 learning check has not finished (recipes/sweeps/precision_check.sh): " + d["reason"])
+print("learner.precision=auto" if d["passed"] else "")' "${out##*$'\n'}"
+}
+
 # NEW_RUNS: how many runs each lane may start from cycle 0 in this call (default: no limit); runs already started
 # are resumed whatever it says. Run folders, checkpoints included, live on the machine: one that will be taken back
 # before a run can finish should start none, and NEW_RUNS=0 finishes only what was started.
@@ -119,4 +134,35 @@ finish_lanes() {
   for p in "$@"; do wait "$p" || rc=1; done
   archive "$folder"
   return $rc
+}
+
+# run_queue <runs subfolder> <lanes> <job>: run the items of the array QUEUE ("<run folder below the subfolder>
+# <overrides...>" each), <lanes> side by side, each lane taking the next item that no lane holds; <job> <run_dir>
+# <overrides...> trains, evaluates and archives one item: 0 done, 3 not started here (NEW_RUNS; another lane may
+# take it), anything else failed (left for the next call, which resumes it; the call then exits non-zero).
+# Lane output: <subfolder>/lane<k>.log. Archives every 30 minutes meanwhile, and once more at the end.
+run_queue() {
+  local folder=$1 lanes=$2 job=$3 k
+  _QUEUE_CLAIMS=$(mktemp -d)                               # one folder per item a lane holds
+  _lane() {
+    local i item rc=0
+    for i in "${!QUEUE[@]}"; do
+      mkdir "$_QUEUE_CLAIMS/$i" 2>/dev/null || continue    # another lane holds it
+      set -- ${QUEUE[$i]}
+      item=$1; shift
+      "$job" "$folder/$item" "$@"
+      case $? in
+        0) ;;
+        3) rmdir "$_QUEUE_CLAIMS/$i" ;;                   # not started here: another lane may take it
+        *) rc=1 ;;                                        # left for the next call (it resumes the run)
+      esac
+    done
+    return $rc
+  }
+  mkdir -p "$folder"
+  archive_every "$folder"
+  trap 'kill $ARCHIVER 2>/dev/null; rm -rf "$_QUEUE_CLAIMS"' EXIT
+  local pids=()
+  for k in $(seq 1 "$lanes"); do _lane >> "$folder/lane$k.log" 2>&1 & pids+=($!); done
+  finish_lanes "$folder" "${pids[@]}"
 }

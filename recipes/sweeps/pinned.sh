@@ -6,8 +6,8 @@
 #   NEW_RUNS=1 bash recipes/sweeps/pinned.sh ...     # each lane starts at most one run from cycle 0 (_lib.sh)
 #
 # It makes (once) a detached git worktree of <commit> in runs/.pinned/<commit> (git-ignored), whose runs/ is
-# this checkout's runs/, and starts the sweep in the background, archiving into this checkout's results/ab, ab2, ab3 and
-# benchmark (RESULTS). The sweep script (which runs, in what order, what is skipped as done) is this checkout's; what it
+# this checkout's runs/, and starts the sweep in the background, archiving into this checkout's results/ab, ab2, ab3,
+# benchmark and precision (RESULTS). The sweep script (which runs, in what order, what is skipped as done) is this checkout's; what it
 # runs (recipes/, bbhgg/, the configs) is the commit's: the sweep works in that worktree (CODE, see _lib.sh), with
 # its bbhgg first on PYTHONPATH (each start's commit is in the run's starts.jsonl).
 # Its output: runs/.pinned/<commit>.log.
@@ -25,7 +25,7 @@ fi
 # The sweep's $RESULTS: links to this checkout's results/<d> for every runs/<d> a sweep archives (`archive runs/<d>`
 # writes $RESULTS/<d>; a folder missing here would be archived inside runs/, out of git), and no explorations/ (the
 # commit's archive_runs.py would rewrite its INDEX.md in the commit's format).
-ARCHIVED="ab ab2 ab3 benchmark"
+ARCHIVED="ab ab2 ab3 benchmark precision"
 r=runs/.pinned/$short.results
 mkdir -p "$r"
 for d in $ARCHIVED; do

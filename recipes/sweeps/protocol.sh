@@ -11,7 +11,8 @@
 # "A/B"): `recipes/benchmark.py choice results/ab/FetchMovingObstacle results/ab2/FetchMovingObstacle
 # results/ab3/FetchMovingObstacle`; the sweep refuses to start before the A/Bs that decide it are finished and
 # evaluated. If the third A/B chose the average of the actor, the runs keep it (average=five_cycles) and the best and
-# final checkpoints evaluated are the average's: best_average, and latest with actor=average.
+# final checkpoints evaluated are the average's: best_average, and latest with actor=average. It also waits for the
+# bf16 learning check (precision_check.sh), and adds learner.precision=auto if that passed.
 # LANES runs go side by side (default 2); each lane takes the next run of the queue that no lane holds. A run
 # that stops is resumed from its latest checkpoint by the next call (resume=true), never dropped; a finished run
 # and an existing evaluation are skipped. Every 30 minutes, and after each run, the logs and evaluations are
@@ -25,7 +26,9 @@ EVAL_EPISODES=300
 
 OVERRIDES=$(chosen final) || exit 1
 TESTED=$(chosen tested) || exit 1
-echo "config (the learner A/Bs' choice): $OVERRIDES; the $TESTED actor tested and shipped"
+PRECISION=$(precision_overrides) || exit 1
+echo "config (the learner A/Bs' choice): $OVERRIDES; the $TESTED actor tested and shipped; precision: ${PRECISION:-float32}"
+OVERRIDES="$OVERRIDES $PRECISION"
 if [ "$TESTED" = average ]; then BEST=best_average FINAL_ACTOR=average DONE="best_average latest-average"
 else BEST=best FINAL_ACTOR=tested DONE="best latest"; fi
 
@@ -45,26 +48,16 @@ for s in 201 202; do
   add FetchDoubleObstacle/bbox_hgg_eta-1/seed$s benchmark=FetchDoubleObstacle method.eta=-1 method.eta_final=null seed=$s
 done
 
-mkdir -p runs/benchmark
-CLAIMS=$(mktemp -d)
-
-lane() {
-  local i item
-  for i in "${!QUEUE[@]}"; do
-    mkdir "$CLAIMS/$i" 2>/dev/null || continue          # another lane holds it
-    set -- ${QUEUE[$i]}
-    item=$1; shift
-    archived_done "runs/benchmark/$item" $DONE && continue
-    may_start "runs/benchmark/$item" || { rmdir "$CLAIMS/$i"; continue; }
-    train_to_end "runs/benchmark/$item" "$@" $OVERRIDES || continue
-    evaluate_once "runs/benchmark/$item" $BEST $EVAL_SEED $EVAL_EPISODES
-    evaluate_once "runs/benchmark/$item" latest $EVAL_SEED $EVAL_EPISODES $FINAL_ACTOR
-    archive runs/benchmark
-  done
+# one run of the queue: skipped if its archive is evaluated, not started beyond NEW_RUNS (exit 3: left for another
+# lane or call), else trained to its end, evaluated and archived
+job() {
+  local dir=$1; shift
+  archived_done "$dir" $DONE && return 0
+  may_start "$dir" || return 3
+  train_to_end "$dir" "$@" $OVERRIDES || return 1
+  evaluate_once "$dir" $BEST $EVAL_SEED $EVAL_EPISODES
+  evaluate_once "$dir" latest $EVAL_SEED $EVAL_EPISODES $FINAL_ACTOR
+  archive runs/benchmark
 }
 
-archive_every runs/benchmark
-trap 'kill $ARCHIVER 2>/dev/null; rm -rf "$CLAIMS"' EXIT
-PIDS=()
-for k in $(seq 1 "$LANES"); do lane >> runs/benchmark/lane$k.log 2>&1 & PIDS+=($!); done
-finish_lanes runs/benchmark "${PIDS[@]}"
+run_queue runs/benchmark "$LANES" job

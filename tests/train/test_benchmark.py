@@ -442,3 +442,42 @@ def test_ship_takes_the_highest_best_test_of_the_whole_runs_a_tie_to_the_lower_s
     assert out["seed"] is None and "ran its whole budget" in out["reason"]
     with pytest.raises(SystemExit, match="no <task>/bbox_hgg/seed<k>/"):
         bench.main(["ship", str(tmp_path / "empty")])
+
+
+# --- same_learning: a change that should leave learning as it was --------------------------------------------
+def test_same_learning_passes_on_complete_seeds_that_all_reach_within_two_standard_errors(recipe, tmp_path, capsys):
+    bench = recipe("benchmark")
+    line, below = t(0.85, 0.95, 0.95), t(0.5, 0.8, 0.8)
+    ev = {"success_N0": 0.9, "success_N2": 0.95, "success_N4": 0.95}
+
+    def run(folder, seed, reach, last=10):
+        r = folder / f"seed{seed}"
+        write_run(r, tests={c: (line if reach is not None and c >= reach else below) for c in range(2, last + 1, 2)},
+                  eval_best=ev)
+        cfg = json.loads((r / "config.json").read_text())
+        (r / "config.json").write_text(json.dumps({**cfg, "max_cycles": 10}))
+
+    before, after = tmp_path / "before", tmp_path / "after"
+    for seed, reach in ((1, 2), (2, 4), (3, 6), (4, None)):        # reached at 2, 4, 6: mean 4, sd 2
+        run(before, seed, reach)
+    run(after, 11, 6)
+    run(after, 12, 8, last=8)                                     # not complete: budget 10, last test at 8
+    out = bench.same_learning([before], after, seeds=2)
+    assert out["passed"] is None and "1 of the 2" in out["reason"]
+    assert out["before"]["reached_cycles"] == [2, 4, 6] and out["before"]["mean"] == 4.0 and out["before"]["sd"] == 2.0
+    assert out["threshold"] == round(4 + 2 * 2 / 2 ** 0.5, 2)     # 6.83
+    run(after, 13, 6)
+    out = bench.main(["same_learning", "--before", str(before), "--after", str(after), "--seeds", "2"])
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == out
+    assert out["passed"] is True and out["after"]["reached_cycles"] == [6, 6, 8]
+    run(after, 14, 10)                                            # 3 complete: mean (6 + 6 + 10) / 3 = 7.3 > 6.83
+    assert bench.same_learning([before], after, seeds=2)["passed"] is False
+    run(after, 15, None)                                          # a complete seed that never reaches: fails
+    assert "never reached" in bench.same_learning([before], after, seeds=2)["reason"]
+    lone = tmp_path / "lone"
+    run(lone, 1, 2)
+    run(lone, 2, None)
+    with pytest.raises(ValueError, match="no spread"):            # one before seed reached: no spread
+        bench.same_learning([lone], after)
+    with pytest.raises(ValueError, match="no seed<k>/ run folders"):
+        bench.same_learning([before / "seed1"], after)            # a run folder, not a folder of runs

@@ -152,7 +152,7 @@ def _sweep_queue(script: Path) -> list[list[str]]:
     import subprocess
 
     text = script.read_text()
-    block = text[text.index("QUEUE=()"):text.index("mkdir -p runs/benchmark")]
+    block = text[text.index("QUEUE=()"):text.index("\njob() {")]
     out = subprocess.run(["bash", "-c", block + '\nprintf "%s\\n" "${QUEUE[@]}"'], capture_output=True, text=True,
                          check=True).stdout
     return [line.split() for line in out.splitlines() if line.strip()]
@@ -165,7 +165,7 @@ def test_every_run_of_the_protocol_sweep_composes_and_parses():
     assert len(queue) == 50 and len({q[0] for q in queue}) == 50
     for folder, *overrides in queue:
         cfg = parse_config(_compose(*overrides, "learner=td3", "replay=starved_uniform", "average=five_cycles",
-                                    f"run_dir=runs/benchmark/{folder}"))
+                                    "learner.precision=auto", f"run_dir=runs/benchmark/{folder}"))
         task, method, seed = folder.split("/")
         assert cfg.task.name == task and seed == f"seed{cfg.seed}" and cfg.seed >= 201
         assert cfg.method.name == method.split("_no_state")[0].split("_eta")[0]
@@ -173,6 +173,16 @@ def test_every_run_of_the_protocol_sweep_composes_and_parses():
             assert cfg.method.eta == -1.0 and cfg.method.eta_final is None
         if method == "bbox_hgg_no_state":
             assert not cfg.method.state_extension and cfg.method.eta_final == -5.0
+
+
+def test_every_run_of_the_bf16_learning_check_composes_and_parses():
+    """recipes/sweeps/precision_check.sh: the benchmark config with the bf16 learner, seeds 141-143, never used."""
+    queue = _sweep_queue(CONF.parent / "sweeps" / "precision_check.sh")
+    assert [q[0] for q in queue] == [f"FetchMovingObstacle/ddpg_bf16/seed{s}" for s in (141, 142, 143)]
+    for folder, *overrides in queue:
+        cfg = parse_config(_compose(*overrides, f"run_dir=runs/precision/{folder}"))
+        assert cfg.learner.precision == "bfloat16" and cfg.learner.name == "ddpg"
+        assert cfg.total_cycles == 152 and folder.endswith(f"seed{cfg.seed}")
 
 
 _MISSED = {"arm": "ddpg", "met_targets": False}
@@ -232,6 +242,38 @@ for f in {" ".join(FIELDS)}; do v=$(chosen $f) || v=-; echo "$f=$v"; done"""
 
 
 FIELDS = ("first", "arm", "overrides", "targets", "tested", "final")
+
+
+@pytest.mark.parametrize("passed, expected", [(True, "learner.precision=auto"), (False, ""), (None, "-")])
+def test_the_protocol_reads_the_bf16_learning_check(tmp_path, passed, expected):
+    """_lib.sh's precision_overrides: learner.precision=auto once the check passed, nothing once it failed, and a
+    refusal (the protocol waits) while it has not finished."""
+    import os
+    import stat
+    import subprocess
+
+    fake = tmp_path / "bin" / "python"
+    fake.parent.mkdir()
+    (tmp_path / "check.json").write_text(json.dumps({"passed": passed, "reason": "1 of the 3 after seeds"}))
+    fake.write_text(f"""#!/usr/bin/env bash
+case "$1" in
+  recipes/benchmark.py) echo "$*" >> {tmp_path}/calls; echo table; cat {tmp_path}/check.json ;;
+  *) exec {sys.executable} "$@" ;;
+esac
+""")
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    script = f"""set -u; cd {tmp_path}; source {CONF.parent / "sweeps" / "_lib.sh"}
+v=$(precision_overrides) || v=-; echo "[$v]" """
+    p = subprocess.run(["bash", "-c", script], capture_output=True, text=True,
+                       env={**os.environ, "PATH": f"{fake.parent}:{os.environ['PATH']}"}, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.splitlines() == [f"[{expected}]"]
+    assert (tmp_path / "calls").read_text().split() == [
+        "recipes/benchmark.py", "same_learning", "--before", "results/ab/FetchMovingObstacle/ddpg",
+        "--before", "results/ab2/FetchMovingObstacle/ddpg", "--before", "results/ab3/FetchMovingObstacle/ddpg",
+        "--after", "results/precision/FetchMovingObstacle/ddpg_bf16", "--seeds", "3"]
+    if passed is None:
+        assert "has not finished" in p.stderr
 
 
 def test_the_sweeps_shared_steps_resume_a_run_to_its_end_and_evaluate_once(tmp_path):
@@ -428,6 +470,28 @@ NEW_RUNS=0; lane z; NEW_RUNS=; lane w"""
     assert "runs/c: not started (NEW_RUNS=1)" in p.stdout
 
 
+def test_a_sweep_queue_runs_every_item_once_across_lanes_and_hands_back_what_a_lane_may_not_start(tmp_path):
+    """recipes/sweeps/_lib.sh's run_queue: each item of QUEUE goes to one lane with its overrides; an item whose job
+    returns 3 (not started under NEW_RUNS) is released for another lane; a failing job's item is not retried in
+    the call; the archive runs once at the end."""
+    import os
+    import subprocess
+
+    lib = CONF.parent / "sweeps" / "_lib.sh"
+    script = f"""set -u; cd {tmp_path}; source {lib}; archive() {{ echo archived "$1" >> {tmp_path}/log; }}
+QUEUE=("a x=1" "b x=2 y=3" "c x=4" "d x=5")
+job() {{ echo "$BASHPID $1 $*" >> {tmp_path}/jobs; case $1 in runs/q/b) [ -e {tmp_path}/b_once ] && return 0;
+  touch {tmp_path}/b_once; return 3 ;; runs/q/c) return 1 ;; esac; sleep 0.2; }}
+ARCHIVE_EVERY=3600 run_queue runs/q 2 job"""
+    p = subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=dict(os.environ), timeout=60)
+    assert p.returncode == 1, p.stderr                   # a lane whose job failed (c) makes the call fail
+    jobs = [line.split(" ", 1)[1] for line in (tmp_path / "jobs").read_text().splitlines()]
+    assert sorted(jobs) == ["runs/q/a runs/q/a x=1", "runs/q/b runs/q/b x=2 y=3", "runs/q/b runs/q/b x=2 y=3",
+                            "runs/q/c runs/q/c x=4", "runs/q/d runs/q/d x=5"]   # b handed back once, then run
+    assert (tmp_path / "log").read_text() == "archived runs/q\n"
+    assert sorted(f.name for f in (tmp_path / "runs" / "q").iterdir()) == ["lane1.log", "lane2.log"]
+
+
 def test_the_sweeps_archiver_leaves_no_sleep_behind(tmp_path):
     """recipes/sweeps/_lib.sh's archive_every: when the sweep exits, the archiver goes and so does its sleep (a
     sleep left in the sweep's folder made recipes/sweeps/pinned.sh refuse the next call for 30 minutes)."""
@@ -457,8 +521,8 @@ def test_every_folder_a_sweep_archives_is_linked_by_pinned_sh():
     sweeps = CONF.parent / "sweeps"
     linked = re.search(r'^ARCHIVED="([^"]*)"', (sweeps / "pinned.sh").read_text(), re.M).group(1).split()
     archived = {m.group(1) for f in sweeps.glob("*.sh")
-                for m in re.finditer(r"^\s*(?:archive|archive_every|finish_lanes) runs/(\w+)", f.read_text(), re.M)}
-    assert archived == {"ab", "ab2", "ab3", "benchmark"}
+                for m in re.finditer(r"^\s*(?:archive|archive_every|finish_lanes|run_queue) runs/(\w+)", f.read_text(), re.M)}
+    assert archived == {"ab", "ab2", "ab3", "benchmark", "precision"}
     assert archived <= set(linked)
 
 
