@@ -127,9 +127,16 @@ def _mean(values) -> float | None:
     return sum(values) / len(values) if values else None
 
 
+def _seed_order(seed: str):
+    """A seed folder's name less ``seed``, in numeric order: ``"9"`` before ``"10"``, a lost attempt ``"102.1"``
+    after ``"102"``."""
+    head, _, tail = seed.partition(".")
+    return (int(head), int(tail) if tail.isdigit() else 0) if head.isdigit() else (math.inf, 0)
+
+
 def _seed_key(run: Path):
-    tail = run.name.removeprefix("seed")
-    return (0, int(tail), run.name) if tail.isdigit() else (1, 0, run.name)
+    """A ``seed<k>`` run folder's place: by seed (:func:`_seed_order`), then by name."""
+    return (*_seed_order(run.name.removeprefix("seed")), run.name)
 
 
 def parked_stretch(untouched: dict[int, float], eval_every: int = 1, threshold: float = PARKED) -> int | None:
@@ -728,7 +735,7 @@ def diagnosis_groups(runs: dict, from_cycle: int = 0) -> dict:
                 r = dict(r, untouched_draw_ratio=_ratio(r["untouched_rows"], r["untouched_buffer"]),
                          newest_draw_ratio=_ratio(r["newest_rows"], r["newest_buffer"]))
                 by_state.setdefault(r["state"], []).append((seed, r))
-        out[arm] = {state: {"samples": len(items), "seeds": sorted({s for s, _ in items}, key=int),
+        out[arm] = {state: {"samples": len(items), "seeds": sorted({s for s, _ in items}, key=_seed_order),
                             **{k: _mean([r[k] for _, r in items if r.get(k) is not None]) for k in GROUP_FIGURES}}
                     for state, items in sorted(by_state.items())}
     return out

@@ -263,6 +263,10 @@ def test_diagnosis_series_rows_beside_the_nearest_test(recipe, tmp_path, capsys)
     assert later["runs"] == out["runs"]
     with pytest.raises(SystemExit, match="diagnose_live.sh"):
         bench.main(["diagnosis", str(tmp_path / "ddpg")])
+    for name in ("seed102.1", "seed9.1"):                        # attempts lost with their machine (lost/)
+        shutil.copytree(parked_run, tmp_path / "arm" / "lost" / name)
+    lost = bench.diagnosis(tmp_path / "arm")
+    assert list(lost["runs"]["lost"]) == ["9.1", "102.1"] and lost["groups"]["lost"]["parked"]["seeds"] == ["9.1", "102.1"]
 
 
 def test_churn_counts_the_drops_after_the_first_test_at_the_level(recipe, tmp_path):
