@@ -9,6 +9,7 @@ Subcommands (each prints markdown tables, then one JSON line last)::
     python recipes/benchmark.py choice results/ab/<Task> [results/ab2/<Task> [results/ab3/<Task>]]   # the A/Bs' choice
     python recipes/benchmark.py ship [results/benchmark] [--method bbox_hgg]   # the seed each task ships
     python recipes/benchmark.py same_learning --before <folder> [--before ...] --after <folder> [--seeds 3]
+    python recipes/benchmark.py repeat <run folder> <run folder>   # does one run repeat the other's logs?
 
 ``ab``: for every arm (a sub-folder, or a ``--arm NAME=FOLDER``) and seed (its ``seed<k>`` run folders), per seed:
 
@@ -103,6 +104,12 @@ before seeds' mean plus two standard errors of a mean of that many seeds (``mean
 seeds that reached it). The JSON line: ``{"before": {"seeds", "reached", "reached_cycles", "mean", "sd"}, "after":
 {"seeds", "complete_seeds", "reached", "reached_cycles", "mean", "best_N0", "final_N0"}, "threshold": t, "passed":
 bool or null}`` (``passed`` null, with a ``reason``, while the after runs are not complete).
+
+``repeat``: does one run repeat another (a run started again after its attempt was lost, the same seed on another
+machine)? Every CSV series below ``log/scalars/`` but the timings (``time/``), compared row by row, text for text,
+over the rows both have. The JSON line: ``{"series": n, "identical": k, "only_in": {"a": [...], "b": [...]},
+"rows_compared": r, "last_cycle_compared": c, "differences": {"<series>": {"row": i, "a": "...", "b": "..."}}}``
+(the first differing row of each series that differs).
 """
 from __future__ import annotations
 
@@ -605,6 +612,46 @@ def print_same_learning(out: dict) -> None:
           f"passed: {out['passed']} ({out['reason']})\n")
 
 
+def repeat(a: Path, b: Path) -> dict:
+    """The ``repeat`` comparison of run folders ``a`` and ``b`` (see the module docstring).
+
+    Raises:
+        ValueError: a folder without ``log/scalars/``.
+    """
+    series = {}
+    for name, run in (("a", Path(a)), ("b", Path(b))):
+        root = run / "log" / "scalars"
+        if not root.is_dir():
+            raise ValueError(f"{run}: no log/scalars/ (not a run folder)")
+        series[name] = {str(f.relative_to(root)): f for f in sorted(root.rglob("*.csv")) if f.parent.name != "time"}
+    both = sorted(set(series["a"]) & set(series["b"]))
+    out = {"series": len(both), "identical": 0, "rows_compared": 0, "last_cycle_compared": None,
+           "only_in": {k: sorted(set(v) - set(series["b" if k == "a" else "a"])) for k, v in series.items()},
+           "differences": {}}
+    for key in both:
+        rows_a, rows_b = (series[k][key].read_text().splitlines() for k in ("a", "b"))
+        n = min(len(rows_a), len(rows_b))
+        out["rows_compared"] += n
+        first = next((i for i in range(n) if rows_a[i] != rows_b[i]), None)
+        if first is None:
+            out["identical"] += 1
+        else:
+            out["differences"][key] = {"row": first, "a": rows_a[first], "b": rows_b[first]}
+        if n and key == "train/success.csv":
+            out["last_cycle_compared"] = int(float(rows_a[n - 1].split(",")[0]))
+    return out
+
+
+def print_repeat(out: dict) -> None:
+    print(f"{out['identical']} of {out['series']} series identical over {out['rows_compared']} rows "
+          f"(to cycle {out['last_cycle_compared']})")
+    for key, d in out["differences"].items():
+        print(f"  {key}: row {d['row']}: {d['a']!r} against {d['b']!r}")
+    for k, names in out["only_in"].items():
+        if names:
+            print(f"  only in {k}: {', '.join(names)}")
+
+
 def print_ship(out: dict) -> None:
     for task, fig in out.items():
         print(f"### {task}\n\n| seed | best per-cycle test | at cycle | whole budget | shipped |\n|---|---|---|---|---|")
@@ -867,6 +914,10 @@ def main(argv: list[str] | None = None) -> dict:
                         help="a folder of seed<k> runs of the config before the change (repeat it: pooled)")
     p_same.add_argument("--after", type=Path, required=True, help="the folder of seed<k> runs of the changed config")
     p_same.add_argument("--seeds", type=int, default=3, help="the after seeds the check needs (default 3)")
+    p_rep = sub.add_parser("repeat", help="does one run folder repeat another's logs (all but time/), row by row?",
+                           description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p_rep.add_argument("a", type=Path)
+    p_rep.add_argument("b", type=Path)
     args = ap.parse_args(argv)
     compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
         "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm)), print_ab, lambda out: out["arms"]),
@@ -877,6 +928,7 @@ def main(argv: list[str] | None = None) -> dict:
         "ship": (lambda: ship(args.folder, args.method), print_ship, lambda out: out),
         "same_learning": (lambda: same_learning(args.before, args.after, args.seeds), print_same_learning,
                           lambda out: out),
+        "repeat": (lambda: repeat(args.a, args.b), print_repeat, lambda out: out),
     }[args.command]
     try:
         out = compute()

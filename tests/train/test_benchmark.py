@@ -485,3 +485,26 @@ def test_same_learning_passes_on_complete_seeds_that_all_reach_within_two_standa
         bench.same_learning([lone], after)
     with pytest.raises(ValueError, match="no seed<k>/ run folders"):
         bench.same_learning([before / "seed1"], after)            # a run folder, not a folder of runs
+
+
+# --- repeat: does one run repeat another's logs? -----------------------------------------------------------------
+def test_repeat_compares_every_series_but_the_timings_over_the_rows_both_have(recipe, tmp_path, capsys):
+    bench = recipe("benchmark")
+    a, b = tmp_path / "lost" / "seed1.1", tmp_path / "seed1"            # a lost attempt and its restart
+    write_run(a, tests={2: t(0.1, 0.2, 0.3), 4: t(0.5, 0.6, 0.7)})
+    write_run(b, tests={2: t(0.1, 0.2, 0.3)})                          # b stopped earlier: its rows are a's prefix
+    for run, clock, loss in ((a, "1,10.0\n2,21.0\n", "1,0.5\n2,0.4\n"), (b, "1,12.5\n", "1,0.5\n")):
+        (run / "log" / "scalars" / "time").mkdir()
+        (run / "log" / "scalars" / "time" / "wall_clock.csv").write_text(clock)   # timings differ: not compared
+        (run / "log" / "scalars" / "train").mkdir()
+        (run / "log" / "scalars" / "train" / "success.csv").write_text(loss)
+    out = bench.main(["repeat", str(a), str(b)])
+    assert out["identical"] == out["series"] == 5 and not out["differences"] and out["last_cycle_compared"] == 1
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == out
+    (b / "log" / "scalars" / "test" / "success_N2.csv").write_text("2,0.25\n")   # one value off
+    (b / "log" / "scalars" / "test" / "extra.csv").write_text("2,1\n")
+    out = bench.repeat(a, b)
+    assert out["identical"] == 4 and out["differences"] == {"test/success_N2.csv": {"row": 0, "a": "2,0.2", "b": "2,0.25"}}
+    assert out["only_in"] == {"a": [], "b": ["test/extra.csv"]}
+    with pytest.raises(ValueError, match="not a run folder"):
+        bench.repeat(a, tmp_path)
