@@ -14,6 +14,8 @@ The folder names say what ran, never a free-form label:
 * a run of a declared A/B (a sweep of ``recipes/sweeps/``, its run_dir ``runs/ab/<Task>/<arm>/seed<k>``, or
   ``runs/ab2/...`` for a second one) keeps that path too: ``results/ab/<Task>/<arm>/seed<k>``, the folder
   ``python recipes/benchmark.py ab`` reads;
+* a run of a declared check (``recipes/sweeps/precision_check.sh``, its run_dir ``runs/precision/<Task>/<arm>/seed<k>``)
+  keeps its path as well: ``results/precision/<Task>/<arm>/seed<k>``;
 * any other run is an exploration: ``results/explorations/<Task>/<method>-<digest>/seed<k>``, the digest being
   the first 6 hex digits of the SHA-256 of its config without the seed, the budget and the execution settings
   (runs that differ only in those share a folder). Runs archived from one source folder stay together, under
@@ -73,11 +75,15 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+#: The top folders below runs/ of the declared sweeps (recipes/sweeps/): the protocol's, the A/Bs', the checks'.
+DECLARED = r"benchmark|ab\d*|precision"
+
+
 def target_of(run: Path, root: Path) -> Path:
     """Where ``run`` (below ``root``) goes below the results folder: see the module's docstring."""
     rel = run.relative_to(root)
     config = json.loads((run / "config.json").read_text())
-    if rel.parts[0] == "benchmark" or re.fullmatch(r"ab\d*", rel.parts[0]):
+    if re.fullmatch(DECLARED, rel.parts[0]):
         return rel
     task, method = config["task"]["name"], config["method"]["name"]
     return Path("explorations") / task / f"{method}-{config_digest(effective(config))}" / f"seed{config['seed']}"

@@ -119,3 +119,13 @@ def test_an_ab_run_keeps_its_arm_path_and_benchmark_ab_reads_the_copy(tmp_path, 
     (second / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"}, "seed": 111,
                                                     "method": {"name": "bbox_hgg"}}))
     assert archive.target_of(second, tmp_path / "runs").as_posix() == "ab2/FetchMovingObstacle/ddpg_starved_uniform/seed111"
+    check = tmp_path / "runs" / "precision" / "FetchMovingObstacle" / "ddpg_bf16" / "seed141"   # a declared check's run
+    (check / "log" / "scalars").mkdir(parents=True)
+    (check / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"}, "seed": 141,
+                                                   "method": {"name": "bbox_hgg"}}))
+    assert archive.target_of(check, tmp_path / "runs").as_posix() == "precision/FetchMovingObstacle/ddpg_bf16/seed141"
+    other = tmp_path / "runs" / "precisions" / "FetchMovingObstacle" / "x" / "seed1"   # any other folder: exploration
+    (other / "log" / "scalars").mkdir(parents=True)
+    (other / "config.json").write_text(json.dumps({"task": {"name": "FetchMovingObstacle"}, "seed": 1,
+                                                   "method": {"name": "bbox_hgg"}}))
+    assert archive.target_of(other, tmp_path / "runs").parts[0] == "explorations"

@@ -524,6 +524,11 @@ def test_every_folder_a_sweep_archives_is_linked_by_pinned_sh():
                 for m in re.finditer(r"^\s*(?:archive|archive_every|finish_lanes|run_queue) runs/(\w+)", f.read_text(), re.M)}
     assert archived == {"ab", "ab2", "ab3", "benchmark", "precision"}
     assert archived <= set(linked)
+    import importlib.util                  # and recipes/archive_runs.py keeps their paths (else: explorations/)
+    spec = importlib.util.spec_from_file_location("archive_runs", CONF.parent / "archive_runs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert all(re.fullmatch(module.DECLARED, d) for d in archived)
 
 
 def test_a_pinned_sweep_runs_this_checkouts_script_on_the_pinned_commits_code(tmp_path):
