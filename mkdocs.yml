@@ -15,6 +15,7 @@ nav:
   - Transforms: transforms.md
   - Cluster: cluster.md
   - Results: results.md
+  - Learner A/Bs: learner-ab.md
   - Development results: development.md
   - Trained agents: agents.md
   - Benchmarks: benchmarks.md

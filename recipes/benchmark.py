@@ -71,7 +71,7 @@ consecutive tests over its last ``CHURN_TESTS`` (20) tests. The JSON line: ``{"r
 ...]}}, "groups": {"<arm>": {"<state>": {"samples": n, ...}}}, "groups_from_cycle": c, "churn": {"<arm>":
 {"<seed>": {...}}}}`` (``--from-cycle C``: the groups leave out the samples before cycle C).
 
-``choice``: the config the learner A/Bs chose (docs/results.md, "A/B"), for the sweeps that use it. The first A/B
+``choice``: the config the learner A/Bs chose (docs/learner-ab.md), for the sweeps that use it. The first A/B
 (``--complete`` 6 seeds per arm, or it fails) chooses an arm, a ``learner``. If that arm meets both targets
 (:func:`met_targets`: at least ``TARGET_REACHED`` seeds at the line, a mean best - final gap at N = 0 of at most
 ``TARGET_GAP``), it is the choice. If not, the second A/B decides (its folder given, complete, or there is no

@@ -1,7 +1,7 @@
 """An exponential average of the actor, tested and checkpointed beside the live actor: :class:`ActorAverage`.
 
 Late in training the per-cycle tests of a run swing by 0.1-0.2 between tests two cycles apart, and the final
-policy loses part of the best checkpoint's success (docs/results.md, "A/B"). Collection and the updates use the
+policy loses part of the best checkpoint's success (docs/learner-ab.md). Collection and the updates use the
 live actor; an average of the actor over the last few cycles, kept only to be tested, checkpointed and shipped,
 smooths what is shipped without changing what is learned (Polyak averaging; the critic's target actor is such an
 average, over less than half a cycle).

@@ -8,7 +8,7 @@ export MUJOCO_GL=egl LP_NUM_THREADS=0 OMP_NUM_THREADS=1   # two runs share the c
 if [ -n "${CODE:-}" ]; then cd "$CODE" || exit 2; fi
 
 # chosen first|arm|overrides|targets|tested|final: the learner A/Bs' choice on FetchMovingObstacle (`recipes/benchmark.py
-# choice`, docs/results.md "A/B"). `first`: the first A/B's arm and whether it met its targets ("ddpg missed");
+# choice`, docs/learner-ab.md). `first`: the first A/B's arm and whether it met its targets ("ddpg missed");
 # `arm`: the chosen config's arm (the second A/B's where the first's arm missed a target); `overrides`: that
 # config's overrides ("learner=ddpg replay=starved_uniform"); `targets`: whether that arm met its A/B's targets
 # ("met" or "missed"); these four never read the third A/B. `tested`: the
@@ -37,7 +37,7 @@ else:
     print(d["arm"] if field == "arm" else " ".join(d["overrides"]))' "$1" "${out##*$'\n'}"
 }
 
-# precision_overrides: the learner precision of the protocol's runs (docs/results.md, "Learning check: the learner
+# precision_overrides: the learner precision of the protocol's runs (docs/learner-ab.md, "Learning check: the learner
 # in bfloat16"): "learner.precision=auto" if the check passed, nothing if it failed; fails while it has not finished
 precision_overrides() {
   local out

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The second A/B declared in docs/results.md ("The next candidate"): if the first A/B's chosen arm misses a target
+# The second A/B declared in docs/learner-ab.md ("The next candidate"): if the first A/B's chosen arm misses a target
 # (at least 5 of 6 seeds at the line, a mean best - final gap at N = 0 of at most 0.05), that arm against the same
 # arm with replay=starved_uniform, on seeds 111-116, 152 cycles, the same held-out evaluation (300 episodes of eval
 # seed 20261223). It refuses to start before the first A/B is complete, and when its chosen arm met both targets.

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The third A/B declared in docs/results.md ("The third candidate"): if the config the first two A/Bs chose missed a
+# The third A/B declared in docs/learner-ab.md ("The third candidate"): if the config the first two A/Bs chose missed a
 # target (at least 5 of 6 seeds at the line, a mean best - final gap at N = 0 of at most 0.05), that config with an
 # average of the actor tested beside it (average=five_cycles; training unchanged), on seeds 121-126, 152 cycles.
 # Paired: each run gives both arms, <arm> (the live actor: test/, best) and <arm>_average (the average: test_average/,

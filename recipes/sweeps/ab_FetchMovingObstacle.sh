@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The learner A/B declared in docs/results.md ("A/B: DDPG against TD3"): the FetchMovingObstacle benchmark config
+# The learner A/B declared in docs/learner-ab.md ("A/B: DDPG against TD3"): the FetchMovingObstacle benchmark config
 # with the paper's DDPG (arm ddpg) against the same config with TD3 (arm td3, learner=td3), on the same six fresh
 # seeds, 152 cycles each; every run's best checkpoint then evaluated on 300 held-out episodes (eval seed 20261223).
 #

@@ -7,7 +7,7 @@
 #   bash recipes/sweeps/protocol.sh            # starts, or resumes, every run; safe to re-run
 #   python recipes/benchmark.py summary        # the tables, from results/benchmark/
 #
-# The learner (and the replay, and the actor tested and shipped) are the ones the learner A/Bs chose (docs/results.md,
+# The learner (and the replay, and the actor tested and shipped) are the ones the learner A/Bs chose (docs/learner-ab.md,
 # "A/B"): `recipes/benchmark.py choice results/ab/FetchMovingObstacle results/ab2/FetchMovingObstacle
 # results/ab3/FetchMovingObstacle`; the sweep refuses to start before the A/Bs that decide it are finished and
 # evaluated. If the third A/B chose the average of the actor, the runs keep it (average=five_cycles) and the best and
