@@ -31,12 +31,15 @@ def _mlp(inp: int, out: int, hidden: int, depth: int) -> nn.Sequential:
 
 
 def _forward(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-    """``net(x)``; under autocast, the last layer in float32 (see the module docstring)."""
-    h = net[:-1](x)
-    if torch.is_autocast_enabled(h.device.type):
-        with torch.autocast(h.device.type, enabled=False):
-            return net[-1](h.float())
-    return net[-1](h)
+    """``net(x)`` (``Sequential.forward``'s loop); under autocast, the last layer in float32 (see the module
+    docstring)."""
+    last = len(net) - 1
+    for i, layer in enumerate(net):
+        if i == last and torch.is_autocast_enabled(x.device.type):
+            with torch.autocast(x.device.type, enabled=False):
+                return layer(x.float())
+        x = layer(x)
+    return x
 
 
 class GoalActor(nn.Module):
