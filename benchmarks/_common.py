@@ -6,6 +6,9 @@ end): the 1-minute load average at both ends, and ``other_busy_cores``, the core
 meanwhile (the host's busy time from ``/proc/stat`` less this process's and its children's CPU time, over the
 wall-clock time). A figure taken with ``other_busy_cores`` well above 0 shared the CPU with something else.
 ``--wait-idle`` style waiting is offered by :func:`wait_for_idle`.
+
+Importing this module puts this checkout's root first on ``sys.path``: a benchmark measures the ``bbhgg`` of the
+checkout it lies in, installed or not (and not another copy an environment may have installed).
 """
 from __future__ import annotations
 
@@ -13,7 +16,13 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path[:1]:
+    sys.path.insert(0, str(ROOT))
 
 
 def _host_busy_seconds() -> float | None:

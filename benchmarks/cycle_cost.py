@@ -14,7 +14,11 @@ step less the env step and the encoder), updates, HGG (the matching), test (the 
 with ``eval_async`` the time spent handing the test to its worker or waiting for it), checkpoint, and the rest.
 Seconds per cycle = the logged ``time/wall_clock`` at the last cycle less that at the warm-up cycle, over
 ``--cycles``. The run's last cycle also waits for its final test (``AsyncTester.wait_all``), at both revisions
-alike; with few cycles that wait weighs on both figures. Last line: one JSON object with both and ``cycle_time_ratio_vs_ref`` (head / ref, median runs).
+alike; with few cycles that wait weighs on both figures (with 3 timed cycles, a fifth to a quarter of them), while a
+run of 152 cycles waits so once. So ``steady_seconds_per_cycle`` gives the cycle of a long run as well: the same
+time with the last cycle's wait for its final test replaced by the median test time of the other timed cycles (a
+hand-off to the worker, or a wait for a test still running). Last line: one JSON object with both and
+``cycle_time_ratio_vs_ref`` (head / ref, median runs; the issue's headline) and ``steady_cycle_time_ratio_vs_ref``.
 ``--head <override>`` (repeatable) adds an override at HEAD only, for a knob the ref does not have (``--head
 learner.precision=auto``: the learner's forward in bfloat16 where the CPU computes it natively).
 Without ``--ref``, HEAD alone (``ref_seconds_per_cycle`` and the ratio null): ``benchmarks/gpu_check.sh`` times a
@@ -69,6 +73,9 @@ def run_once(tree: Path, overrides: list[str], cycles: int, tmp: Path, tag: str)
     d = {k: (last["totals"].get(k, 0.0) - first["totals"].get(k, 0.0)) / n
          for k in set(first["totals"]) | set(last["totals"])}
     per_cycle = (last["wall_clock"] - first["wall_clock"]) / n
+    timed = sorted(c for c in evals if c > first["cycle"])
+    between = [evals[c] for c in timed[:-1]]   # the other timed cycles' test times (hand-offs, waits)
+    final_wait = evals[timed[-1]] - (statistics.median(between) if between else 0.0) if timed else 0.0
     stages = {"physics": d.get("env_step", 0.0) - d.get("render_in_step", 0.0), "render": d.get("render", 0.0),
               "encoder": d.get("encoder", 0.0),
               "transforms": d.get("transformed_step", 0.0) - d.get("env_step", 0.0) - d.get("encoder", 0.0),
@@ -77,7 +84,8 @@ def run_once(tree: Path, overrides: list[str], cycles: int, tmp: Path, tag: str)
     stages["other"] = per_cycle - sum(stages.values())
     shutil.rmtree(run_dir, ignore_errors=True)
     out.unlink(missing_ok=True)
-    return {"seconds_per_cycle": per_cycle, "stages": stages, "timed_cycles": n}
+    return {"seconds_per_cycle": per_cycle, "steady_seconds_per_cycle": per_cycle - final_wait / n, "stages": stages,
+            "timed_cycles": n}
 
 
 def main() -> None:
@@ -90,6 +98,7 @@ def main() -> None:
                    help="an override at HEAD only (a knob the ref lacks), e.g. learner.precision=auto; repeatable")
     p.add_argument("overrides", nargs="*", help=f"train.py overrides (default: {' '.join(DEFAULT)})")
     args = p.parse_args()
+    machine()                        # the imports the final line needs, before minutes of runs
     overrides = args.overrides or DEFAULT
     tmp = Path(tempfile.mkdtemp(prefix="cycle_cost_"))
     ref_tree = tmp / "ref"
@@ -103,7 +112,8 @@ def main() -> None:
             for tag, tree in trees:
                 r = run_once(tree, overrides + (args.head if tag == "head" else []), args.cycles, tmp, tag)
                 runs[tag].append(r)
-                print(f"{tag:4s} {r['seconds_per_cycle']:7.2f} s per cycle | " + " ".join(
+                print(f"{tag:4s} {r['seconds_per_cycle']:7.2f} s per cycle ({r['steady_seconds_per_cycle']:.2f} steady) | "
+                      + " ".join(
                     f"{k} {r['stages'][k]:.2f}" for k in STAGES), flush=True)
     finally:
         if args.ref is not None:
@@ -111,6 +121,7 @@ def main() -> None:
                            capture_output=True)
         shutil.rmtree(tmp, ignore_errors=True)
     med = {k: statistics.median(r["seconds_per_cycle"] for r in v) for k, v in runs.items()}
+    steady = {k: statistics.median(r["steady_seconds_per_cycle"] for r in v) for k, v in runs.items()}
     stages = {k: {s: statistics.median(r["stages"][s] for r in v) for s in STAGES} for k, v in runs.items()}
     print(f"{'stage':12s} " + " ".join(f"{k + ' s':>8s}" for k in runs))
     for s in STAGES:
@@ -118,7 +129,9 @@ def main() -> None:
     emit({"benchmark": "cycle_cost", "ref": args.ref, "overrides": overrides, "head_overrides": args.head,
           "cycles": args.cycles,
           "repeats": args.repeats, "ref_seconds_per_cycle": med.get("ref"), "head_seconds_per_cycle": med["head"],
+          "ref_steady_seconds_per_cycle": steady.get("ref"), "head_steady_seconds_per_cycle": steady["head"],
           "stages": stages, "cycle_time_ratio_vs_ref": med["head"] / med["ref"] if "ref" in med else None,
+          "steady_cycle_time_ratio_vs_ref": steady["head"] / steady["ref"] if "ref" in steady else None,
           "machine": machine()})
 
 

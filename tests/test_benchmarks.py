@@ -62,3 +62,22 @@ def test_learner_throughput_counts_the_products_of_an_update(tmp_path):
     assert counter.flops == 3 * (2 * 3 * 8 * 4)          # forward, the input's gradient, the weight's gradient
     out = _last_json([ROOT / "benchmarks" / "learner_throughput.py", "--updates", "3", "--rounds", "1"], tmp_path)
     assert out["update_flops"] > 100e6 and 0 < out["update_share_of_gemm"] and out["gemm_gflops_large"] > 0
+
+
+@pytest.mark.slow
+def test_cycle_cost_compares_a_revision_with_head_and_gives_the_steady_cycle(tmp_path):
+    """--ref HEAD through its temporary worktree, a tiny state-only config: both sides timed, the ratio near 1 is
+    not asserted (the host's noise), the steady cycle is the plain one less the final test's extra wait."""
+    out = _last_json([ROOT / "benchmarks" / "cycle_cost.py", "--ref", "HEAD", "--cycles", "2", "--",
+                      "task=FetchPush", "method=her", "episodes=2", "updates_per_episode=2", "eval_episodes=2",
+                      "eval_every=1", "eval_async=true", "threads=1"], tmp_path)
+    for side in ("ref", "head"):
+        plain, steady = out[f"{side}_seconds_per_cycle"], out[f"{side}_steady_seconds_per_cycle"]
+        assert 0 < steady <= plain
+        assert set(out["stages"][side]) == {"physics", "render", "encoder", "transforms", "updates", "hgg", "test",
+                                            "checkpoint", "other"}
+        assert out["stages"][side]["render"] == 0.0 and out["stages"][side]["updates"] > 0
+    assert out["cycle_time_ratio_vs_ref"] == pytest.approx(out["head_seconds_per_cycle"] / out["ref_seconds_per_cycle"])
+    assert out["steady_cycle_time_ratio_vs_ref"] > 0 and out["machine"]["torch_cpu_capability"]
+    worktrees = subprocess.run(["git", "-C", str(ROOT), "worktree", "list"], capture_output=True, text=True).stdout
+    assert "cycle_cost_" not in worktrees            # the ref's temporary worktree is removed afterwards
