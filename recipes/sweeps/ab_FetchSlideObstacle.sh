@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# The A/B's last step (docs/results.md, "A/B: DDPG against TD3"): the config the FetchMovingObstacle A/Bs chose (the
+# The A/B's last step (docs/learner-ab.md, "A/B: DDPG against TD3"): the config the FetchMovingObstacle A/Bs chose (the
 # first A/B's arm, or the second's where the first's arm missed a target), on FetchSlideObstacle (benchmark config,
 # 300 cycles), seeds 101-103; each finished run's best checkpoint evaluated on 300 held-out episodes of eval seed
 # 20261223. The runs also test an average of the actor (average=five_cycles, which leaves training unchanged) and
 # evaluate its best checkpoint (best_average), so that whichever actor the third A/B chooses has its figures
-# (docs/results.md, "The third candidate"). It refuses to start before the A/Bs that decide the config are finished
+# (docs/learner-ab.md, "The third candidate"). It refuses to start before the A/Bs that decide the config are finished
 # and evaluated.
 #
 #   bash recipes/sweeps/ab_FetchSlideObstacle.sh       # starts, or resumes, every run; safe to re-run

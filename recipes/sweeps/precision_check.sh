@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The learning check of the bf16 learner (docs/results.md, "Learning check: the learner in bfloat16"): the
+# The learning check of the bf16 learner (docs/learner-ab.md, "Learning check: the learner in bfloat16"): the
 # FetchMovingObstacle benchmark config with learner.precision=bfloat16, seeds 141-143, 152 cycles; each finished
 # run's best checkpoint evaluated on 300 held-out episodes of eval seed 20261223 (the A/Bs' set, so its figures
 # compare with the A/B tables). On a CPU without native bf16 the runs are the same computation, emulated and
