@@ -81,3 +81,10 @@ def test_cycle_cost_compares_a_revision_with_head_and_gives_the_steady_cycle(tmp
     assert out["steady_cycle_time_ratio_vs_ref"] > 0 and out["machine"]["torch_cpu_capability"]
     worktrees = subprocess.run(["git", "-C", str(ROOT), "worktree", "list"], capture_output=True, text=True).stdout
     assert "cycle_cost_" not in worktrees            # the ref's temporary worktree is removed afterwards
+
+
+def test_render_cost_compares_the_renderers_frame_by_frame(tmp_path):
+    out = _last_json([ROOT / "benchmarks" / "render_cost.py", "--tasks", "FetchPush", "--envs", "2", "--steps", "2",
+                      "--rounds", "1"], tmp_path)
+    assert out["identical_frames"] is True and out["render_speedup"] > 0
+    assert out["results"]["FetchPush"]["model_buffer"] == [1024, 1024]

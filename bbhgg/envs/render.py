@@ -17,6 +17,10 @@ class TopViewRenderer:
     what is visible, so a frame needs the row's ``qpos`` and ``mocap_pos`` only: they are written into one
     scratch ``MjData``, kinematics run, and the frame is drawn.
 
+    Each renderer draws into an offscreen buffer of its own image size, not the model's (``visual/global``
+    ``offwidth`` x ``offheight``, 1024 x 1024 here, what the largest view may need): the frames are the same bit for
+    bit, and llvmpipe spends less time per frame (``benchmarks/render_cost.py``).
+
     Args:
         model: the compiled task model.
         height: image height, pixels.
@@ -39,7 +43,13 @@ class TopViewRenderer:
                  camera: mujoco.MjvCamera | None = None) -> None:
         self.model = model
         self.height, self.width = int(height), int(width)
-        self._renderer = mujoco.Renderer(model, self.height, self.width)
+        buffer = model.vis.global_
+        saved = buffer.offwidth, buffer.offheight
+        buffer.offwidth, buffer.offheight = self.width, self.height   # read once, by the context made here
+        try:
+            self._renderer = mujoco.Renderer(model, self.height, self.width)
+        finally:
+            buffer.offwidth, buffer.offheight = saved
         self._data = mujoco.MjData(model)
         self._option = mujoco.MjvOption()
         groups = FULL_GROUPS if full else PIXEL_GROUPS
