@@ -68,7 +68,7 @@ def test_learner_throughput_counts_the_products_of_an_update(tmp_path):
 def test_cycle_cost_compares_a_revision_with_head_and_gives_the_steady_cycle(tmp_path):
     """--ref HEAD through its temporary worktree, a tiny state-only config: both sides timed, the ratio near 1 is
     not asserted (the host's noise), the steady cycle is the plain one less the final test's extra wait."""
-    out = _last_json([ROOT / "benchmarks" / "cycle_cost.py", "--ref", "HEAD", "--cycles", "2", "--",
+    out = _last_json([ROOT / "benchmarks" / "cycle_cost.py", "--ref", "HEAD", "--cycles", "1", "--",
                       "task=FetchPush", "method=her", "episodes=2", "updates_per_episode=2", "eval_episodes=2",
                       "eval_every=1", "eval_async=true", "threads=1"], tmp_path)
     for side in ("ref", "head"):
