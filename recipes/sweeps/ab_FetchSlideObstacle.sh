@@ -10,8 +10,10 @@
 #   bash recipes/sweeps/ab_FetchSlideObstacle.sh       # starts, or resumes, every run; safe to re-run
 #   python recipes/benchmark.py ab results/ab/FetchSlideObstacle
 #
-# Runs go to runs/ab/FetchSlideObstacle/<arm>/seed<k>, two side by side; a stopped run is resumed by the next
-# call, never dropped. Lane output: runs/ab/FetchSlideObstacle-<k>.log.
+# Runs go to runs/ab/FetchSlideObstacle/<arm>/seed<k>, two side by side (101 then 103, and 102), or with LANES=3
+# all three at once (a run's results do not depend on what runs beside it: the learner changes its thread count
+# only where that cannot change a result); a stopped run is resumed by the next call, never dropped. Lane output:
+# runs/ab/FetchSlideObstacle-<k>.log.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 source recipes/sweeps/_lib.sh
@@ -34,8 +36,16 @@ run() {  # run <seed>
 }
 
 archive_every runs/ab
-( run 101; run 103 ) >> runs/ab/FetchSlideObstacle-1.log 2>&1 &
-A=$!
+if [ "${LANES:-2}" -ge 3 ]; then
+  run 101 >> runs/ab/FetchSlideObstacle-1.log 2>&1 &
+  A=$!
+  run 103 >> runs/ab/FetchSlideObstacle-3.log 2>&1 &
+  C=$!
+else
+  ( run 101; run 103 ) >> runs/ab/FetchSlideObstacle-1.log 2>&1 &
+  A=$!
+  C=
+fi
 run 102 >> runs/ab/FetchSlideObstacle-2.log 2>&1 &
 B=$!
-finish_lanes runs/ab $A $B
+finish_lanes runs/ab $A $B $C
