@@ -30,6 +30,8 @@ def test_own_buffer_gives_the_frames_of_the_model_buffer(task, full):
     reference = TopViewRenderer(model, 64, 64, full=full)
     reference._renderer.close()
     reference._renderer = mujoco.Renderer(model, 64, 64)      # drawing into the model's 1024 x 1024 buffer
+    own_ctx, ref_ctx = own._renderer._mjr_context, reference._renderer._mjr_context
+    assert (own_ctx.offWidth, own_ctx.offHeight) == (64, 64) and (ref_ctx.offWidth, ref_ctx.offHeight) == (1024, 1024)
     for qpos, mocap in states:
         a, b = own.render(qpos, mocap), reference.render(qpos, mocap)
         assert a.shape == (6, 64, 64, 3) and a.std() > 0
