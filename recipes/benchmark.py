@@ -36,8 +36,9 @@ Per arm: ``seeds``, ``complete_seeds`` (seeds whose last test is at their budget
 ``longest_parked_cycles`` (the longest over its seeds), and ``lost_attempts`` (the attempts set aside in
 ``<arm>/lost/`` when a run's folder went unfinished with its machine and the run started again: launched runs,
 counted, not in the figures). **The chosen arm** is the one with the most seeds reaching
-the line; a tie goes to the smaller ``final_N0_gap`` (an arm without one loses the tie), then to the arm name. The
-JSON line: ``{"<arm>": {"chosen": bool, "task": ..., "seeds": n, "reached": k, "final_N0_gap": x,
+the line; a tie goes to the smaller ``final_N0_gap`` (an arm without one loses the tie), then to the arm name;
+``--chosen ARM`` marks an arm chosen elsewhere instead (FetchSlideObstacle's step runs the FetchMovingObstacle
+A/Bs' choice, with its paired average beside it, and chooses nothing itself). The JSON line: ``{"<arm>": {"chosen": bool, "task": ..., "seeds": n, "reached": k, "final_N0_gap": x,
 "longest_parked_cycles": c}, ...}``.
 
 ``summary``: the protocol's tables (docs/results.md, "Protocol"), from ``<folder>/<task>/<method>/seed<k>/`` run
@@ -215,14 +216,15 @@ def seed_figures(run: Path, policy: str = "live") -> dict:
     return out
 
 
-def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> dict:
+def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None, chosen: str | None = None) -> dict:
     """The A/B of ``folder`` (its sub-folders are the arms) or of ``arms`` (arm name -> a folder of ``seed<k>`` run
     folders, e.g. an archived config's folder beside an A/B arm's): ``{"arms": {arm: summary}, "seeds": {arm: [seed
-    figures]}}``.
+    figures]}}``. ``chosen``: the arm chosen elsewhere, marked instead of the rule's (a later step that runs an
+    A/B's choice on another task, with its paired average beside it, chooses nothing itself).
 
     Raises:
-        ValueError: no arm with ``seed<k>`` run folders, an arm mixing tasks, or both or neither of ``folder`` and
-            ``arms``.
+        ValueError: no arm with ``seed<k>`` run folders, an arm mixing tasks, both or neither of ``folder`` and
+            ``arms``, or a ``chosen`` that is no arm.
     """
     if (folder is None) == (arms is None):
         raise ValueError("give either the A/B's folder or its arms (name -> folder), not both or neither")
@@ -255,8 +257,10 @@ def ab(folder: Path | None = None, *, arms: dict[str, Path] | None = None) -> di
                      "reached_cycles": sorted(r["reached"] for r in rows if r["reached"] is not None),
                      "final_N0_gap": None if not gaps else round(_mean(gaps), 4),
                      "longest_parked_cycles": max(parked) if parked else None}
-    chosen = min(arms, key=lambda a: (-arms[a]["reached"],
-                                      math.inf if arms[a]["final_N0_gap"] is None else arms[a]["final_N0_gap"], a))
+    if chosen is not None and chosen not in arms:
+        raise ValueError(f"--chosen {chosen}: no such arm (the arms: {', '.join(arms)})")
+    chosen = chosen or min(arms, key=lambda a: (-arms[a]["reached"],
+                                                math.inf if arms[a]["final_N0_gap"] is None else arms[a]["final_N0_gap"], a))
     arms[chosen]["chosen"] = True
     return {"arms": arms, "seeds": seeds}
 
@@ -884,6 +888,9 @@ def main(argv: list[str] | None = None) -> dict:
     p_ab.add_argument("--arm", action="append", default=None, metavar="NAME=FOLDER",
                       help="instead of a folder: an arm and its folder of seed<k> run folders (repeat it), e.g. "
                            "--arm before=results/explorations/<task>/<config> --arm after=results/ab/<task>/ddpg")
+    p_ab.add_argument("--chosen", default=None, metavar="ARM",
+                      help="the arm chosen elsewhere, marked instead of the rule's choice (a later step running an "
+                           "A/B's choice on another task: ab results/ab/FetchSlideObstacle --chosen ddpg)")
     p_ab.add_argument("--complete", type=int, default=None, metavar="N",
                       help="exit 1 unless every arm has N seeds that ran their whole budget and have eval-best.json "
                            "(before a sweep that uses the A/B's choice)")
@@ -920,7 +927,7 @@ def main(argv: list[str] | None = None) -> dict:
     p_rep.add_argument("b", type=Path)
     args = ap.parse_args(argv)
     compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
-        "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm)), print_ab, lambda out: out["arms"]),
+        "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm), chosen=args.chosen), print_ab, lambda out: out["arms"]),
         "summary": (lambda: summary(args.folder, args.eval_seed, args.episodes), print_summary,
                     lambda out: out["tasks"]),
         "diagnosis": (lambda: diagnosis(args.folder, args.from_cycle), print_diagnosis, lambda out: out),

@@ -86,6 +86,17 @@ def test_ab_arm_summary_and_choice(recipe, folder, capsys):
     assert e.value.code == 1 and "the A/B is not complete" in capsys.readouterr().err
 
 
+def test_ab_chosen_elsewhere_marks_that_arm_instead_of_the_rule(recipe, folder, capsys):
+    """--chosen: a later step of an A/B on another task runs the choice made before; the rule does not choose."""
+    bench = recipe("benchmark")
+    out = bench.main(["ab", str(folder), "--chosen", "ddpg"])
+    assert {a: s["chosen"] for a, s in out["arms"].items()} == {"ddpg": True, "td3": False}   # the rule: td3
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["ddpg"]["chosen"] is True
+    assert out["arms"]["td3"]["reached"] == 2                       # the figures are the same as without it
+    with pytest.raises(SystemExit, match="--chosen sac: no such arm"):
+        bench.main(["ab", str(folder), "--chosen", "sac"])
+
+
 def test_ab_complete_seeds_ran_their_budget_and_were_evaluated(recipe, tmp_path, capsys):
     bench = recipe("benchmark")
     for arm, seed, last, ev in (("ddpg", 0, 10, True), ("ddpg", 1, 10, False), ("td3", 0, 8, True),
