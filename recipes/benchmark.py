@@ -38,8 +38,8 @@ Per arm: ``seeds``, ``complete_seeds`` (seeds whose last test is at their budget
 counted, not in the figures). **The chosen arm** is the one with the most seeds reaching
 the line; a tie goes to the smaller ``final_N0_gap`` (an arm without one loses the tie), then to the arm name;
 ``--chosen ARM`` marks an arm chosen elsewhere instead (FetchSlideObstacle's step runs the FetchMovingObstacle
-A/Bs' choice, with its paired average beside it, and chooses nothing itself). The JSON line: ``{"<arm>": {"chosen": bool, "task": ..., "seeds": n, "reached": k, "final_N0_gap": x,
-"longest_parked_cycles": c}, ...}``.
+A/Bs' choice, with its paired average beside it, and chooses nothing itself). The JSON line: ``{"<arm>":
+{"chosen": bool, "task": ..., "seeds": n, "reached": k, "final_N0_gap": x, "longest_parked_cycles": c}, ...}``.
 
 ``summary``: the protocol's tables (docs/results.md, "Protocol"), from ``<folder>/<task>/<method>/seed<k>/`` run
 folders (``results/benchmark`` by default: ``recipes/archive_runs.py`` copies the benchmark configs' runs there;
@@ -927,7 +927,8 @@ def main(argv: list[str] | None = None) -> dict:
     p_rep.add_argument("b", type=Path)
     args = ap.parse_args(argv)
     compute, show, last = {                 # subcommand -> (its figures, its tables, its JSON line)
-        "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm), chosen=args.chosen), print_ab, lambda out: out["arms"]),
+        "ab": (lambda: ab(args.folder, arms=_named_folders(args.arm), chosen=args.chosen), print_ab,
+               lambda out: out["arms"]),
         "summary": (lambda: summary(args.folder, args.eval_seed, args.episodes), print_summary,
                     lambda out: out["tasks"]),
         "diagnosis": (lambda: diagnosis(args.folder, args.from_cycle), print_diagnosis, lambda out: out),

@@ -8,7 +8,7 @@
 # and evaluated.
 #
 #   bash recipes/sweeps/ab_FetchSlideObstacle.sh       # starts, or resumes, every run; safe to re-run
-#   python recipes/benchmark.py ab results/ab/FetchSlideObstacle
+#   python recipes/benchmark.py ab results/ab/FetchSlideObstacle --chosen ddpg   # the A/Bs' arm: this step chooses nothing
 #
 # Runs go to runs/ab/FetchSlideObstacle/<arm>/seed<k>, two side by side (101 then 103, and 102), or with LANES=3
 # all three at once (a run's results do not depend on what runs beside it: the learner changes its thread count
