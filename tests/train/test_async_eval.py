@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import os
+import pickle
 import subprocess
 import sys
 import time
+from concurrent.futures import Future
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -92,6 +95,107 @@ def _train(run_dir, *overrides):
                        capture_output=True, text=True, env=ENV, timeout=600)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
     return p
+
+
+def test_weights_cross_to_the_worker_as_numpy_arrays_bit_for_bit():
+    from bbhgg.train.async_eval import _from_wire, _to_wire
+
+    g = torch.Generator().manual_seed(0)
+    weights = {"w": torch.randn(256, 300, generator=g), "count": torch.tensor(7, dtype=torch.int64),
+               "half": torch.randn(3, 5, generator=g).to(torch.bfloat16), "empty": torch.zeros(0, 4),
+               "mask": torch.tensor([True, False]), "strided": torch.randn(4, 6, generator=g)[:, ::2],
+               "grad": torch.randn(3, generator=g, requires_grad=True)}
+    wire = _to_wire(weights)
+    assert all(isinstance(raw, np.ndarray) for _, _, raw in wire.values())
+    back = _from_wire(pickle.loads(pickle.dumps(wire)))
+    for k, v in weights.items():
+        assert back[k].dtype == v.dtype and back[k].shape == v.shape and torch.equal(back[k], v.detach()), k
+    with pytest.raises(ValueError, match="dtype"):
+        _from_wire({"x": ("Tensor", (1,), np.zeros(4, np.uint8))})
+
+
+class _RecordingPool:
+    """Stands for the worker pool: records what a submit would pickle, runs nothing."""
+
+    def __init__(self, *args, **kwargs):
+        self.calls = []
+
+    def submit(self, fn, *args):
+        self.calls.append((fn, args))
+        return Future()
+
+
+def test_submit_hands_the_worker_no_tensor_to_pickle(monkeypatch, setup):
+    """concurrent.futures pickles a call's arguments in a thread of its own; a tensor pickled there runs a torch
+    kernel (the copy to shared memory) and leaves that thread an OpenMP pool, which makes the learner's own OpenMP
+    threads sleep after every parallel region (bbhgg/train/async_eval.py). So no tensor may reach the pickler."""
+    from multiprocessing.reduction import ForkingPickler
+
+    from bbhgg.train import async_eval
+
+    cfg, _, (p0, _) = setup
+    monkeypatch.setattr(async_eval, "ProcessPoolExecutor", _RecordingPool)
+    tester = AsyncTester(cfg, n_envs=3, seed=1)
+    tester.submit(2, p0)
+    (fn, args), = tester._pool.calls
+
+    def refuse(obj):
+        raise AssertionError(f"a {type(obj).__name__} would be pickled for the worker")
+
+    for cls in [torch.Tensor, torch.nn.Parameter, torch.UntypedStorage, torch.TypedStorage]:
+        monkeypatch.setitem(ForkingPickler._extra_reducers, cls, refuse)
+    ForkingPickler.dumps(args)
+    sent = async_eval._from_wire(args[0])
+    assert sent.keys() == p0.state_dict().keys()
+    assert all(torch.equal(sent[k], v) for k, v in p0.state_dict().items())
+    assert tester.state_dict()["pending"][0][1].keys() == sent.keys()    # a checkpoint keeps tensors
+
+
+NO_EXTRA_POOL = """
+import os, sys, threading, torch
+from concurrent.futures import ProcessPoolExecutor
+import multiprocessing as mp
+from bbhgg.train import AsyncTester, parse_config
+from bbhgg.train.builder import make_agent, make_task_env
+
+def others():       # OS threads that are not Python threads: torch's OpenMP workers, MuJoCo's
+    return len(os.listdir("/proc/self/task")) - threading.active_count()
+
+if __name__ == "__main__":
+    torch.set_num_threads(2)
+    torch.ones(100_000).add_(1)                     # the main thread's OpenMP pool
+    # layers of 256 x 256: above the size from which torch copies a tensor with a parallel kernel
+    cfg = parse_config({"task": {"name": "FetchPush"}, "method": {"name": "her"}, "hidden": 256})
+    policy = make_agent(cfg, make_task_env(cfg, 1, 0)).policy
+    before = others()
+    tester = AsyncTester(cfg, n_envs=1, seed=0)
+    tester.submit(1, policy)
+    tester.submit(2, policy)
+    tester.wait_all()
+    tester_grown = others() - before
+    tester.close()
+    control = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))   # tensors handed over as they are
+    control.submit(len, {}).result()
+    before = others()
+    control.submit(len, {"w": torch.randn(256, 256)}).result()
+    print(others() - before, tester_grown)
+    control.shutdown()
+"""
+
+
+@pytest.mark.slow
+def test_a_test_in_the_worker_leaves_the_learner_no_openmp_pool_in_another_thread():
+    """The symptom itself, counted as OS threads: a dict of tensors handed to a spawn pool adds an OpenMP thread to
+    the learner's process (the control); a test through AsyncTester adds none."""
+    env = {k: v for k, v in ENV.items() if k != "OMP_NUM_THREADS"}
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("one core: OpenMP starts no second thread")
+    out = subprocess.run([sys.executable, "-c", NO_EXTRA_POOL], capture_output=True, text=True, env=env, cwd=ROOT,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    grown, tester_grown = map(int, out.stdout.split()[-2:])
+    assert grown >= 1, "the control no longer shows the extra pool: the check cannot tell anything here"
+    assert tester_grown == 0
 
 
 LEARNER = """
