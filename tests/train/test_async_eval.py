@@ -151,58 +151,28 @@ def test_submit_hands_the_worker_no_tensor_to_pickle(monkeypatch, setup):
     assert tester.state_dict()["pending"][0][1].keys() == sent.keys()    # a checkpoint keeps tensors
 
 
-NO_EXTRA_POOL = """
+LEARNER = """
 import os, sys, threading, torch
-from concurrent.futures import ProcessPoolExecutor
-import multiprocessing as mp
 from bbhgg.train import AsyncTester, parse_config
 from bbhgg.train.builder import make_agent, make_task_env
 
 def others():       # OS threads that are not Python threads: torch's OpenMP workers, MuJoCo's
     return len(os.listdir("/proc/self/task")) - threading.active_count()
 
-if __name__ == "__main__":
-    torch.set_num_threads(2)
-    torch.ones(100_000).add_(1)                     # the main thread's OpenMP pool
-    # layers of 256 x 256: above the size from which torch copies a tensor with a parallel kernel
-    cfg = parse_config({"task": {"name": "FetchPush"}, "method": {"name": "her"}, "hidden": 256})
-    policy = make_agent(cfg, make_task_env(cfg, 1, 0)).policy
-    before = others()
-    tester = AsyncTester(cfg, n_envs=1, seed=0)
-    tester.submit(1, policy)
-    tester.submit(2, policy)
-    tester.wait_all()
-    tester_grown = others() - before
-    tester.close()
-    control = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))   # tensors handed over as they are
-    control.submit(len, {}).result()
-    before = others()
-    control.submit(len, {"w": torch.randn(256, 256)}).result()
-    print(others() - before, tester_grown)
-    control.shutdown()
-"""
-
-
-@pytest.mark.slow
-def test_a_test_in_the_worker_leaves_the_learner_no_openmp_pool_in_another_thread():
-    """The symptom itself, counted as OS threads: a dict of tensors handed to a spawn pool adds an OpenMP thread to
-    the learner's process (the control); a test through AsyncTester adds none."""
-    env = {k: v for k, v in ENV.items() if k != "OMP_NUM_THREADS"}
-    if (os.cpu_count() or 1) < 2:
-        pytest.skip("one core: OpenMP starts no second thread")
-    out = subprocess.run([sys.executable, "-c", NO_EXTRA_POOL], capture_output=True, text=True, env=env, cwd=ROOT,
-                         timeout=300)
-    assert out.returncode == 0, out.stderr[-3000:]
-    grown, tester_grown = map(int, out.stdout.split()[-2:])
-    assert grown >= 1, "the control no longer shows the extra pool: the check cannot tell anything here"
-    assert tester_grown == 0
-
-
-LEARNER = """
-import os, sys
-from bbhgg.train import AsyncTester, parse_config
-cfg = parse_config({"task": {"name": "FetchPush"}, "method": {"name": "her"}, "hidden": 16})
+torch.set_num_threads(2)
+torch.ones(100_000).add_(1)                     # the main thread's OpenMP pool
+# layers of 256 x 256: above the size from which torch copies a tensor with a parallel kernel
+cfg = parse_config({"task": {"name": "FetchPush"}, "method": {"name": "her"}, "hidden": 256})
+policy = make_agent(cfg, make_task_env(cfg, 1, 0)).policy
+before = others()
 tester = AsyncTester(cfg, n_envs=1, seed=0)
+tester.submit(1, policy)
+tester.submit(2, policy)
+tester.wait_all()
+tester_grown = others() - before
+before = others()                               # the control: tensors handed to the same pool as they are
+tester._pool.submit(len, {"w": torch.randn(256, 256)}).result()
+print(others() - before, tester_grown, flush=True)
 print(tester._pool.submit(os.getpid).result(), flush=True)   # the worker, initialised
 sys.stdin.read()                                             # wait to be killed
 """
@@ -220,11 +190,17 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.slow
-def test_worker_exits_when_its_learner_is_killed():
-    """A learner killed with SIGKILL cannot shut its pool down; its worker must not outlive it."""
+def test_the_worker_leaves_the_learner_no_openmp_pool_and_exits_when_the_learner_is_killed():
+    """Two checks on one learner process (one worker start, for the suite's time).
+
+    No extra OpenMP pool, counted as OS threads: tests through AsyncTester add none to the learner's process, where a
+    dict of tensors handed to the same pool (the control) adds one (module docstring of bbhgg.train.async_eval).
+    No orphan: a learner killed with SIGKILL cannot shut its pool down; its worker must not outlive it."""
+    env = {k: v for k, v in ENV.items() if k != "OMP_NUM_THREADS"}    # OpenMP's default: one thread per core
     learner = subprocess.Popen([sys.executable, "-c", LEARNER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                               text=True, env=ENV, cwd=ROOT)
+                               text=True, env=env, cwd=ROOT)
     try:
+        grown, tester_grown = map(int, learner.stdout.readline().split())
         worker = int(learner.stdout.readline())
         assert worker != learner.pid and _alive(worker)
     finally:
@@ -237,6 +213,9 @@ def test_worker_exits_when_its_learner_is_killed():
     if orphan:
         os.kill(worker, 9)                  # leave no orphan behind, even when failing
     assert not orphan, "the test worker outlived its killed learner"
+    if (os.cpu_count() or 1) >= 2:          # on one core OpenMP starts no second thread: nothing to count
+        assert tester_grown == 0, "tests through AsyncTester left the learner an OpenMP pool in another thread"
+        assert grown >= 1, "the control no longer shows the extra pool: the count cannot tell anything here"
 
 
 @pytest.mark.slow
