@@ -9,13 +9,13 @@ A test's episodes depend only on the weights it was given and its step: the work
 :func:`eval_seed` before each test, so a resumed run repeats an uninterrupted one, and the tests still queued
 at a checkpoint are in :meth:`AsyncTester.state_dict`, to be queued again by :meth:`AsyncTester.load_state_dict`.
 
-The weights cross to the worker as numpy arrays, not tensors. ``concurrent.futures`` pickles a call's arguments in
-a thread of its own, and torch's pickling of a tensor for another process copies it into shared memory with a
-parallel kernel: that thread then keeps an OpenMP thread pool of its own for the rest of the run. With more
-OpenMP threads alive than cores, GNU OpenMP makes every worker thread sleep almost at once after each parallel
-region, so the learner's two-thread updates, whose regions are short, wake a sleeping thread every time: on a
-2-core host they ran at 27 against 17 ms per update on one thread, slower than one thread, from the first test on
-(docs/design.md, "Speed").
+The weights cross to the worker as the bytes of a safetensors file, not as tensors. ``concurrent.futures``
+pickles a call's arguments in a thread of its own, and torch's pickling of a tensor for another process copies it
+into shared memory with a parallel kernel: that thread then keeps an OpenMP thread pool of its own for the rest of
+the run. With more OpenMP threads alive than cores, GNU OpenMP makes every worker thread sleep almost at once after
+each parallel region, so the learner's two-thread updates, whose regions are short, wake a sleeping thread every
+time: on a 2-core host they ran at 27 against 17 ms per update on one thread, slower than one thread, from the
+first test on (docs/design.md, "Speed").
 """
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
+import safetensors.torch
 import torch
 
 __all__ = ["AsyncTester", "eval_seed"]
@@ -65,37 +66,12 @@ def _init_worker(cfg, n_envs: int, threads: int, parent_pid: int | None = None) 
     _WORKER.update(env=env, policy=make_agent(cfg, env).policy)
 
 
-def _to_wire(weights: dict[str, torch.Tensor]) -> dict[str, tuple[str, tuple[int, ...], np.ndarray]]:
-    """The weights as ``(dtype, shape, bytes as a uint8 array)``: numpy arrays, which pickle without a torch kernel
-    (module docstring). Views of the tensors, no copy."""
-    out = {}
-    for k, v in weights.items():
-        flat = v.detach().contiguous().reshape(-1)
-        out[k] = (str(v.dtype).removeprefix("torch."), tuple(v.shape),
-                  flat.view(torch.uint8).numpy() if flat.numel() else np.zeros(0, np.uint8))
-    return out
-
-
-def _from_wire(wire: dict[str, tuple[str, tuple[int, ...], np.ndarray]]) -> dict[str, torch.Tensor]:
-    """:func:`_to_wire`'s inverse (bit for bit)."""
-    out = {}
-    for k, (dtype, shape, raw) in wire.items():
-        dt = getattr(torch, dtype, None)
-        if not isinstance(dt, torch.dtype):
-            raise ValueError(f"{k}: not a torch dtype: {dtype!r}")
-        if raw.size == 0:
-            out[k] = torch.empty(shape, dtype=dt)
-        else:
-            out[k] = torch.from_numpy(np.array(raw, np.uint8, copy=True)).view(dt).reshape(shape)
-    return out
-
-
-def _run_test(weights: dict[str, tuple], seed: int) -> dict[str, float]:
+def _run_test(weights: bytes, seed: int) -> dict[str, float]:
     from bbhgg.train.evaluate import evaluate
 
     env, policy = _WORKER["env"], _WORKER["policy"]
     t0, c0 = time.perf_counter(), time.process_time()
-    policy.load_state_dict(_from_wire(weights))
+    policy.load_state_dict(safetensors.torch.load(weights))
     env.set_seed(seed, static_seed=True)
     out = evaluate(env, policy, goal_centres=env.base_env.task.goal_centres)
     return {**out, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
@@ -139,9 +115,10 @@ class AsyncTester:
     def submit(self, step: int, policy: torch.nn.Module | dict, payload: Any = None) -> None:
         """Queue a test of ``policy`` (a module, or its ``state_dict``) for ``step``; returns at once."""
         state = policy.state_dict() if isinstance(policy, torch.nn.Module) else policy
-        weights = {k: v.detach().to("cpu", copy=True) for k, v in state.items()}
-        self._queue.append((int(step), weights, payload,
-                            self._pool.submit(_run_test, _to_wire(weights), eval_seed(self.seed, step))))
+        weights = {k: v.detach().to("cpu", copy=True).contiguous() for k, v in state.items()}
+        wire = safetensors.torch.save(weights)      # bytes, not tensors, for the pickling thread (module docstring)
+        future = self._pool.submit(_run_test, wire, eval_seed(self.seed, step))
+        self._queue.append((int(step), weights, payload, future))
 
     def ready(self) -> list[tuple[int, dict[str, float], Any]]:
         """The finished tests at the head of the queue, in submission order: ``(step, result, payload)``."""

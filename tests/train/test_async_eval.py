@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import os
-import pickle
 import subprocess
 import sys
 import time
 from concurrent.futures import Future
 from pathlib import Path
 
-import numpy as np
 import pytest
+import safetensors.torch
 import torch
 
 from bbhgg.train import AsyncTester, evaluate, parse_config
@@ -97,23 +96,6 @@ def _train(run_dir, *overrides):
     return p
 
 
-def test_weights_cross_to_the_worker_as_numpy_arrays_bit_for_bit():
-    from bbhgg.train.async_eval import _from_wire, _to_wire
-
-    g = torch.Generator().manual_seed(0)
-    weights = {"w": torch.randn(256, 300, generator=g), "count": torch.tensor(7, dtype=torch.int64),
-               "half": torch.randn(3, 5, generator=g).to(torch.bfloat16), "empty": torch.zeros(0, 4),
-               "mask": torch.tensor([True, False]), "strided": torch.randn(4, 6, generator=g)[:, ::2],
-               "grad": torch.randn(3, generator=g, requires_grad=True)}
-    wire = _to_wire(weights)
-    assert all(isinstance(raw, np.ndarray) for _, _, raw in wire.values())
-    back = _from_wire(pickle.loads(pickle.dumps(wire)))
-    for k, v in weights.items():
-        assert back[k].dtype == v.dtype and back[k].shape == v.shape and torch.equal(back[k], v.detach()), k
-    with pytest.raises(ValueError, match="dtype"):
-        _from_wire({"x": ("Tensor", (1,), np.zeros(4, np.uint8))})
-
-
 class _RecordingPool:
     """Stands for the worker pool: records what a submit would pickle, runs nothing."""
 
@@ -145,7 +127,8 @@ def test_submit_hands_the_worker_no_tensor_to_pickle(monkeypatch, setup):
     for cls in [torch.Tensor, torch.nn.Parameter, torch.UntypedStorage, torch.TypedStorage]:
         monkeypatch.setitem(ForkingPickler._extra_reducers, cls, refuse)
     ForkingPickler.dumps(args)
-    sent = async_eval._from_wire(args[0])
+    assert isinstance(args[0], bytes)
+    sent = safetensors.torch.load(args[0])            # what the worker loads: the policy's weights, bit for bit
     assert sent.keys() == p0.state_dict().keys()
     assert all(torch.equal(sent[k], v) for k, v in p0.state_dict().items())
     assert tester.state_dict()["pending"][0][1].keys() == sent.keys()    # a checkpoint keeps tensors
