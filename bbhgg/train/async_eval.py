@@ -14,8 +14,8 @@ pickles a call's arguments in a thread of its own, and torch's pickling of a ten
 into shared memory with a parallel kernel: that thread then keeps an OpenMP thread pool of its own for the rest of
 the run. With more OpenMP threads alive than cores, GNU OpenMP makes every worker thread sleep almost at once after
 each parallel region, so the learner's two-thread updates, whose regions are short, wake a sleeping thread every
-time: on a 2-core host they ran at 27 against 17 ms per update on one thread, slower than one thread, from the
-first test on (docs/design.md, "Speed").
+time: on a 2-core host a training cycle's updates on two threads then took longer than on one, from the first test
+on (docs/design.md, "Speed").
 """
 from __future__ import annotations
 
