@@ -102,9 +102,11 @@ complete; ``all_complete`` false: some run has not finished, so the pick is prov
 config's runs. It passes when the after runs have ``--seeds`` complete seeds (their budget run and ``eval-best.json``
 written), every one of them reaches the line (``ab``'s ``reached``), and their mean first-reach cycle is at most the
 before seeds' mean plus two standard errors of a mean of that many seeds (``mean + 2 sd / sqrt(n)``, over the before
-seeds that reached it). The JSON line: ``{"before": {"seeds", "reached", "reached_cycles", "mean", "sd"}, "after":
-{"seeds", "complete_seeds", "reached", "reached_cycles", "mean", "best_N0", "final_N0"}, "threshold": t, "passed":
-bool or null}`` (``passed`` null, with a ``reason``, while the after runs are not complete).
+seeds that reached it). The JSON line: ``{"before": {"seeds", "reached", "reached_cycles", "mean", "sd",
+"update_seconds"}, "after": {"seeds", "complete_seeds", "reached", "reached_cycles", "mean", "best_N0", "final_N0",
+"update_seconds"}, "threshold": t, "passed": bool or null}`` (``passed`` null, with a ``reason``, while the after
+runs are not complete); ``update_seconds``: per seed, the median of its cycles' logged ``time/update`` (a timing,
+which depends on what else the host ran; the idle benchmarks give the fair speed figure).
 
 ``repeat``: does one run repeat another (a run started again after its attempt was lost, the same seed on another
 machine)? Every CSV series below ``log/scalars/`` but the timings (``time/``), compared row by row, text for text,
@@ -118,6 +120,7 @@ import argparse
 import json
 import math
 import shlex
+import statistics
 import sys
 from pathlib import Path, PurePosixPath
 
@@ -590,6 +593,9 @@ def same_learning(before: list[Path], after: Path, seeds: int = 3) -> dict:
         raise ValueError(f"the runs are of more than one task: {tasks}")
     b, a = _learning(rows["before"]), _learning(rows["after"])
     a["seeds_list"] = [r["seed"] for r in rows["after"]]
+    for name, g in (("before", b), ("after", a)):   # timing only: it depends on what shared the host
+        g["update_seconds"] = {str(r["seed"]): round(statistics.median(v), 1) if v else None
+                               for r in rows[name] for v in [list(read_scalar(r["run"], "time/update").values())]}
     for k in ("best_N0", "final_N0"):               # the after seeds' means, for the record beside the rule
         a[k] = _mean([r[k] for r in rows["after"] if r[k] is not None])
     if b["sd"] is None:
@@ -614,6 +620,10 @@ def print_same_learning(out: dict) -> None:
               f"{_cell(g['mean'], 1)} | {_cell(g['sd'], 1)} |")
     print(f"\nthreshold (before mean + 2 sd / sqrt({out['seeds_needed']})): {out['threshold']}; "
           f"passed: {out['passed']} ({out['reason']})\n")
+    for name in ("before", "after"):
+        secs = ", ".join(f"{k}: {_cell(v, 1)}" for k, v in out[name]["update_seconds"].items())
+        print(f"{name}: median seconds of a cycle's updates per seed (timing: the host's load counts) {secs}")
+    print()
 
 
 def repeat(a: Path, b: Path) -> dict:

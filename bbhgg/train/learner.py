@@ -13,8 +13,8 @@ updates); which algorithm runs is a config (:class:`LearnerConfig` ``name``), no
 Either runs its forward passes in the config's ``precision`` (:class:`LearnerConfig`): float32 (the default, the
 paper's), or bfloat16 autocast (the hidden layers in bfloat16, the output layers, parameters, gradients and Adam
 in float32), with which a DDPG update runs about 1.5x faster on a CPU with native bf16 (an idle AMD EPYC with
-``avx512_bf16``, 1 and 2 threads: ``benchmarks/learner_throughput.py``, ``bf16_update_speedup``); ``"auto"`` takes bfloat16 only on such a CPU
-(:func:`bbhgg._precision.resolve_precision`).
+``avx512_bf16``, 1 and 2 threads: ``benchmarks/learner_throughput.py``, ``bf16_update_speedup``); ``"auto"`` takes
+bfloat16 only on such a CPU (:func:`bbhgg._precision.resolve_precision`).
 
 Either may keep an exponential average of the actor (:meth:`Learner.average_actor`), updated with the targets and
 used only where a run tests, checkpoints or ships a policy.

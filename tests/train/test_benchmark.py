@@ -471,6 +471,9 @@ def test_same_learning_passes_on_complete_seeds_that_all_reach_within_two_standa
                   eval_best=ev)
         cfg = json.loads((r / "config.json").read_text())
         (r / "config.json").write_text(json.dumps({**cfg, "max_cycles": 10}))
+        (r / "log" / "scalars" / "time").mkdir()
+        rows = "".join(f"{c},{seed + c % 3}\n" for c in range(1, last + 1))    # time/update: seed + c % 3 seconds
+        (r / "log" / "scalars" / "time" / "update.csv").write_text(rows)
 
     before, after = tmp_path / "before", tmp_path / "after"
     for seed, reach in ((1, 2), (2, 4), (3, 6), (4, None)):        # reached at 2, 4, 6: mean 4, sd 2
@@ -483,8 +486,11 @@ def test_same_learning_passes_on_complete_seeds_that_all_reach_within_two_standa
     assert out["threshold"] == round(4 + 2 * 2 / 2 ** 0.5, 2)     # 6.83
     run(after, 13, 6)
     out = bench.main(["same_learning", "--before", str(before), "--after", str(after), "--seeds", "2"])
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == out
+    printed = capsys.readouterr().out
+    assert json.loads(printed.strip().splitlines()[-1]) == out
     assert out["passed"] is True and out["after"]["reached_cycles"] == [6, 6, 8]
+    assert out["after"]["update_seconds"] == {"11": 12.0, "12": 13.0, "13": 14.0}   # seed + the median of c % 3
+    assert "after: median seconds of a cycle's updates per seed (timing: the host's load counts) 11: 12.0" in printed
     run(after, 14, 10)                                            # 3 complete: mean (6 + 6 + 10) / 3 = 7.3 > 6.83
     assert bench.same_learning([before], after, seeds=2)["passed"] is False
     run(after, 15, None)                                          # a complete seed that never reaches: fails
