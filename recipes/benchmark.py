@@ -8,7 +8,7 @@ Subcommands (each prints markdown tables, then one JSON line last)::
     python recipes/benchmark.py diagnosis <results folder of an A/B>   # the live diagnosis series of its runs
     python recipes/benchmark.py choice results/ab/<Task> [results/ab2/<Task> [results/ab3/<Task>]]   # the A/Bs' choice
     python recipes/benchmark.py ship [results/benchmark] [--method bbox_hgg]   # the seed each task ships
-    python recipes/benchmark.py same_learning --before <folder> [--before ...] --after <folder> [--seeds 3]
+    python recipes/benchmark.py same_learning --before <folder> [--before ...] --after <folder> [--after ...] [--seeds 3]
     python recipes/benchmark.py repeat <run folder> <run folder>   # does one run repeat the other's logs?
 
 ``ab``: for every arm (a sub-folder, or a ``--arm NAME=FOLDER``) and seed (its ``seed<k>`` run folders), per seed:
@@ -98,8 +98,8 @@ the export command of the chosen one (``recipes/export_policy.py``, with the run
 complete; ``all_complete`` false: some run has not finished, so the pick is provisional and may change).
 
 ``same_learning``: does a change that should not change learning (the learner's precision, say) learn as before?
-``--before`` folders of ``seed<k>`` runs of the config before it (pooled), ``--after`` the folder of the changed
-config's runs. It passes when the after runs have ``--seeds`` complete seeds (their budget run and ``eval-best.json``
+``--before`` folders of ``seed<k>`` runs of the config before it, ``--after`` folders of the changed config's runs
+(each repeatable: the folders of one side are pooled). It passes when the after runs have ``--seeds`` complete seeds (their budget run and ``eval-best.json``
 written), every one of them reaches the line (``ab``'s ``reached``), and their mean first-reach cycle is at most the
 before seeds' mean plus two standard errors of a mean of that many seeds (``mean + 2 sd / sqrt(n)``, over the before
 seeds that reached it). The JSON line: ``{"before": {"seeds", "reached", "reached_cycles", "mean", "sd",
@@ -576,14 +576,16 @@ def _learning(rows: list[dict]) -> dict:
             "sd": None if sd is None else round(sd, 2)}
 
 
-def same_learning(before: list[Path], after: Path, seeds: int = 3) -> dict:
+def same_learning(before: list[Path], after: list[Path] | Path, seeds: int = 3) -> dict:
     """The ``same_learning`` check (see the module docstring): ``{"before", "after", "threshold", "passed"}``.
 
     Raises:
         ValueError: a folder without ``seed<k>`` runs, runs of more than one task, or fewer than two before seeds
             that reached the line (no spread to compare with).
     """
-    groups = {"before": [r for f in before for r in run_folders(Path(f))], "after": run_folders(Path(after))}
+    after = [after] if isinstance(after, (str, Path)) else after
+    groups = {name: [r for f in folders for r in run_folders(Path(f))] for name, folders in
+              (("before", before), ("after", after))}
     for name, runs in groups.items():
         if not runs:
             raise ValueError(f"no seed<k>/ run folders (config.json + log/scalars/) in the {name} folder(s)")
@@ -929,7 +931,8 @@ def main(argv: list[str] | None = None) -> dict:
                             description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p_same.add_argument("--before", type=Path, action="append", required=True,
                         help="a folder of seed<k> runs of the config before the change (repeat it: pooled)")
-    p_same.add_argument("--after", type=Path, required=True, help="the folder of seed<k> runs of the changed config")
+    p_same.add_argument("--after", type=Path, action="append", required=True,
+                        help="a folder of seed<k> runs of the changed config (repeat it: pooled)")
     p_same.add_argument("--seeds", type=int, default=3, help="the after seeds the check needs (default 3)")
     p_rep = sub.add_parser("repeat", help="does one run folder repeat another's logs (all but time/), row by row?",
                            description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -491,6 +491,11 @@ def test_same_learning_passes_on_complete_seeds_that_all_reach_within_two_standa
     assert out["passed"] is True and out["after"]["reached_cycles"] == [6, 6, 8]
     assert out["after"]["update_seconds"] == {"11": 12.0, "12": 13.0, "13": 14.0}   # seed + the median of c % 3
     assert "after: median seconds of a cycle's updates per seed (timing: the host's load counts) 11: 12.0" in printed
+    more = tmp_path / "more"                                      # a second --after folder is pooled, not dropped
+    run(more, 21, 2)
+    out = bench.main(["same_learning", "--before", str(before), "--after", str(after), "--after", str(more),
+                      "--seeds", "2"])
+    assert out["after"]["seeds_list"] == [11, 12, 13, 21] and out["after"]["reached_cycles"] == [2, 6, 6, 8]
     run(after, 14, 10)                                            # 3 complete: mean (6 + 6 + 10) / 3 = 7.3 > 6.83
     assert bench.same_learning([before], after, seeds=2)["passed"] is False
     run(after, 15, None)                                          # a complete seed that never reaches: fails
