@@ -104,8 +104,9 @@ def ray_env(**extra: str) -> dict[str, str]:
 @pytest.fixture(scope="module")
 def ray_cluster():
     """A one-node Ray cluster on 127.0.0.1 with 2 CPUs: yields ``(address, work_dir)``; ``work_dir`` is the head's and
-    its workers' current directory. Stopped with SIGTERM to ``ray start --block`` (which stops what it started),
-    then any process of it still alive is killed by pid."""
+    its workers' current directory. Stopped with SIGTERM to ``ray start --block``'s process group; what is still
+    alive 5 s later is killed by pid (Ray's own graceful stop of an idle one-node cluster takes about 30 s, most of
+    it waiting on the raylet and the GCS server), and no process of the cluster may be left."""
     pytest.importorskip("ray")
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
     temp_dir = tempfile.mkdtemp(prefix="ray")           # short: Ray's Unix sockets live under it (108-byte limit)
@@ -139,21 +140,21 @@ def ray_cluster():
         if head.poll() is None:
             os.killpg(head.pid, signal.SIGTERM)
         try:
-            head.wait(timeout=60)
+            head.wait(timeout=5)
         except subprocess.TimeoutExpired:
-            os.killpg(head.pid, signal.SIGKILL)
-            head.wait()
-        deadline = time.monotonic() + 30
-        while (left := _cluster_pids(temp_dir)) and time.monotonic() < deadline:
-            time.sleep(0.5)
-        for pid in left:                                 # what SIGTERM did not end: this cluster's only, by pid
+            pass
+        for pid in _cluster_pids(temp_dir):              # the head among them (its --temp-dir): this cluster's only
             try:
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+        head.wait()
+        deadline = time.monotonic() + 30
+        while (left := _cluster_pids(temp_dir)) and time.monotonic() < deadline:
+            time.sleep(0.2)
         log.close()
         shutil.rmtree(temp_dir, ignore_errors=True)
-        assert not left, f"Ray processes outlived `ray start --block`'s SIGTERM: {left}"
+        assert not left, f"Ray processes outlived SIGKILL: {left}"
 
 
 def test_sweep_on_ray_launcher(ray_cluster, tmp_path):
