@@ -8,7 +8,7 @@ Subcommands (each prints markdown tables, then one JSON line last)::
     python recipes/benchmark.py diagnosis <results folder of an A/B>   # the live diagnosis series of its runs
     python recipes/benchmark.py choice results/ab/<Task> [results/ab2/<Task> [results/ab3/<Task>]]   # the A/Bs' choice
     python recipes/benchmark.py ship [results/benchmark] [--method bbox_hgg]   # the seed each task ships
-    python recipes/benchmark.py same_learning --before <folder> [--before ...] --after <folder> [--after ...] [--seeds 3]
+    python recipes/benchmark.py same_learning --before <folder> [...] --after <folder> [...] [--seeds 3]
     python recipes/benchmark.py repeat <run folder> <run folder>   # does one run repeat the other's logs?
 
 ``ab``: for every arm (a sub-folder, or a ``--arm NAME=FOLDER``) and seed (its ``seed<k>`` run folders), per seed:
@@ -99,14 +99,14 @@ complete; ``all_complete`` false: some run has not finished, so the pick is prov
 
 ``same_learning``: does a change that should not change learning (the learner's precision, say) learn as before?
 ``--before`` folders of ``seed<k>`` runs of the config before it, ``--after`` folders of the changed config's runs
-(each repeatable: the folders of one side are pooled). It passes when the after runs have ``--seeds`` complete seeds (their budget run and ``eval-best.json``
-written), every one of them reaches the line (``ab``'s ``reached``), and their mean first-reach cycle is at most the
-before seeds' mean plus two standard errors of a mean of that many seeds (``mean + 2 sd / sqrt(n)``, over the before
-seeds that reached it). The JSON line: ``{"before": {"seeds", "reached", "reached_cycles", "mean", "sd",
-"update_seconds"}, "after": {"seeds", "complete_seeds", "reached", "reached_cycles", "mean", "best_N0", "final_N0",
-"update_seconds"}, "threshold": t, "passed": bool or null}`` (``passed`` null, with a ``reason``, while the after
-runs are not complete); ``update_seconds``: per seed, the median of its cycles' logged ``time/update`` (a timing,
-which depends on what else the host ran; the idle benchmarks give the fair speed figure).
+(each repeatable: the folders of one side are pooled). It passes when the after runs have ``--seeds`` complete seeds
+(their budget run and ``eval-best.json`` written), every one of them reaches the line (``ab``'s ``reached``), and
+their mean first-reach cycle is at most the before seeds' mean plus two standard errors of a mean of that many seeds
+(``mean + 2 sd / sqrt(n)``, over the before seeds that reached it). The JSON line: ``{"before": {"seeds", "reached",
+"reached_cycles", "mean", "sd", "update_seconds"}, "after": {"seeds", "complete_seeds", "reached", "reached_cycles",
+"mean", "best_N0", "final_N0", "update_seconds"}, "threshold": t, "passed": bool or null}`` (``passed`` null, with a
+``reason``, while the after runs are not complete); ``update_seconds``: per seed, the median of its cycles' logged
+``time/update`` (a timing, which depends on what else the host ran; the idle benchmarks give the fair speed figure).
 
 ``repeat``: does one run repeat another (a run started again after its attempt was lost, the same seed on another
 machine)? Every CSV series below ``log/scalars/`` but the timings (``time/``), compared row by row, text for text,
@@ -576,14 +576,13 @@ def _learning(rows: list[dict]) -> dict:
             "sd": None if sd is None else round(sd, 2)}
 
 
-def same_learning(before: list[Path], after: list[Path] | Path, seeds: int = 3) -> dict:
+def same_learning(before: list[Path], after: list[Path], seeds: int = 3) -> dict:
     """The ``same_learning`` check (see the module docstring): ``{"before", "after", "threshold", "passed"}``.
 
     Raises:
         ValueError: a folder without ``seed<k>`` runs, runs of more than one task, or fewer than two before seeds
             that reached the line (no spread to compare with).
     """
-    after = [after] if isinstance(after, (str, Path)) else after
     groups = {name: [r for f in folders for r in run_folders(Path(f))] for name, folders in
               (("before", before), ("after", after))}
     for name, runs in groups.items():

@@ -480,7 +480,7 @@ def test_same_learning_passes_on_complete_seeds_that_all_reach_within_two_standa
         run(before, seed, reach)
     run(after, 11, 6)
     run(after, 12, 8, last=8)                                     # not complete: budget 10, last test at 8
-    out = bench.same_learning([before], after, seeds=2)
+    out = bench.same_learning([before], [after], seeds=2)
     assert out["passed"] is None and "1 of the 2" in out["reason"]
     assert out["before"]["reached_cycles"] == [2, 4, 6] and out["before"]["mean"] == 4.0 and out["before"]["sd"] == 2.0
     assert out["threshold"] == round(4 + 2 * 2 / 2 ** 0.5, 2)     # 6.83
@@ -497,16 +497,16 @@ def test_same_learning_passes_on_complete_seeds_that_all_reach_within_two_standa
                       "--seeds", "2"])
     assert out["after"]["seeds_list"] == [11, 12, 13, 21] and out["after"]["reached_cycles"] == [2, 6, 6, 8]
     run(after, 14, 10)                                            # 3 complete: mean (6 + 6 + 10) / 3 = 7.3 > 6.83
-    assert bench.same_learning([before], after, seeds=2)["passed"] is False
+    assert bench.same_learning([before], [after], seeds=2)["passed"] is False
     run(after, 15, None)                                          # a complete seed that never reaches: fails
-    assert "never reached" in bench.same_learning([before], after, seeds=2)["reason"]
+    assert "never reached" in bench.same_learning([before], [after], seeds=2)["reason"]
     lone = tmp_path / "lone"
     run(lone, 1, 2)
     run(lone, 2, None)
     with pytest.raises(ValueError, match="no spread"):            # one before seed reached: no spread
-        bench.same_learning([lone], after)
+        bench.same_learning([lone], [after])
     with pytest.raises(ValueError, match="no seed<k>/ run folders"):
-        bench.same_learning([before / "seed1"], after)            # a run folder, not a folder of runs
+        bench.same_learning([before / "seed1"], [after])            # a run folder, not a folder of runs
 
 
 # --- repeat: does one run repeat another's logs? -----------------------------------------------------------------
